@@ -1,5 +1,5 @@
-//! `fulcrum bench`: nanoseconds per call and heap allocations per call of the kinematics and the
-//! plant.
+//! `fulcrum bench`: nanoseconds per call and heap allocations per call of the kinematics, the
+//! plant and the control cycle, and the simulation's real-time factor.
 //!
 //! Each figure is the median of several timed runs over a fixed set of inputs that span the
 //! workspace; allocations are counted by the process's counting allocator over every timed call.
@@ -32,6 +32,9 @@ struct BenchReport {
     slave_fk_warm_iterations: f64,
     slave_fk_cold_iterations: f64,
     plant_step_ns: f64,
+    control_cycle_ns: f64,
+    sim_realtime_factor_logged: f64,
+    sim_realtime_factor_unlogged: f64,
     allocations_per_call: f64,
     calls: u64,
 }
@@ -157,6 +160,8 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
         plant.step(&mut ps, black_box(&inputs[i % count]));
     });
     black_box(&ps);
+    let control_cycle_ns = control_cycle(robot, &mut timer, n)?;
+    let (sim_realtime_factor_logged, sim_realtime_factor_unlogged) = realtime_factors(robot, args.quick)?;
     let report = BenchReport {
         master_fk_ns,
         master_fk_jacobian_ns,
@@ -166,6 +171,9 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
         slave_fk_warm_iterations: warm_it as f64 / (count - 1) as f64,
         slave_fk_cold_iterations: cold_it as f64 / count as f64,
         plant_step_ns,
+        control_cycle_ns,
+        sim_realtime_factor_logged,
+        sim_realtime_factor_unlogged,
         allocations_per_call: timer.allocations as f64 / timer.calls as f64,
         calls: timer.calls,
     };
@@ -181,14 +189,72 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
         ("slave FK, warm", report.slave_fk_warm_ns, Some(2000.0)),
         ("slave FK, cold", report.slave_fk_cold_ns, None),
         ("plant step (10 kHz)", report.plant_step_ns, Some(1000.0)),
+        ("control cycle (1 kHz)", report.control_cycle_ns, Some(3000.0)),
     ] {
         let t = target.map_or("-".to_string(), |t: f64| format!("<= {t:.0}"));
         println!("{name:<34} {v:>12.1} {t:>12}");
     }
+    println!("{:<34} {:>12} {:>12}", "simulation", "real-time x", "target");
+    println!("{:<34} {:>12.1} {:>12}", "with the MCAP log", report.sim_realtime_factor_logged, ">= 500");
+    println!("{:<34} {:>12.1} {:>12}", "without a log", report.sim_realtime_factor_unlogged, ">= 2000");
     println!(
         "Newton iterations: {:.2} warm, {:.2} cold",
         report.slave_fk_warm_iterations, report.slave_fk_cold_iterations
     );
     println!("heap allocations per call: {} ({} calls timed)", report.allocations_per_call, report.calls);
     Ok(())
+}
+
+/// The control program's cycle (sensors, master FK, mapping, slave IK, slave FK, every servo)
+/// while teleoperating, the master's joints moving along a path; the plant is not stepped.
+fn control_cycle(robot: &Robot, timer: &mut Timer, n: usize) -> Result<f64, String> {
+    use fulcrum_sim::Workstation;
+    use fulcrum_sim::experiments::{enabled_and_homed, resting_hand};
+    let ws = Workstation::new(robot.clone()).map_err(|e| e.to_string())?;
+    let mut s = enabled_and_homed(&ws, 1);
+    let mut events = Vec::with_capacity(1024);
+    let mut input = resting_hand(&ws);
+    input.engage = true;
+    ws.cycle(&mut s, &input, &mut events);
+    if !s.slave.teleop_engaged {
+        return Err("bench: teleoperation did not engage".into());
+    }
+    // A loop of the handle about its home, 20 mm across, held by the master's joints.
+    let count = 1024;
+    let opts = fulcrum_kinematics::master::DlsOptions::default();
+    let mut q = s.plant.master.q;
+    let qs: Vec<[f64; 6]> = (0..count)
+        .map(|k| {
+            let t = std::f64::consts::TAU * k as f64 / count as f64;
+            let mut g = ws.handle_home;
+            g.p += nalgebra::Vector3::new(0.01 * t.sin(), 0.01 * (2.0 * t).sin(), 0.005 * t.cos());
+            q = robot.master.ik_dls_nearest(&g, &q, &opts).0;
+            q
+        })
+        .collect();
+    events.clear();
+    let ns = timer.time(n, |i| {
+        s.plant.master.q = qs[i % count];
+        black_box(ws.control(&mut s, black_box(&input), &mut events));
+        events.clear();
+    });
+    if s.teleop.clamped > 0 {
+        return Err(format!("bench: {} control-cycle setpoints were clamped", s.teleop.clamped));
+    }
+    Ok(ns)
+}
+
+/// Simulated seconds per wall second of the default run, logging to memory and not logging.
+fn realtime_factors(robot: &Robot, quick: bool) -> Result<(f64, f64), String> {
+    use fulcrum_sim::record::{McapRecorder, NoRecord};
+    use fulcrum_sim::{RunOptions, Scenario, Workstation};
+    let ws = Workstation::new(robot.clone()).map_err(|e| e.to_string())?;
+    let sc = Scenario::built_in(fulcrum_sim::scenario::DEFAULT).expect("the default scenario is built in");
+    let opts = RunOptions { duration: Some(if quick { 1.0 } else { 10.0 }), seed: 1 };
+    let mut rec =
+        McapRecorder::new(std::io::Cursor::new(Vec::new()), &Default::default()).map_err(|e| e.to_string())?;
+    let logged = fulcrum_sim::run(&ws, &sc, &opts, &mut rec, |_, _| {}).map_err(|e| e.to_string())?;
+    black_box(rec.finish().map_err(|e| e.to_string())?);
+    let unlogged = fulcrum_sim::run(&ws, &sc, &opts, &mut NoRecord, |_, _| {}).map_err(|e| e.to_string())?;
+    Ok((logged.summary.realtime_factor, unlogged.summary.realtime_factor))
 }

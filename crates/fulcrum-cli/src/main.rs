@@ -5,6 +5,7 @@ mod bench;
 mod experiment_cmd;
 mod kin;
 mod plot;
+mod sim_cmd;
 mod workspace_cmd;
 
 use std::path::PathBuf;
@@ -42,7 +43,13 @@ enum Command {
         #[command(subcommand)]
         command: experiment_cmd::ExperimentCommand,
     },
-    /// Speed of the kinematics (ns per call) and heap allocations per call.
+    /// The main job: master-slave teleoperation in closed loop on a scenario (Sec. V), with the
+    /// eq. (44) table, Fig. 13 plots, a report and an MCAP log.
+    Sim(sim_cmd::SimArgs),
+    /// Redraws the tracking plots of a `fulcrum sim` MCAP log.
+    Plot(sim_cmd::PlotArgs),
+    /// Speed of the kinematics, plant and control cycle (ns per call), heap allocations per call,
+    /// and the simulation's real-time factor.
     Bench(bench::BenchArgs),
 }
 
@@ -55,6 +62,9 @@ fn load_robot(path: Option<&PathBuf>) -> Result<Robot, String> {
     // unstable step is reported before any command runs.
     if desc.plant.is_some() {
         fulcrum_plant::SlaveAxes::new(&desc).map_err(|e| e.to_string())?;
+    }
+    if desc.control.is_some() {
+        fulcrum_control::ControlDescription::from_table(desc.control.as_ref()).map_err(|e| e.to_string())?;
     }
     Ok(Robot::new(desc))
 }
@@ -72,6 +82,8 @@ fn main() -> ExitCode {
         Command::Kin { command } => kin::run(&robot, command),
         Command::Workspace(args) => workspace_cmd::run(&robot, &args),
         Command::Experiment { command } => experiment_cmd::run(&robot, command),
+        Command::Sim(args) => sim_cmd::run(&robot, &args),
+        Command::Plot(args) => sim_cmd::plot_log(&args),
         Command::Bench(args) => bench::run(&robot, &args),
     };
     match result {

@@ -1,6 +1,8 @@
 //! Controllers of the laparoscopic telesurgical workstation (Cavusoglu et al., IEEE T-RA 1999,
 //! Sec. IV-B), written as pure blocks: a model (gains) and a state value, one step function.
 //!
+//! - [`description`]: the `[control]` section of the robot description (rates, gains, mapping).
+//! - [`servo`]: the bank of joint servos of the slave, in one step.
 //! - [`pid`]: the joint servo: PID with derivative on the filtered measurement, an integral with
 //!   anti-windup saturation, output saturation, and a dead-band on the error (for the backlash of
 //!   the linear joints).
@@ -9,9 +11,13 @@
 //! - [`teleop`]: the master-to-slave mapping: alignment, motion scaling, clutch, orientation
 //!   alignment before engaging, and the clamping of unreachable setpoints.
 
+pub mod description;
 pub mod pid;
+pub mod servo;
 pub mod state;
 pub mod teleop;
 
+pub use description::{ControlDescription, ControlDescriptionError};
 pub use pid::{PidGains, PidState};
+pub use servo::{SERVO_JOINTS, ServoBank, ServoBankState};
 pub use state::{Command, OperatingState, Refusal, StateMachine};

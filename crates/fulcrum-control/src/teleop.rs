@@ -26,14 +26,23 @@ pub struct TeleopConfig {
 }
 
 /// The changing part of the mapping.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TeleopState {
     /// Engaged, with the master and slave poses at engagement.
     pub anchors: Option<(Se3, Se3)>,
+    /// The residual orientation mismatch accepted at engagement (within the tolerance), kept as
+    /// an offset on the tool side so that engaging moves nothing: `R = desired(handle) offset`.
+    pub orientation_offset: Matrix3<f64>,
     /// The last setpoint sent to the slave and its joints.
     pub last: Option<(Se3, SlaveJoints)>,
     /// Setpoints clamped so far.
     pub clamped: u64,
+}
+
+impl Default for TeleopState {
+    fn default() -> Self {
+        Self { anchors: None, orientation_offset: Matrix3::identity(), last: None, clamped: 0 }
+    }
 }
 
 /// Why teleoperation did not engage.
@@ -90,6 +99,7 @@ impl TeleopConfig {
         }
         let ik = slave.ik(tool, Some(slave_joints)).map_err(EngageRefusal::SlaveUnreachable)?;
         s.anchors = Some((*handle, *tool));
+        s.orientation_offset = self.desired_orientation(handle).transpose() * tool.r;
         s.last = Some((*tool, ik.joints));
         Ok(())
     }
@@ -104,7 +114,7 @@ impl TeleopConfig {
         let (m0, s0) = s.anchors?;
         let (last_pose, last_joints) = s.last?;
         let p = s0.p + self.r_fm * (handle.p - m0.p) * self.position_scale;
-        let target = Se3::new(self.desired_orientation(handle), p);
+        let target = Se3::new(self.desired_orientation(handle) * s.orientation_offset, p);
         match slave.ik(&target, Some(&last_joints)) {
             Ok(ik) => {
                 s.last = Some((target, ik.joints));

@@ -23,6 +23,10 @@ pub struct RobotDescription {
     /// `fulcrum-plant`; carried here unparsed so that this crate stays below it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plant: Option<toml::Table>,
+    /// The controllers (servo gains and limits, rates, teleoperation mapping), parsed and
+    /// validated strictly by `fulcrum-control`; carried unparsed for the same reason.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub control: Option<toml::Table>,
 }
 
 /// Identification of the robot.

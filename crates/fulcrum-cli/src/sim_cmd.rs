@@ -1,0 +1,292 @@
+//! `fulcrum sim`: the main job. The workstation in closed loop on a scenario, measured as the paper
+//! measured it (Sec. V): a summary, a report with eq. (44) beside, the Fig. 13 tracking plots and an
+//! MCAP log of every servo cycle. `fulcrum plot LOG.mcap` redraws the plots from a log.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use clap::{Args, ValueEnum};
+use fulcrum_control::SERVO_JOINTS;
+use fulcrum_kinematics::Robot;
+use fulcrum_sim::jigsaws::{Hand, ReplayMapping};
+use fulcrum_sim::metrics::Trace;
+use fulcrum_sim::record::{McapRecorder, NoRecord};
+use fulcrum_sim::run::{RunOptions, Summary};
+use fulcrum_sim::scenario::{self, Motion, Scenario};
+use fulcrum_sim::{Workstation, record};
+use indicatif::{ProgressBar, ProgressStyle};
+use nalgebra::Vector3;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::plot;
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum HandArg {
+    Left,
+    Right,
+}
+
+#[derive(Args)]
+pub struct SimArgs {
+    /// A built-in scenario (suturing, knot-tying), a script (.toml) or a JIGSAWS recording (.txt).
+    #[arg(long, default_value = scenario::DEFAULT, value_name = "NAME|FILE")]
+    scenario: String,
+    /// Length of the motion (s); default: the scenario's own.
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// Seed of the sensor noise.
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    seed: u64,
+    /// Output folder: summary.json, report.md, tracking.png/.svg, run.mcap.
+    #[arg(long, default_value = "out/sim", value_name = "DIR")]
+    out: PathBuf,
+    /// Print the summary as one JSON document.
+    #[arg(long)]
+    json: bool,
+    /// Do not write the MCAP log.
+    #[arg(long)]
+    no_log: bool,
+    /// Replay: which hand of the recording.
+    #[arg(long, value_enum, default_value = "right")]
+    hand: HandArg,
+    /// Replay: recorded-to-master scale (default: fitted so the motion spans the master's reach).
+    #[arg(long, value_name = "X")]
+    replay_scale: Option<f64>,
+    /// Replay: where the recording's mean position lands, mm in the master's base frame from the
+    /// handle's home position, `x,y,z` (default 0,0,0).
+    #[arg(long, value_name = "X,Y,Z", value_delimiter = ',', num_args = 3)]
+    replay_offset_mm: Option<Vec<f64>>,
+}
+
+fn scenario_for(robot: &Robot, a: &SimArgs) -> Result<Scenario, String> {
+    let hand = match a.hand {
+        HandArg::Left => Hand::Left,
+        HandArg::Right => Hand::Right,
+    };
+    let mut sc = Scenario::resolve(&a.scenario, hand, None, &robot.master).map_err(|e| e.to_string())?;
+    if let Motion::Replay { mapping, .. } = &sc.motion
+        && (a.replay_scale.is_some() || a.replay_offset_mm.is_some())
+    {
+        let mut m: ReplayMapping = *mapping;
+        if let Some(s) = a.replay_scale {
+            if !(s.is_finite() && s > 0.0) {
+                return Err(format!("--replay-scale {s}: must be finite and positive"));
+            }
+            m.scale = s;
+        }
+        if let Some(o) = &a.replay_offset_mm {
+            if o.iter().any(|v| !v.is_finite()) {
+                return Err(format!("--replay-offset-mm {o:?}: must be finite"));
+            }
+            m.offset = robot.master.fk(&[0.0; 6]).p + Vector3::new(o[0], o[1], o[2]) * 1e-3;
+        }
+        sc = Scenario::resolve(&a.scenario, hand, Some(m), &robot.master).map_err(|e| e.to_string())?;
+    }
+    Ok(sc)
+}
+
+pub fn run(robot: &Robot, a: &SimArgs) -> Result<(), String> {
+    if let Some(d) = a.duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        return Err(format!("--duration {d}: must be finite and positive"));
+    }
+    let ws = Workstation::new(robot.clone()).map_err(|e| e.to_string())?;
+    let sc = scenario_for(robot, a)?;
+    std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+    let opts = RunOptions { duration: a.duration, seed: a.seed };
+    let total = fulcrum_sim::run::total_cycles(&ws, &sc, &opts);
+    let bar = ProgressBar::new(total);
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {percent:>3}% simulated {pos}/{len} ms, eta {eta}")
+            .map_err(|e| e.to_string())?
+            .progress_chars("=> "),
+    );
+    bar.set_message(format!("{} on {}", sc.name, robot.description.robot.name));
+    let progress = |done: u64, _| bar.set_position(done);
+    let log_path = a.out.join("run.mcap");
+    let start = Instant::now();
+    let out = if a.no_log {
+        fulcrum_sim::run(&ws, &sc, &opts, &mut NoRecord, progress).map_err(|e| e.to_string())?
+    } else {
+        let file = File::create(&log_path).map_err(|e| format!("{}: {e}", log_path.display()))?;
+        let meta = BTreeMap::from([
+            ("robot".to_string(), robot.description.robot.name.clone()),
+            ("scenario".to_string(), sc.name.clone()),
+            ("seed".to_string(), a.seed.to_string()),
+        ]);
+        let mut rec = McapRecorder::new(BufWriter::new(file), &meta).map_err(|e| e.to_string())?;
+        let out = fulcrum_sim::run(&ws, &sc, &opts, &mut rec, progress).map_err(|e| e.to_string())?;
+        rec.finish().map_err(|e| e.to_string())?;
+        out
+    };
+    let wall = start.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    let summary = out.summary;
+    let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
+    std::fs::write(a.out.join("summary.json"), format!("{json}\n")).map_err(|e| e.to_string())?;
+    let plots = plot::png_and_svg(
+        &a.out.join("tracking"),
+        (1400, 1400),
+        &TrackingFigure { trace: &out.trace, title: &sc.name },
+    )?;
+    let report = report(&summary, &sc, if a.no_log { None } else { Some(&log_path) });
+    std::fs::write(a.out.join("report.md"), report).map_err(|e| e.to_string())?;
+    if a.json {
+        println!("{json}");
+        return Ok(());
+    }
+    println!("{}", table(&summary));
+    println!(
+        "\n{:.1} s simulated in {:.2} s (real-time factor of the loop {:.0}); {} clamped setpoints; {} events",
+        summary.duration_s,
+        wall,
+        summary.realtime_factor,
+        summary.clamped_setpoints,
+        summary.events.len()
+    );
+    println!("wrote {}/summary.json, report.md, {}, {}", a.out.display(), plots[0].display(), plots[1].display());
+    if !a.no_log {
+        println!("log: {} (fulcrum plot {} redraws the plots)", log_path.display(), log_path.display());
+    }
+    Ok(())
+}
+
+/// The eq. (44) table for a person.
+pub fn table(s: &Summary) -> String {
+    let mut t = format!(
+        "Tracking, {} on {} (Sec. V, eq. (44)); engaged {:.1} s\n\n  {:<8} {:>12} {:>12} {:>14} {:>14}\n",
+        s.scenario, s.robot, s.engaged_s, "joint", "RMS error", "paper", "latency (ms)", "paper (ms)"
+    );
+    for (name, j) in &s.joints {
+        let paper = j.paper.map_or("-".into(), |p| format!("{} {}", p.rms_error, j.unit));
+        let lat = j.paper.map_or("-".into(), |p| match (p.latency_ms, p.latency_below_ms) {
+            (Some(l), _) => format!("{l}"),
+            (None, Some(b)) => format!("< {b}"),
+            _ => "-".into(),
+        });
+        t += &format!(
+            "  {:<8} {:>8.3} {:<3} {:>12} {:>14.1} {:>14}\n",
+            name, j.rms_error, j.unit, paper, j.latency_ms, lat
+        );
+    }
+    if let Some(g) = &s.gripper {
+        t += &format!(
+            "  {:<8} {:>8.3} {:<3} {:>12} {:>14.1} {:>14}\n",
+            "gripper", g.rms_error, g.unit, "-", g.latency_ms, "-"
+        );
+    }
+    t
+}
+
+fn report(s: &Summary, sc: &Scenario, log: Option<&Path>) -> String {
+    let mut r = format!(
+        "# fulcrum sim: {} on {}\n\n{}\n\nSeed {}, {} servo cycles ({} s simulated, {:.1} s engaged), real-time factor {:.0}.\n\n",
+        sc.name, s.robot, sc.description, s.seed, s.cycles, s.duration_s, s.engaged_s, s.realtime_factor
+    );
+    r += "## Tracking (Sec. V, eq. (44))\n\nRMS of setpoint minus the joint's true position while teleoperation is engaged; latency is the delay that best aligns the setpoint with the motion (measured from the signals).\n\n";
+    r += "| joint | RMS error | paper | latency (ms) | paper (ms) | max error | RMS after aligning | RMS motion |\n|---|---|---|---|---|---|---|---|\n";
+    let rows =
+        s.joints.iter().map(|(n, j)| (n.to_string(), j)).chain(s.gripper.iter().map(|g| ("gripper".to_string(), g)));
+    for (name, j) in rows {
+        let (paper, lat) = j.paper.map_or(("-".into(), "-".into()), |p| {
+            (
+                format!("{} {}", p.rms_error, j.unit),
+                match (p.latency_ms, p.latency_below_ms) {
+                    (Some(l), _) => format!("{l}"),
+                    (None, Some(b)) => format!("< {b}"),
+                    _ => "-".into(),
+                },
+            )
+        });
+        r += &format!(
+            "| {name} | {:.3} {} | {paper} | {:.1} | {lat} | {:.3} {} | {:.3} {} | {:.3} {} |\n",
+            j.rms_error, j.unit, j.latency_ms, j.max_error, j.unit, j.rms_error_aligned, j.unit, j.motion_rms, j.unit
+        );
+    }
+    r += &format!(
+        "\nClamped setpoints (out of the slave's reach, replaced by the nearest reachable): {}.\n\n",
+        s.clamped_setpoints
+    );
+    r += "![Tracking, commanded dashed, actual solid](tracking.svg)\n\n";
+    let phases = sc.phases();
+    if !phases.is_empty() {
+        r += "## Phases\n\n| start (s) | duration (s) | phase | what |\n|---|---|---|---|\n";
+        for (n, w, t, d) in phases {
+            r += &format!("| {t:.2} | {d:.2} | {n} | {w} |\n");
+        }
+        r += "\n(times from the start of the motion, after enabling and homing)\n\n";
+    }
+    r += "## Events\n\n| time (s) | event |\n|---|---|\n";
+    for e in &s.events {
+        r += &format!("| {:.3} | `{}` |\n", e.time_s, serde_json::to_string(&e.event).unwrap_or_default());
+    }
+    if let Some(l) = log {
+        r += &format!("\nLog: `{}` (MCAP, JSON messages; `fulcrum plot` redraws the figure).\n", l.display());
+    }
+    r
+}
+
+/// Fig. 13: commanded (dashed) and actual (solid) motion of every joint.
+pub struct TrackingFigure<'a> {
+    /// The trace.
+    pub trace: &'a Trace,
+    /// Title.
+    pub title: &'a str,
+}
+
+impl plot::Figure for TrackingFigure<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        let tr = self.trace;
+        let root = root
+            .titled(&format!("Tracking: {} (commanded dashed, actual solid)", self.title), ("sans-serif", 26))
+            .map_err(plot::err)?;
+        let panels = root.split_evenly((4, 2));
+        let step = (tr.len() / 3000).max(1);
+        let idx: Vec<usize> = (0..tr.len()).step_by(step).collect();
+        for (k, area) in panels.iter().enumerate().take(7) {
+            let (unit, f) = if k < 3 || k == 6 { ("mm", 1e3) } else { ("deg", 180.0 / std::f64::consts::PI) };
+            let sp: Vec<(f64, f64)> = idx.iter().map(|&i| (tr.time[i], tr.setpoint[i][k] * f)).collect();
+            let ac: Vec<(f64, f64)> = idx.iter().map(|&i| (tr.time[i], tr.actual[i][k] * f)).collect();
+            let (lo, hi) = sp.iter().chain(&ac).fold((f64::MAX, f64::MIN), |(l, h), p| (l.min(p.1), h.max(p.1)));
+            let pad = ((hi - lo) * 0.08).max(1e-3);
+            let (t0, t1) = (tr.time.first().copied().unwrap_or(0.0), tr.time.last().copied().unwrap_or(1.0).max(1e-3));
+            let mut chart = ChartBuilder::on(area)
+                .caption(format!("{} ({unit})", SERVO_JOINTS[k]), ("sans-serif", 20))
+                .margin(8)
+                .x_label_area_size(30)
+                .y_label_area_size(60)
+                .build_cartesian_2d(t0..t1, (lo - pad)..(hi + pad))
+                .map_err(plot::err)?;
+            chart.configure_mesh().x_desc("t (s)").light_line_style(WHITE.mix(0.0)).draw().map_err(plot::err)?;
+            chart.draw_series(LineSeries::new(ac, BLUE.stroke_width(2))).map_err(plot::err)?;
+            chart.draw_series(DashedLineSeries::new(sp, 6, 4, RED.stroke_width(2))).map_err(plot::err)?;
+        }
+        Ok(())
+    }
+}
+
+#[derive(Args)]
+pub struct PlotArgs {
+    /// An MCAP log written by `fulcrum sim`.
+    log: PathBuf,
+    /// Output folder (default: the log's folder).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+}
+
+pub fn plot_log(a: &PlotArgs) -> Result<(), String> {
+    let bytes = std::fs::read(&a.log).map_err(|e| format!("{}: {e}", a.log.display()))?;
+    let trace = record::read_tracking(&bytes).map_err(|e| format!("{}: {e}", a.log.display()))?;
+    let dir = a.out.clone().unwrap_or_else(|| a.log.parent().map(Path::to_path_buf).unwrap_or_default());
+    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let name = a.log.file_stem().map_or("log".into(), |s| s.to_string_lossy().into_owned());
+    let files =
+        plot::png_and_svg(&dir.join("tracking"), (1400, 1400), &TrackingFigure { trace: &trace, title: &name })?;
+    println!("{} cycles read; wrote {} and {}", trace.len(), files[0].display(), files[1].display());
+    Ok(())
+}

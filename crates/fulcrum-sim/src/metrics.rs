@@ -1,0 +1,106 @@
+//! The measurements of Sec. V: RMS tracking error per joint, eq. (44), and latency per joint.
+//!
+//! The error is the setpoint (from the slave inverse kinematics) minus the joint's true position,
+//! over the cycles in which teleoperation is engaged. The latency is measured from the signals:
+//! the delay `tau` that best aligns the commanded and the actual motion, i.e. minimises
+//! `RMS(setpoint(t - tau) - actual(t))`, searched over whole servo cycles (coarse, then fine about the coarse minimum) and refined by a parabola
+//! through the minimum and its neighbours.
+
+use serde::Serialize;
+
+/// A tracking trace: one entry per servo cycle.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Trace {
+    /// Time (s).
+    pub time: Vec<f64>,
+    /// Setpoints `l0 l1 l2 theta0 theta1 theta2 gripper`.
+    pub setpoint: Vec<[f64; 7]>,
+    /// True joint positions, same order.
+    pub actual: Vec<[f64; 7]>,
+    /// Whether teleoperation was engaged.
+    pub engaged: Vec<bool>,
+}
+
+impl Trace {
+    /// Appends one cycle.
+    pub fn push(&mut self, t: f64, setpoint: [f64; 7], actual: [f64; 7], engaged: bool) {
+        self.time.push(t);
+        self.setpoint.push(setpoint);
+        self.actual.push(actual);
+        self.engaged.push(engaged);
+    }
+
+    /// Number of cycles.
+    pub fn len(&self) -> usize {
+        self.time.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.time.is_empty()
+    }
+
+    /// Cycles engaged.
+    pub fn engaged_cycles(&self) -> usize {
+        self.engaged.iter().filter(|e| **e).count()
+    }
+}
+
+/// What was measured for one joint.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct JointTracking {
+    /// RMS of setpoint minus actual, engaged cycles (SI: m or rad).
+    pub rms: f64,
+    /// Largest magnitude of the error (SI).
+    pub max: f64,
+    /// The delay that best aligns setpoint and actual (s).
+    pub latency: f64,
+    /// RMS of the error left once the setpoint is delayed by the latency (SI): what the delay does
+    /// not explain.
+    pub rms_aligned: f64,
+    /// RMS of the setpoint's motion about its mean (SI): how much the joint was asked to move.
+    pub motion_rms: f64,
+}
+
+/// Step of the coarse latency search (cycles): the error-versus-lag curve is smooth on this scale.
+const COARSE: usize = 5;
+
+/// RMS of `setpoint[i - lag] - actual[i]` over cycles engaged at both `i` and `i - lag`.
+fn rms_at_lag(tr: &Trace, k: usize, lag: usize) -> Option<f64> {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for i in lag..tr.len() {
+        if tr.engaged[i] && tr.engaged[i - lag] {
+            let e = tr.setpoint[i - lag][k] - tr.actual[i][k];
+            sum += e * e;
+            n += 1;
+        }
+    }
+    (n > 0).then(|| (sum / n as f64).sqrt())
+}
+
+/// The tracking of joint `k` (0..7), with latency searched up to `max_lag` cycles of `dt` s.
+pub fn joint_tracking(tr: &Trace, k: usize, dt: f64, max_lag: usize) -> Option<JointTracking> {
+    let rms = rms_at_lag(tr, k, 0)?;
+    let engaged: Vec<usize> = (0..tr.len()).filter(|&i| tr.engaged[i]).collect();
+    let max = engaged.iter().map(|&i| (tr.setpoint[i][k] - tr.actual[i][k]).abs()).fold(0.0, f64::max);
+    let mean = engaged.iter().map(|&i| tr.setpoint[i][k]).sum::<f64>() / engaged.len() as f64;
+    let motion_rms =
+        (engaged.iter().map(|&i| (tr.setpoint[i][k] - mean).powi(2)).sum::<f64>() / engaged.len() as f64).sqrt();
+    // Coarse search every COARSE cycles, then every cycle about the coarse minimum.
+    let at = |l: usize| rms_at_lag(tr, k, l).unwrap_or(f64::INFINITY);
+    let argmin = |lags: &mut dyn Iterator<Item = usize>| {
+        lags.map(|l| (l, at(l))).fold((0, f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a })
+    };
+    let (coarse, _) = argmin(&mut (0..=max_lag).step_by(COARSE));
+    let (best, best_rms) = argmin(&mut (coarse.saturating_sub(COARSE)..=(coarse + COARSE).min(max_lag)));
+    // Parabolic refinement through the neighbours of an interior minimum.
+    let mut lag = best as f64;
+    if best > 0 && best < max_lag {
+        let (a, b, c) = (at(best - 1), best_rms, at(best + 1));
+        let den = a - 2.0 * b + c;
+        if den > 0.0 {
+            lag += (0.5 * (a - c) / den).clamp(-0.5, 0.5);
+        }
+    }
+    Some(JointTracking { rms, max, latency: lag * dt, rms_aligned: best_rms, motion_rms })
+}

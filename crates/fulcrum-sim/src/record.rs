@@ -1,0 +1,372 @@
+//! Recording a run as MCAP (<https://mcap.dev>), one message per topic per servo cycle, JSON
+//! encoded with a JSON Schema on every channel so that standard MCAP tools (the `mcap` CLI,
+//! Foxglove, the Python `mcap` reader) open it.
+//!
+//! Topics follow CRTK's names: `/master/measured_js`, `/master/measured_cp`, `/slave/setpoint_js`,
+//! `/slave/setpoint_cp`, `/slave/measured_js` (the compensated sensors), `/slave/measured_cp`,
+//! `/slave/servo_jf` (the actuator commands: V or Pa), `/slave/operating_state`, and
+//! `/slave/actual_js`, the simulation's true joints, which a real robot does not have. Poses use
+//! the well-known `foxglove.PoseInFrame` schema, events `foxglove.Log`; joint states mirror the
+//! fields of ROS `sensor_msgs/JointState`.
+//!
+//! The writer compresses chunks with zstd on the calling thread and stamps messages with
+//! simulated time only, so the same run gives the same bytes.
+
+use std::collections::BTreeMap;
+use std::io::{Seek, Write};
+
+use fulcrum_kinematics::master::MASTER_JOINT_NAMES;
+use fulcrum_kinematics::se3::Se3;
+use mcap::records::MessageHeader;
+use nalgebra::{Rotation3, UnitQuaternion};
+use serde::{Deserialize, Serialize};
+
+use crate::workstation::{TimedEvent, Workstation, WorkstationState};
+use fulcrum_control::SERVO_JOINTS;
+
+/// Why recording or reading a log failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The MCAP library refused.
+    #[error("MCAP: {0}")]
+    Mcap(#[from] mcap::McapError),
+    /// A message could not be encoded or decoded.
+    #[error("JSON: {0}")]
+    Json(#[from] serde_json::Error),
+    /// File access.
+    #[error("{path}: {source}")]
+    Io {
+        /// Path.
+        path: String,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// The log lacks what is asked of it.
+    #[error("{0}")]
+    Content(String),
+}
+
+const TIME: &str =
+    r#"{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0}}}"#;
+
+fn pose_schema() -> String {
+    format!(
+        r#"{{"title":"foxglove.PoseInFrame","type":"object","properties":{{"timestamp":{TIME},"frame_id":{{"type":"string"}},"pose":{{"type":"object","properties":{{"position":{{"type":"object","properties":{{"x":{{"type":"number"}},"y":{{"type":"number"}},"z":{{"type":"number"}}}}}},"orientation":{{"type":"object","properties":{{"x":{{"type":"number"}},"y":{{"type":"number"}},"z":{{"type":"number"}},"w":{{"type":"number"}}}}}}}}}}}}}}"#
+    )
+}
+
+fn joint_state_schema() -> String {
+    format!(
+        r#"{{"title":"fulcrum.JointState","description":"the fields of ROS sensor_msgs/JointState; SI units (m, rad; effort in V or Pa for actuator commands)","type":"object","properties":{{"header":{{"type":"object","properties":{{"stamp":{TIME},"frame_id":{{"type":"string"}}}}}},"name":{{"type":"array","items":{{"type":"string"}}}},"position":{{"type":"array","items":{{"type":"number"}}}},"velocity":{{"type":"array","items":{{"type":"number"}}}},"effort":{{"type":"array","items":{{"type":"number"}}}}}}}}"#
+    )
+}
+
+fn state_schema() -> String {
+    format!(
+        r#"{{"title":"fulcrum.OperatingState","description":"CRTK operating state","type":"object","properties":{{"stamp":{TIME},"state":{{"type":"string","enum":["DISABLED","ENABLED","PAUSED","FAULT"]}},"is_homed":{{"type":"boolean"}},"is_busy":{{"type":"boolean"}},"teleop_engaged":{{"type":"boolean"}},"setpoint_clamped":{{"type":"boolean"}}}}}}"#
+    )
+}
+
+fn log_schema() -> String {
+    format!(
+        r#"{{"title":"foxglove.Log","type":"object","properties":{{"timestamp":{TIME},"level":{{"type":"integer","description":"1 debug, 2 info, 3 warning, 4 error, 5 fatal"}},"message":{{"type":"string"}},"name":{{"type":"string"}},"file":{{"type":"string"}},"line":{{"type":"integer"}}}}}}"#
+    )
+}
+
+/// A timestamp as `{sec, nsec}`.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Time {
+    /// Seconds.
+    pub sec: u64,
+    /// Nanoseconds.
+    pub nsec: u32,
+}
+
+impl Time {
+    fn from_nanos(ns: u64) -> Self {
+        Self { sec: ns / 1_000_000_000, nsec: (ns % 1_000_000_000) as u32 }
+    }
+}
+
+#[derive(Serialize)]
+struct Header<'a> {
+    stamp: Time,
+    frame_id: &'a str,
+}
+
+#[derive(Serialize)]
+struct JointStateMsg<'a> {
+    header: Header<'a>,
+    name: &'a [&'a str],
+    position: &'a [f64],
+    velocity: &'a [f64],
+    effort: &'a [f64],
+}
+
+/// A joint state as read back from a log.
+#[derive(Clone, Debug, Deserialize)]
+pub struct JointStateRead {
+    /// Joint names.
+    pub name: Vec<String>,
+    /// Positions.
+    pub position: Vec<f64>,
+}
+
+#[derive(Serialize)]
+struct Xyz {
+    x: f64,
+    y: f64,
+    z: f64,
+}
+
+#[derive(Serialize)]
+struct Quat {
+    x: f64,
+    y: f64,
+    z: f64,
+    w: f64,
+}
+
+#[derive(Serialize)]
+struct Pose {
+    position: Xyz,
+    orientation: Quat,
+}
+
+#[derive(Serialize)]
+struct PoseMsg<'a> {
+    timestamp: Time,
+    frame_id: &'a str,
+    pose: Pose,
+}
+
+#[derive(Serialize)]
+struct StateMsg {
+    stamp: Time,
+    state: fulcrum_control::OperatingState,
+    is_homed: bool,
+    is_busy: bool,
+    teleop_engaged: bool,
+    setpoint_clamped: bool,
+}
+
+#[derive(Serialize)]
+struct LogMsg<'a> {
+    timestamp: Time,
+    level: u8,
+    message: &'a str,
+    name: &'a str,
+    file: &'a str,
+    line: u32,
+}
+
+fn pose(g: &Se3) -> Pose {
+    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(g.r));
+    Pose { position: Xyz { x: g.p.x, y: g.p.y, z: g.p.z }, orientation: Quat { x: q.i, y: q.j, z: q.k, w: q.w } }
+}
+
+/// Where each cycle goes: nowhere, or an MCAP file. Static dispatch: the run is generic over it.
+pub trait Recorder {
+    /// Records one servo cycle (after it ran) and the events it raised.
+    fn record(&mut self, ws: &Workstation, s: &WorkstationState, events: &[TimedEvent]) -> Result<(), RecordError>;
+}
+
+/// Records nothing.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NoRecord;
+
+impl Recorder for NoRecord {
+    #[inline]
+    fn record(&mut self, _: &Workstation, _: &WorkstationState, _: &[TimedEvent]) -> Result<(), RecordError> {
+        Ok(())
+    }
+}
+
+/// The channels of a log.
+#[derive(Clone, Copy, Debug)]
+struct Channels {
+    master_js: u16,
+    master_cp: u16,
+    setpoint_js: u16,
+    setpoint_cp: u16,
+    measured_js: u16,
+    measured_cp: u16,
+    actual_js: u16,
+    servo_jf: u16,
+    state: u16,
+    events: u16,
+}
+
+/// The previous cycle's positions, for the velocities: cycle, actual, measured, master joints.
+type Previous = (u64, [f64; 7], [f64; 7], [f64; 6]);
+
+/// An MCAP recorder.
+pub struct McapRecorder<W: Write + Seek> {
+    writer: mcap::Writer<W>,
+    ch: Channels,
+    buf: Vec<u8>,
+    sequence: u32,
+    previous: Option<Previous>,
+}
+
+impl<W: Write + Seek> McapRecorder<W> {
+    /// Starts a log on `w`; `metadata` (robot, scenario, seed...) goes into a metadata record.
+    pub fn new(w: W, metadata: &BTreeMap<String, String>) -> Result<Self, RecordError> {
+        let opts = mcap::WriteOptions::new()
+            .profile("")
+            .library(concat!("fulcrum ", env!("CARGO_PKG_VERSION")))
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_threads(0);
+        let mut writer = opts.create(w)?;
+        let none = BTreeMap::new();
+        let pose_id = writer.add_schema("foxglove.PoseInFrame", "jsonschema", pose_schema().as_bytes())?;
+        let js_id = writer.add_schema("fulcrum.JointState", "jsonschema", joint_state_schema().as_bytes())?;
+        let st_id = writer.add_schema("fulcrum.OperatingState", "jsonschema", state_schema().as_bytes())?;
+        let log_id = writer.add_schema("foxglove.Log", "jsonschema", log_schema().as_bytes())?;
+        let mut add = |schema, topic: &str| writer.add_channel(schema, topic, "json", &none);
+        let ch = Channels {
+            master_js: add(js_id, "/master/measured_js")?,
+            master_cp: add(pose_id, "/master/measured_cp")?,
+            setpoint_js: add(js_id, "/slave/setpoint_js")?,
+            setpoint_cp: add(pose_id, "/slave/setpoint_cp")?,
+            measured_js: add(js_id, "/slave/measured_js")?,
+            measured_cp: add(pose_id, "/slave/measured_cp")?,
+            actual_js: add(js_id, "/slave/actual_js")?,
+            servo_jf: add(js_id, "/slave/servo_jf")?,
+            state: add(st_id, "/slave/operating_state")?,
+            events: add(log_id, "/events")?,
+        };
+        writer.write_metadata(&mcap::records::Metadata { name: "fulcrum.run".into(), metadata: metadata.clone() })?;
+        Ok(Self { writer, ch, buf: Vec::with_capacity(1024), sequence: 0, previous: None })
+    }
+
+    fn put<T: Serialize>(&mut self, channel_id: u16, ns: u64, msg: &T) -> Result<(), RecordError> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, msg)?;
+        self.writer.write_to_known_channel(
+            &MessageHeader { channel_id, sequence: self.sequence, log_time: ns, publish_time: ns },
+            &self.buf,
+        )?;
+        Ok(())
+    }
+
+    /// Writes the summary and index and returns the underlying writer.
+    pub fn finish(mut self) -> Result<W, RecordError> {
+        self.writer.finish()?;
+        Ok(self.writer.into_inner())
+    }
+}
+
+fn joint_state<'a>(
+    ns: u64,
+    frame_id: &'a str,
+    name: &'a [&'a str],
+    position: &'a [f64],
+    velocity: &'a [f64],
+    effort: &'a [f64],
+) -> JointStateMsg<'a> {
+    JointStateMsg { header: Header { stamp: Time::from_nanos(ns), frame_id }, name, position, velocity, effort }
+}
+
+impl<W: Write + Seek> Recorder for McapRecorder<W> {
+    fn record(&mut self, ws: &Workstation, s: &WorkstationState, events: &[TimedEvent]) -> Result<(), RecordError> {
+        // Stamped at the end of the cycle's sample instant: cycle k's readings are at k dt.
+        let cycle = s.cycle.saturating_sub(1);
+        let ns = (cycle as f64 * ws.dt * 1e9).round() as u64;
+        let t = Time::from_nanos(ns);
+        let actual = s.actual;
+        let master_q = s.plant.master.q;
+        // Velocities by difference with the previous cycle.
+        let (va, vm, vq) = match self.previous {
+            Some((c, a, m, q)) if c + 1 == cycle => {
+                let h = 1.0 / ws.dt;
+                (
+                    std::array::from_fn::<f64, 7, _>(|k| (actual[k] - a[k]) * h),
+                    std::array::from_fn::<f64, 7, _>(|k| (s.measured[k] - m[k]) * h),
+                    std::array::from_fn::<f64, 6, _>(|k| (master_q[k] - q[k]) * h),
+                )
+            }
+            _ => ([0.0; 7], [0.0; 7], [0.0; 6]),
+        };
+        self.previous = Some((cycle, actual, s.measured, master_q));
+        let ch = self.ch;
+        self.put(ch.master_js, ns, &joint_state(ns, "master", &MASTER_JOINT_NAMES, &master_q, &vq, &[]))?;
+        self.put(ch.master_cp, ns, &PoseMsg { timestamp: t, frame_id: "master_base", pose: pose(&s.master_cp) })?;
+        self.put(ch.setpoint_js, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &s.setpoint, &[], &[]))?;
+        self.put(ch.setpoint_cp, ns, &PoseMsg { timestamp: t, frame_id: "fulcrum", pose: pose(&s.setpoint_cp) })?;
+        self.put(ch.measured_js, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &s.measured, &vm, &[]))?;
+        self.put(ch.measured_cp, ns, &PoseMsg { timestamp: t, frame_id: "fulcrum", pose: pose(&s.measured_cp) })?;
+        self.put(ch.actual_js, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &actual, &va, &[]))?;
+        self.put(ch.servo_jf, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &[], &[], &s.command))?;
+        let st = StateMsg {
+            stamp: t,
+            state: s.slave.state,
+            is_homed: s.slave.is_homed,
+            is_busy: s.slave.is_busy,
+            teleop_engaged: s.slave.teleop_engaged,
+            setpoint_clamped: s.clamped,
+        };
+        self.put(ch.state, ns, &st)?;
+        for e in events {
+            let ens = (e.time_s * 1e9).round() as u64;
+            let message = serde_json::to_string(&e.event)?;
+            let level = match e.event {
+                crate::workstation::Event::ClampStarted { .. }
+                | crate::workstation::Event::EngageRefused { .. }
+                | crate::workstation::Event::CommandRefused { .. } => 3,
+                crate::workstation::Event::MeasuredPoseFailed { .. } => 4,
+                _ => 2,
+            };
+            let log = LogMsg {
+                timestamp: Time::from_nanos(ens),
+                level,
+                message: &message,
+                name: "workstation",
+                file: "",
+                line: 0,
+            };
+            self.put(ch.events, ens.max(ns), &log)?;
+        }
+        self.sequence = self.sequence.wrapping_add(1);
+        Ok(())
+    }
+}
+
+/// The tracking trace read back from a log: time, setpoint and actual joints of every cycle
+/// while teleoperation was engaged.
+pub fn read_tracking(bytes: &[u8]) -> Result<crate::metrics::Trace, RecordError> {
+    let mut setpoints: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+    let mut actual: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+    let mut engaged: BTreeMap<u64, bool> = BTreeMap::new();
+    for m in mcap::MessageStream::new(bytes)? {
+        let m = m?;
+        match m.channel.topic.as_str() {
+            "/slave/setpoint_js" => {
+                setpoints.insert(m.log_time, serde_json::from_slice::<JointStateRead>(&m.data)?.position);
+            }
+            "/slave/actual_js" => {
+                actual.insert(m.log_time, serde_json::from_slice::<JointStateRead>(&m.data)?.position);
+            }
+            "/slave/operating_state" => {
+                let v: serde_json::Value = serde_json::from_slice(&m.data)?;
+                engaged.insert(m.log_time, v["teleop_engaged"].as_bool().unwrap_or(false));
+            }
+            _ => {}
+        }
+    }
+    if setpoints.is_empty() {
+        return Err(RecordError::Content("the log has no /slave/setpoint_js messages".into()));
+    }
+    let mut trace = crate::metrics::Trace::default();
+    for (t, sp) in &setpoints {
+        let (Some(a), Some(&e)) = (actual.get(t), engaged.get(t)) else { continue };
+        if sp.len() != 7 || a.len() != 7 {
+            return Err(RecordError::Content(format!(
+                "a joint state at {t} ns has {} positions, expected 7",
+                sp.len()
+            )));
+        }
+        trace.push(*t as f64 * 1e-9, std::array::from_fn(|k| sp[k]), std::array::from_fn(|k| a[k]), e);
+    }
+    Ok(trace)
+}

@@ -1,0 +1,287 @@
+//! A session on the workstation, as the paper's experiments ran it (Sec. V): power on, home,
+//! engage, the surgeon's motion, and the measurements of eq. (44).
+//!
+//! Timeline: at `t = 0` the operator enables and homes the slave; homing takes
+//! `control.homing_duration`; after [`SETTLE_S`] more the scenario's motion starts and the clutch
+//! follows the scenario. A replay's first pose is reached during this prelude along a
+//! minimum-jerk move from the master's zero configuration.
+
+use std::collections::BTreeMap;
+
+use fulcrum_control::Command;
+use fulcrum_kinematics::se3::{Se3, exp3, log3};
+use fulcrum_plant::master_device::HandIntent;
+use nalgebra::Matrix3;
+use serde::Serialize;
+
+use crate::metrics::{JointTracking, Trace, joint_tracking};
+use crate::record::{RecordError, Recorder};
+use crate::scenario::{HandSample, Motion, Scenario};
+use crate::workstation::{OperatorInput, TimedEvent, Workstation, WorkstationState};
+
+/// Time between the end of homing and the start of the motion (s).
+pub const SETTLE_S: f64 = 0.2;
+
+/// Longest latency searched (s).
+pub const MAX_LATENCY_S: f64 = 0.4;
+
+/// The paper's eq. (44) and the latencies of Sec. V: joint, RMS error (mm or deg), latency (ms;
+/// `None`: "less than 5 ms").
+pub const PAPER: [(&str, f64, Option<f64>); 6] = [
+    ("l0", 1.0, None),
+    ("l1", 1.0, None),
+    ("l2", 1.0, None),
+    ("theta0", 1.1, None),
+    ("theta1", 10.2, Some(135.0)),
+    ("theta2", 0.2, None),
+];
+
+/// The bound the paper gives on every latency but the roll's (ms).
+pub const PAPER_LATENCY_BOUND_MS: f64 = 5.0;
+
+/// Options of a run.
+#[derive(Clone, Copy, Debug)]
+pub struct RunOptions {
+    /// Length of the motion (s); `None`: the scenario's own.
+    pub duration: Option<f64>,
+    /// Seed of the sensor noise.
+    pub seed: u64,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self { duration: None, seed: 1 }
+    }
+}
+
+/// The paper's value for one joint.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct PaperValue {
+    /// RMS error (mm or deg).
+    pub rms_error: f64,
+    /// Latency (ms), where the paper gives one.
+    pub latency_ms: Option<f64>,
+    /// Upper bound on the latency (ms), where the paper gives a bound.
+    pub latency_below_ms: Option<f64>,
+}
+
+/// One joint of the summary, in the units of eq. (44).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct JointSummary {
+    /// RMS tracking error.
+    pub rms_error: f64,
+    /// `mm` or `deg`.
+    pub unit: &'static str,
+    /// Latency (ms), measured from the signals.
+    pub latency_ms: f64,
+    /// Largest error.
+    pub max_error: f64,
+    /// RMS error left after aligning by the latency.
+    pub rms_error_aligned: f64,
+    /// RMS motion asked of the joint.
+    pub motion_rms: f64,
+    /// The paper's value, for the six joints of eq. (44).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub paper: Option<PaperValue>,
+}
+
+/// The summary of a run (`summary.json`, `fulcrum sim --json`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Summary {
+    /// Robot name.
+    pub robot: String,
+    /// Scenario name.
+    pub scenario: String,
+    /// Simulated time of the whole run, prelude included (s).
+    pub duration_s: f64,
+    /// Simulated seconds per wall-clock second of the simulation loop (recording included; the
+    /// measurements and the plots after it are not). The one field that differs between two runs.
+    pub realtime_factor: f64,
+    /// Seed of the sensor noise.
+    pub seed: u64,
+    /// Servo cycles.
+    pub cycles: u64,
+    /// Time teleoperation was engaged (s).
+    pub engaged_s: f64,
+    /// The six joints of eq. (44).
+    pub joints: BTreeMap<&'static str, JointSummary>,
+    /// The gripper (jaw travel, mm).
+    pub gripper: Option<JointSummary>,
+    /// Servo cycles whose setpoint was clamped to the reachable set.
+    pub clamped_setpoints: u64,
+    /// What happened.
+    pub events: Vec<TimedEvent>,
+}
+
+/// Everything a run produces.
+#[derive(Clone, Debug)]
+pub struct RunOutput {
+    /// The summary.
+    pub summary: Summary,
+    /// The tracking trace.
+    pub trace: Trace,
+    /// The final state.
+    pub state: WorkstationState,
+}
+
+/// Number of servo cycles of a run.
+pub fn total_cycles(ws: &Workstation, scenario: &Scenario, opts: &RunOptions) -> u64 {
+    let motion = opts.duration.unwrap_or_else(|| scenario.duration());
+    ((motion_start(ws) + motion) / ws.dt).round() as u64
+}
+
+/// When the motion starts (s).
+pub fn motion_start(ws: &Workstation) -> f64 {
+    ws.control.homing_duration + SETTLE_S
+}
+
+/// The hand at time `t` of the run.
+pub fn hand_at(ws: &Workstation, scenario: &Scenario, t: f64) -> HandSample {
+    let t0 = motion_start(ws);
+    if t >= t0 {
+        let h = scenario.sample(&ws.handle_home, t - t0);
+        if !matches!(scenario.motion, Motion::Script(..)) {
+            return h;
+        }
+        // A script's rotations are the wrist's, from the instrument's straight-wrist pose: turn
+        // them into the handle orientation that asks for it, and its rate by a difference.
+        let dt = 1e-4;
+        let later = scenario.sample(&ws.handle_home, t - t0 + dt);
+        let (r, r_later) = (straight_wrist_handle(ws, &h.pose), straight_wrist_handle(ws, &later.pose));
+        let w = r * log3(&(r.transpose() * r_later)) / dt;
+        return HandSample { pose: Se3::new(r, h.pose.p), angular_velocity: w, ..h };
+    }
+    // Prelude: from the master's zero configuration to the scenario's first pose.
+    let start = scenario.start_pose(&ws.handle_home);
+    let home = ws.handle_home;
+    let u = (t / t0).clamp(0.0, 1.0);
+    let s = u * u * u * (10.0 - 15.0 * u + 6.0 * u * u);
+    let ds = 30.0 * u * u * (1.0 - u) * (1.0 - u) / t0;
+    let w = log3(&(home.r.transpose() * start.r));
+    let r = if w.norm() > 0.0 { home.r * exp3(&(w / w.norm()), w.norm() * s) } else { home.r };
+    let first = scenario.sample(&ws.handle_home, 0.0);
+    HandSample {
+        pose: Se3::new(r, home.p + (start.p - home.p) * s),
+        velocity: (start.p - home.p) * ds,
+        angular_velocity: home.r * w * ds,
+        grip: first.grip * s,
+        engaged: false,
+        phase: 0,
+    }
+}
+
+/// The handle orientation that asks for the tool at the straight-wrist pose of the slave's arm at
+/// the mapped position, turned by the script's wrist rotation: `pose.r = home.r R_delta`. The arm
+/// swings from its home direction without twist (the rotation about the common normal of the two
+/// directions), carrying the tool's home orientation with it. The position mapping is the one of an engagement at the home poses.
+pub fn straight_wrist_handle(ws: &Workstation, pose: &Se3) -> Matrix3<f64> {
+    let t = &ws.teleop;
+    let r_delta = ws.handle_home.r.transpose() * pose.r;
+    let p_s = ws.home_pose.p + t.r_fm * (pose.p - ws.handle_home.p) * t.position_scale;
+    let n = p_s.normalize();
+    // The arm's direction at home: from the fulcrum to the tool frame.
+    let z = ws.home_pose.p.normalize();
+    let axis = z.cross(&n);
+    let r_arm = if axis.norm() > 1e-12 {
+        exp3(&axis.normalize(), z.dot(&n).clamp(-1.0, 1.0).acos()) * ws.home_pose.r
+    } else {
+        ws.home_pose.r
+    };
+    // R_tool = r_fm R_h r_ht, and R_tool = R_arm (r_ht^T R_delta r_ht).
+    t.r_fm.transpose() * r_arm * t.r_handle_tool.transpose() * r_delta
+}
+
+/// Runs a scenario, recording every cycle; `progress(done, total)` is called every 1000 cycles.
+pub fn run<R: Recorder>(
+    ws: &Workstation,
+    scenario: &Scenario,
+    opts: &RunOptions,
+    recorder: &mut R,
+    mut progress: impl FnMut(u64, u64),
+) -> Result<RunOutput, RecordError> {
+    let total = total_cycles(ws, scenario, opts);
+    let mut s = ws.initial_state(opts.seed);
+    let mut events: Vec<TimedEvent> = Vec::with_capacity(64);
+    let mut trace = Trace::default();
+    // The operator powers the slave and homes it. Refusals are events.
+    let _ = ws.command(&mut s, Command::Enable, &mut events);
+    let _ = ws.command(&mut s, Command::Home, &mut events);
+    let mut mark = 0;
+    let mut clamped = 0;
+    let start = std::time::Instant::now();
+    for _ in 0..total {
+        let t = ws.time(&s);
+        let h = hand_at(ws, scenario, t);
+        let input = OperatorInput {
+            hand: HandIntent { pose: h.pose, velocity: h.velocity, angular_velocity: h.angular_velocity },
+            grip: h.grip,
+            engage: h.engaged,
+        };
+        ws.cycle(&mut s, &input, &mut events);
+        recorder.record(ws, &s, &events[mark..])?;
+        mark = events.len();
+        clamped += u64::from(s.clamped && s.slave.teleop_engaged);
+        trace.push(t, s.setpoint, s.actual, s.slave.teleop_engaged);
+        if s.cycle.is_multiple_of(1000) {
+            progress(s.cycle, total);
+        }
+    }
+    let wall = start.elapsed().as_secs_f64();
+    progress(total, total);
+    let mut summary = summarise(ws, scenario, opts, &s, &trace, clamped, events);
+    summary.realtime_factor = summary.duration_s / wall.max(1e-9);
+    Ok(RunOutput { summary, trace, state: s })
+}
+
+/// The summary of a finished run (the real-time factor left at 0: [`run`] times its loop).
+pub fn summarise(
+    ws: &Workstation,
+    scenario: &Scenario,
+    opts: &RunOptions,
+    s: &WorkstationState,
+    trace: &Trace,
+    clamped: u64,
+    events: Vec<TimedEvent>,
+) -> Summary {
+    let max_lag = (MAX_LATENCY_S / ws.dt).round() as usize;
+    let empty = JointTracking { rms: 0.0, max: 0.0, latency: 0.0, rms_aligned: 0.0, motion_rms: 0.0 };
+    let unit = |k: usize| if k < 3 || k == 6 { ("mm", 1e3) } else { ("deg", 180.0 / std::f64::consts::PI) };
+    let entry = |k: usize, paper: Option<PaperValue>| {
+        let jt = joint_tracking(trace, k, ws.dt, max_lag).unwrap_or(empty);
+        let (u, f) = unit(k);
+        JointSummary {
+            rms_error: jt.rms * f,
+            unit: u,
+            latency_ms: jt.latency * 1e3,
+            max_error: jt.max * f,
+            rms_error_aligned: jt.rms_aligned * f,
+            motion_rms: jt.motion_rms * f,
+            paper,
+        }
+    };
+    let joints = PAPER
+        .iter()
+        .enumerate()
+        .map(|(k, (name, rms, lat))| {
+            let paper = PaperValue {
+                rms_error: *rms,
+                latency_ms: *lat,
+                latency_below_ms: if lat.is_none() { Some(PAPER_LATENCY_BOUND_MS) } else { None },
+            };
+            (*name, entry(k, Some(paper)))
+        })
+        .collect();
+    Summary {
+        robot: ws.robot.description.robot.name.clone(),
+        scenario: scenario.name.clone(),
+        duration_s: s.cycle as f64 * ws.dt,
+        realtime_factor: 0.0,
+        seed: opts.seed,
+        cycles: s.cycle,
+        engaged_s: trace.engaged_cycles() as f64 * ws.dt,
+        joints,
+        gripper: (trace.engaged_cycles() > 0).then(|| entry(6, None)),
+        clamped_setpoints: clamped,
+        events,
+    }
+}

@@ -1,0 +1,524 @@
+//! The workstation of Fig. 12 assembled from its blocks, and its multi-rate cycle.
+//!
+//! One servo cycle (1 kHz by default), in the order data flows around Fig. 11:
+//!
+//! 1. the slave's sensors are read (encoder counts, analog voltages) and compensated into joint
+//!    positions (encoder through the transmission; analog through the bench calibration);
+//! 2. master forward kinematics of the master's joints gives the handle pose;
+//! 3. the operating state and the clutch are handled (homing, engagement with orientation
+//!    alignment, disengagement);
+//! 4. when engaged, the teleoperation mapping gives the slave pose setpoint and the slave inverse
+//!    kinematics its joints (clamped and reported when out of reach); the grip gives the
+//!    gripper's;
+//! 5. slave forward kinematics of the measured joints gives `measured_cp`;
+//! 6. the joint servos compute the actuator commands (zero, and the servos reset, without power);
+//! 7. the plant integrates `substeps` fixed steps (10 kHz or faster) with the commands held.
+//!
+//! Time is the cycle count: the run is a pure function of the description, the operator's input
+//! and the noise seed, so the same inputs give the same run, bit for bit.
+
+use fulcrum_control::teleop::{TeleopConfig, TeleopState};
+use fulcrum_control::{
+    Command, ControlDescription, ControlDescriptionError, OperatingState, Refusal, ServoBank, ServoBankState,
+    StateMachine,
+};
+use fulcrum_kinematics::se3::Se3;
+use fulcrum_kinematics::slave::NewtonOptions;
+use fulcrum_kinematics::{KinematicsError, Robot, SlaveJoints};
+use fulcrum_plant::master_device::HandIntent;
+use fulcrum_plant::sensors::Calibration;
+use fulcrum_plant::{Plant, PlantError, PlantInput, PlantState};
+use nalgebra::{Matrix3, Vector3, Vector6};
+use serde::Serialize;
+
+/// Why the workstation could not be assembled.
+#[derive(Debug, thiserror::Error)]
+pub enum WorkstationError {
+    /// The `[plant]` section was refused.
+    #[error(transparent)]
+    Plant(#[from] PlantError),
+    /// The `[control]` section was refused.
+    #[error(transparent)]
+    Control(#[from] ControlDescriptionError),
+    /// The plant's step does not divide the servo period.
+    #[error(
+        "`control.servo_rate_hz` = {servo_rate_hz}: the servo period must be a whole number of plant steps (plant.dt = {plant_dt} s)"
+    )]
+    Rate {
+        /// Servo rate (Hz).
+        servo_rate_hz: f64,
+        /// Plant step (s).
+        plant_dt: f64,
+    },
+    /// An analog sensor's calibration sweep did not determine its compensation.
+    #[error("the calibration sweep of the {0} sensor is degenerate (check plant.sensors and control.calibration)")]
+    Calibration(&'static str),
+    /// The slave's home pose has no inverse kinematics.
+    #[error("the slave's home pose is not reachable: {0}")]
+    Home(KinematicsError),
+}
+
+/// The assembled workstation: every model, built once.
+#[derive(Clone, Debug)]
+pub struct Workstation {
+    /// Kinematics of master and slave.
+    pub robot: Robot,
+    /// The physical plant.
+    pub plant: Plant,
+    /// The `[control]` section.
+    pub control: ControlDescription,
+    /// The joint servos.
+    pub servos: ServoBank,
+    /// The teleoperation mapping.
+    pub teleop: TeleopConfig,
+    /// Compensation of the roll's analog sensor.
+    pub roll_calibration: Calibration,
+    /// Compensation of the gripper's analog sensor.
+    pub gripper_calibration: Calibration,
+    /// Plant steps per servo cycle.
+    pub substeps: u32,
+    /// Servo period (s).
+    pub dt: f64,
+    /// Slave joints at the home pose.
+    pub home: SlaveJoints,
+    /// The slave's home pose `g_ft`.
+    pub home_pose: Se3,
+    /// The handle's pose at the master's zero configuration.
+    pub handle_home: Se3,
+    /// Gross-stage Newton options for `measured_cp`.
+    pub newton: NewtonOptions,
+}
+
+/// Something that happened, for the log and the summary.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum Event {
+    /// The operating state changed.
+    State {
+        /// Before.
+        from: OperatingState,
+        /// After.
+        to: OperatingState,
+    },
+    /// Homing started.
+    HomingStarted,
+    /// Homing finished: `is_homed`.
+    Homed,
+    /// Teleoperation engaged.
+    Engaged,
+    /// Teleoperation disengaged (clutch released, pause, fault).
+    Disengaged,
+    /// Engagement refused.
+    EngageRefused {
+        /// Why.
+        reason: String,
+    },
+    /// A command was refused by the state machine.
+    CommandRefused {
+        /// Why.
+        reason: String,
+    },
+    /// Setpoints began to be clamped: the master asks for a pose the slave cannot reach.
+    ClampStarted {
+        /// Why the commanded pose is out of reach.
+        reason: String,
+    },
+    /// Setpoints are reachable again.
+    ClampEnded {
+        /// Cycles that were clamped.
+        cycles: u64,
+    },
+    /// The measured pose could not be computed this cycle.
+    MeasuredPoseFailed {
+        /// Why.
+        reason: String,
+    },
+}
+
+/// An event and its cycle.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TimedEvent {
+    /// Simulated time (s).
+    pub time_s: f64,
+    /// Servo cycle.
+    pub cycle: u64,
+    /// The event.
+    #[serde(flatten)]
+    pub event: Event,
+}
+
+/// Why a `servo_jp` was refused.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ServoJpRefusal {
+    /// Not ENABLED and homed.
+    #[error("servo_jp refused in {0:?}: the slave must be ENABLED and homed")]
+    State(OperatingState),
+    /// Teleoperation owns the setpoints.
+    #[error("servo_jp refused: teleoperation is engaged")]
+    Teleoperated,
+    /// Beyond a joint limit, or not finite.
+    #[error("servo_jp refused: {joint} = {value} is outside [{min}, {max}]")]
+    Limit {
+        /// Joint.
+        joint: &'static str,
+        /// Value.
+        value: f64,
+        /// Lower limit.
+        min: f64,
+        /// Upper limit.
+        max: f64,
+    },
+}
+
+/// What the operator does in one cycle.
+#[derive(Clone, Copy, Debug)]
+pub struct OperatorInput {
+    /// The hand on the handle.
+    pub hand: HandIntent,
+    /// Grip, 0 open to 1 closed.
+    pub grip: f64,
+    /// Clutch: whether teleoperation should be engaged.
+    pub engage: bool,
+}
+
+/// The whole changing state of the workstation: one value.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WorkstationState {
+    /// Servo cycles done.
+    pub cycle: u64,
+    /// The plant.
+    pub plant: PlantState,
+    /// The joint servos.
+    pub servo: ServoBankState,
+    /// The teleoperation mapping.
+    pub teleop: TeleopState,
+    /// The slave's operating state.
+    pub slave: StateMachine,
+    /// Cycles of homing left.
+    pub homing_left: u64,
+    /// The operator's clutch in the previous cycle (engagement is tried on a press).
+    pub engage_wish: bool,
+    /// Setpoints `l0 l1 l2 theta0 theta1 theta2 gripper` (`setpoint_js`).
+    pub setpoint: [f64; 7],
+    /// The slave pose setpoint (`setpoint_cp`).
+    pub setpoint_cp: Se3,
+    /// Compensated measurements (`measured_js`).
+    pub measured: [f64; 7],
+    /// The true joints at the instant the sensors were read (the simulation's ground truth).
+    pub actual: [f64; 7],
+    /// Forward kinematics of the measurements (`measured_cp`).
+    pub measured_cp: Se3,
+    /// Warm start of the gross-stage Newton.
+    pub theta_f: [f64; 4],
+    /// Actuator commands: V for `l0 l1 l2 theta0 theta2`, Pa for `theta1` and the gripper.
+    pub command: [f64; 7],
+    /// The handle pose (`master measured_cp`).
+    pub master_cp: Se3,
+    /// Whether this cycle's setpoint was clamped.
+    pub clamped: bool,
+    /// Consecutive clamped cycles.
+    pub clamp_run: u64,
+}
+
+impl Workstation {
+    /// Assembles the workstation from a robot, refusing a bad `[plant]` or `[control]` section.
+    pub fn new(robot: Robot) -> Result<Self, WorkstationError> {
+        let plant = Plant::new(&robot.description)?;
+        let control = ControlDescription::from_table(robot.description.control.as_ref())?;
+        let period = control.servo_period();
+        let ratio = period / plant.description.dt;
+        let substeps = ratio.round();
+        if !(substeps >= 1.0 && (ratio - substeps).abs() < 1e-9 * ratio) {
+            return Err(WorkstationError::Rate {
+                servo_rate_hz: control.servo_rate_hz,
+                plant_dt: plant.description.dt,
+            });
+        }
+        let mut home = robot.slave.ik(&robot.slave.home_pose(), None).map_err(WorkstationError::Home)?.joints;
+        home.theta2 = control.home_wrist_yaw_deg.to_radians();
+        robot.slave.check_limits(&home).map_err(WorkstationError::Home)?;
+        let home_pose = robot.slave.fk(&home, None, &NewtonOptions::default()).map_err(WorkstationError::Home)?.g_ft;
+        let handle_home = robot.master.fk(&[0.0; 6]);
+        let r_fm = control.r_fm();
+        // Orientation alignment: the handle at the master's zero configuration asks for the tool
+        // at the slave's home orientation (the stylus axis along the gripper's).
+        let r_handle_tool: Matrix3<f64> = (r_fm * handle_home.r).transpose() * home_pose.r;
+        let teleop = TeleopConfig {
+            r_fm,
+            r_handle_tool,
+            position_scale: control.teleop.position_scale,
+            engage_tolerance: control.teleop.engage_tolerance_deg.to_radians(),
+        };
+        let sensors = &plant.description.sensors;
+        let c = &control.calibration;
+        let roll_calibration = Calibration::by_sweep(&sensors.roll_sensor, plant.roll.d.range, c.points, c.averages, 1)
+            .ok_or(WorkstationError::Calibration("roll"))?;
+        let gripper_calibration =
+            Calibration::by_sweep(&sensors.gripper_sensor, plant.gripper.d.range, c.points, c.averages, 2)
+                .ok_or(WorkstationError::Calibration("gripper"))?;
+        Ok(Self {
+            servos: ServoBank { gains: control.gains() },
+            robot,
+            plant,
+            control,
+            teleop,
+            roll_calibration,
+            gripper_calibration,
+            substeps: substeps as u32,
+            dt: period,
+            home,
+            home_pose,
+            handle_home,
+            newton: NewtonOptions::default(),
+        })
+    }
+
+    /// The workstation powered off at the home pose, the master at its zero configuration; the
+    /// analog sensors' noise from `seed`.
+    pub fn initial_state(&self, seed: u64) -> WorkstationState {
+        let plant = self.plant.rest(&self.home, seed);
+        let j = self.home;
+        let gripper = self.plant.gripper.d.range[0];
+        let joints = [j.l0, j.l1, j.l2, j.theta0, j.theta1, j.theta2, gripper];
+        let theta_f = self
+            .robot
+            .slave
+            .fk(&j, None, &self.newton)
+            .map(|fk| fk.theta_f)
+            .unwrap_or_else(|_| self.robot.slave.cold_start());
+        WorkstationState {
+            cycle: 0,
+            plant,
+            servo: ServoBankState::default(),
+            teleop: TeleopState::default(),
+            slave: StateMachine::default(),
+            homing_left: 0,
+            engage_wish: false,
+            setpoint: joints,
+            setpoint_cp: self.home_pose,
+            measured: joints,
+            actual: joints,
+            measured_cp: self.home_pose,
+            theta_f,
+            command: [0.0; 7],
+            master_cp: self.handle_home,
+            clamped: false,
+            clamp_run: 0,
+        }
+    }
+
+    /// Simulated time of a state (s).
+    pub fn time(&self, s: &WorkstationState) -> f64 {
+        s.cycle as f64 * self.dt
+    }
+
+    /// The true joint positions of the plant, `l0 l1 l2 theta0 theta1 theta2 gripper`: what the
+    /// tracking error is measured on.
+    pub fn actual(s: &WorkstationState) -> [f64; 7] {
+        let p = &s.plant;
+        [
+            p.linear[0].position,
+            p.linear[1].position,
+            p.linear[2].position,
+            p.tool_roll.position,
+            p.roll.position,
+            p.wrist_yaw.position,
+            p.gripper.position,
+        ]
+    }
+
+    fn event(&self, s: &WorkstationState, events: &mut Vec<TimedEvent>, event: Event) {
+        events.push(TimedEvent { time_s: self.time(s), cycle: s.cycle, event });
+    }
+
+    /// Applies an operator's command to the slave, with its side effects; refused commands are
+    /// reported as events and returned.
+    pub fn command(&self, s: &mut WorkstationState, c: Command, events: &mut Vec<TimedEvent>) -> Result<(), Refusal> {
+        let before = s.slave;
+        if let Err(r) = s.slave.command(c) {
+            self.event(s, events, Event::CommandRefused { reason: r.to_string() });
+            return Err(r);
+        }
+        match c {
+            Command::Home => {
+                s.homing_left = (self.control.homing_duration / self.dt).round() as u64;
+                self.event(s, events, Event::HomingStarted);
+            }
+            Command::Engage => {
+                // The slave stays where it is held: the anchor is the pose of the setpoint the
+                // servos hold (not the measured pose, which carries the tracking error and the
+                // analog sensors' noise), so engaging again moves nothing.
+                let joints = SlaveJoints::from_array(std::array::from_fn(|k| s.setpoint[k]));
+                let tool = match self.robot.slave.fk(&joints, Some(&s.theta_f), &self.newton) {
+                    Ok(fk) => fk.g_ft,
+                    Err(_) => s.measured_cp,
+                };
+                match self.teleop.engage(&mut s.teleop, &self.robot.slave, &s.master_cp, &tool, &joints) {
+                    Ok(()) => {
+                        s.setpoint_cp = tool;
+                        self.event(s, events, Event::Engaged);
+                    }
+                    Err(e) => {
+                        s.slave.teleop_engaged = false;
+                        self.event(s, events, Event::EngageRefused { reason: e.to_string() });
+                    }
+                }
+            }
+            _ => {}
+        }
+        self.after_transition(s, &before, events);
+        Ok(())
+    }
+
+    fn after_transition(&self, s: &mut WorkstationState, before: &StateMachine, events: &mut Vec<TimedEvent>) {
+        if before.state != s.slave.state {
+            self.event(s, events, Event::State { from: before.state, to: s.slave.state });
+        }
+        if before.teleop_engaged && !s.slave.teleop_engaged {
+            self.teleop.disengage(&mut s.teleop);
+            self.event(s, events, Event::Disengaged);
+        }
+    }
+
+    /// CRTK `servo_jp`: a joint setpoint `l0 l1 l2 theta0 theta1 theta2 gripper` for the servos,
+    /// accepted only when ENABLED, homed and not teleoperated, and only within the joint limits.
+    pub fn servo_jp(&self, s: &mut WorkstationState, setpoint: &[f64; 7]) -> Result<(), ServoJpRefusal> {
+        if s.slave.state != OperatingState::Enabled || !s.slave.is_homed || s.slave.is_busy {
+            return Err(ServoJpRefusal::State(s.slave.state));
+        }
+        if s.slave.teleop_engaged {
+            return Err(ServoJpRefusal::Teleoperated);
+        }
+        let l = &self.robot.slave.limits;
+        for (k, v) in setpoint.iter().enumerate() {
+            let [lo, hi] = if k < 6 { l[k] } else { self.plant.gripper.d.range };
+            if !(v.is_finite() && *v >= lo && *v <= hi) {
+                return Err(ServoJpRefusal::Limit {
+                    joint: fulcrum_control::SERVO_JOINTS[k],
+                    value: *v,
+                    min: lo,
+                    max: hi,
+                });
+            }
+        }
+        s.setpoint = *setpoint;
+        Ok(())
+    }
+
+    /// Reads and compensates the slave's sensors: `measured_js`.
+    #[inline]
+    pub fn measure(&self, s: &mut WorkstationState) -> [f64; 7] {
+        let r = self.plant.read(&mut s.plant, self.dt);
+        let se = &self.plant.description.sensors;
+        let ax = &self.plant.axes;
+        [
+            se.linear_encoder.joint_position(r.counts[0], ax.linear[0].d.transmission.ratio),
+            se.linear_encoder.joint_position(r.counts[1], ax.linear[1].d.transmission.ratio),
+            se.linear_encoder.joint_position(r.counts[2], ax.linear[2].d.transmission.ratio),
+            se.tool_roll_encoder.joint_position(r.counts[3], ax.tool_roll.d.transmission.ratio),
+            self.roll_calibration.position(r.roll_volts),
+            se.wrist_yaw_encoder.joint_position(r.counts[4], ax.wrist_yaw.d.transmission.ratio),
+            self.gripper_calibration.position(r.gripper_volts),
+        ]
+    }
+
+    /// The master's motor torques: compensation of the handle's weight (the master carries no
+    /// force feedback in the paper's implementation, Fig. 12).
+    #[inline]
+    fn master_torques(&self, q: &[f64; 6]) -> (Se3, [f64; 6]) {
+        let (g, js) = self.robot.master.fk_jacobian_space(q);
+        let d = &self.plant.master.d;
+        let f = -Vector3::from(d.gravity) * d.handle_mass;
+        let m = g.p.cross(&f);
+        let tau = js.transpose() * Vector6::new(f.x, f.y, f.z, m.x, m.y, m.z);
+        let actuated = self.robot.master.actuated;
+        (g, std::array::from_fn(|i| if actuated[i] { tau[i] } else { 0.0 }))
+    }
+
+    /// One servo cycle, then `substeps` plant steps.
+    pub fn cycle(&self, s: &mut WorkstationState, input: &OperatorInput, events: &mut Vec<TimedEvent>) {
+        let u = self.control(s, input, events);
+        for _ in 0..self.substeps {
+            self.plant.step(&mut s.plant, &u);
+        }
+        s.cycle += 1;
+    }
+
+    /// The control program's part of a cycle (steps 1 to 6): sensors, master FK, states, mapping,
+    /// slave IK, slave FK, servos. Returns the plant's input for the cycle.
+    pub fn control(&self, s: &mut WorkstationState, input: &OperatorInput, events: &mut Vec<TimedEvent>) -> PlantInput {
+        // 1. Sensors.
+        s.actual = Self::actual(s);
+        s.measured = self.measure(s);
+        // 2. Master forward kinematics (the master's encoders are read exactly).
+        let (handle, master_torques) = self.master_torques(&s.plant.master.q);
+        s.master_cp = handle;
+        // 3. Operating state and clutch.
+        if s.slave.is_busy && s.slave.state == OperatingState::Enabled {
+            s.homing_left = s.homing_left.saturating_sub(1);
+            if s.homing_left == 0 {
+                s.slave.homing_done();
+                self.event(s, events, Event::Homed);
+            }
+        }
+        if input.engage != s.engage_wish {
+            s.engage_wish = input.engage;
+            let c = if input.engage { Command::Engage } else { Command::Disengage };
+            // A refusal is an event; the operator presses again.
+            let _ = self.command(s, c, events);
+        }
+        // 4. Teleoperation: setpoints.
+        if !s.slave.powered() {
+            s.setpoint = s.measured;
+            s.clamped = false;
+        } else if s.slave.teleop_engaged {
+            if let Some(out) = self.teleop.step(&mut s.teleop, &self.robot.slave, &s.master_cp) {
+                let j = out.joints.to_array();
+                s.setpoint[..6].copy_from_slice(&j);
+                s.setpoint_cp = out.g_ft;
+                let was = s.clamped;
+                s.clamped = out.clamped.is_some();
+                if let Some(e) = out.clamped
+                    && !was
+                {
+                    self.event(s, events, Event::ClampStarted { reason: e.to_string() });
+                }
+                if s.clamped {
+                    s.clamp_run += 1;
+                } else if was {
+                    let cycles = s.clamp_run;
+                    s.clamp_run = 0;
+                    self.event(s, events, Event::ClampEnded { cycles });
+                }
+            }
+            let [lo, hi] = self.plant.gripper.d.range;
+            s.setpoint[6] = lo + (hi - lo) * input.grip.clamp(0.0, 1.0);
+        }
+        // 5. Slave forward kinematics of the measurements.
+        let mj = SlaveJoints::from_array(std::array::from_fn(|k| s.measured[k]));
+        match self.robot.slave.fk(&mj, Some(&s.theta_f), &self.newton) {
+            Ok(fk) => {
+                s.measured_cp = fk.g_ft;
+                s.theta_f = fk.theta_f;
+            }
+            Err(e) => self.event(s, events, Event::MeasuredPoseFailed { reason: e.to_string() }),
+        }
+        // 6. Joint servos.
+        if s.slave.powered() {
+            s.command = self.servos.step(&mut s.servo, &s.setpoint, &s.measured, self.dt);
+        } else {
+            s.command = [0.0; 7];
+            ServoBank::reset(&mut s.servo);
+        }
+        // 7. The plant's input, held over the cycle.
+        let c = &s.command;
+        PlantInput {
+            voltages: [c[0], c[1], c[2], c[3], c[5]],
+            roll_pressure: c[4],
+            gripper_pressure: c[6],
+            external: [0.0; 7],
+            master_torques,
+            hand: input.hand,
+        }
+    }
+}

@@ -1,0 +1,320 @@
+//! The workstation in closed loop: each joint's step response, anti-windup and dead-band in the
+//! loop, the clutch, the operating states, clamping of unreachable commands, determinism of the
+//! run and of its log, and the paper's pattern on the default scenario.
+
+use std::io::Cursor;
+
+use fulcrum_control::{Command, OperatingState};
+use fulcrum_kinematics::Robot;
+use fulcrum_kinematics::se3::{Se3, rot_z};
+use fulcrum_plant::master_device::HandIntent;
+use fulcrum_sim::experiments::{enabled_and_homed, resting_hand, step_response};
+use fulcrum_sim::record::{McapRecorder, NoRecord, read_tracking};
+use fulcrum_sim::workstation::{Event, OperatorInput, ServoJpRefusal};
+use fulcrum_sim::{RunOptions, Scenario, Workstation};
+use nalgebra::Vector3;
+
+fn ws() -> Workstation {
+    Workstation::new(Robot::berkeley_ucsf_1999()).expect("the built-in robot assembles")
+}
+
+fn hand_at(pose: Se3, engage: bool) -> OperatorInput {
+    OperatorInput {
+        hand: HandIntent { pose, velocity: Vector3::zeros(), angular_velocity: Vector3::zeros() },
+        grip: 0.0,
+        engage,
+    }
+}
+
+#[test]
+fn every_joint_follows_a_setpoint_step() {
+    let ws = ws();
+    // (joint, step, longest 10-90 % rise (s), largest overshoot, settles within (s), final error).
+    let cases = [
+        (0, 2e-3, 0.03, 0.10, 0.1, 1e-4),
+        (1, -2e-3, 0.03, 0.10, 0.1, 1e-4),
+        (2, 2e-3, 0.03, 0.10, 0.1, 1e-4),
+        (3, 0.1, 0.02, 0.15, 0.1, 2e-3),
+        (4, 0.2, 0.1, 0.10, 1.0, 1e-2),
+        (5, 0.1, 0.03, 0.40, 0.2, 5e-3),
+        (6, 2e-3, 0.15, 0.10, 1.0, 1e-4),
+    ];
+    for (k, step, rise, overshoot, settle, err) in cases {
+        let r = step_response(&ws, k, step, 1.2);
+        let name = fulcrum_control::SERVO_JOINTS[k];
+        let rt = r.rise_time.unwrap_or_else(|| panic!("{name} never reached 90 % of its step"));
+        assert!(rt <= rise, "{name}: rise {rt} s > {rise} s");
+        assert!(r.overshoot <= overshoot, "{name}: overshoot {} > {overshoot}", r.overshoot);
+        let st = r.settling_time.unwrap_or_else(|| panic!("{name} never settled"));
+        assert!(st <= settle, "{name}: settles in {st} s > {settle} s");
+        assert!(r.final_error.abs() <= err, "{name}: final error {} > {err}", r.final_error);
+    }
+}
+
+#[test]
+fn the_integral_is_held_while_the_actuator_saturates() {
+    // A 40 mm move saturates the lead-screw axis's amplifier for a long time. With the integral
+    // clamped (anti-windup) it arrives with little overshoot; with the clamp lifted, the wound-up
+    // integral carries it far past.
+    let ws = ws();
+    let clamped = step_response(&ws, 0, 0.04, 1.5);
+    let mut unclamped_ws = ws.clone();
+    for k in 0..3 {
+        unclamped_ws.servos.gains[k].integral_limit = 1e9;
+    }
+    let wound = step_response(&unclamped_ws, 0, 0.04, 1.5);
+    assert!(clamped.overshoot < 0.05, "with anti-windup: overshoot {}", clamped.overshoot);
+    assert!(wound.overshoot > 2.0 * clamped.overshoot + 0.02, "without: {} vs {}", wound.overshoot, clamped.overshoot);
+}
+
+#[test]
+fn a_linear_servo_ignores_errors_inside_its_dead_band() {
+    // A setpoint change smaller than the dead-band moves nothing: the servo does not act on an
+    // error inside the band (backlash). Without the band the motor follows the same change (its
+    // encoder moves; the joint itself may not, the motion being taken up by the backlash).
+    let nudge = |ws: &Workstation| {
+        let mut s = enabled_and_homed(ws, 3);
+        let mut events = Vec::new();
+        let input = resting_hand(ws);
+        let x0 = s.measured[0];
+        let mut sp = s.setpoint;
+        sp[0] = s.measured[0] + 0.5 * ws.servos.gains[0].dead_band.max(1e-5);
+        ws.servo_jp(&mut s, &sp).unwrap();
+        let mut peak_command = 0.0f64;
+        for _ in 0..500 {
+            ws.cycle(&mut s, &input, &mut events);
+            peak_command = peak_command.max(s.command[0].abs());
+        }
+        (s.measured[0] - x0, peak_command)
+    };
+    let with = ws();
+    assert!(with.servos.gains[0].dead_band > 0.0);
+    let mut without = with.clone();
+    for k in 0..3 {
+        without.servos.gains[k].dead_band = 0.0;
+    }
+    let (moved, u) = nudge(&with);
+    assert_eq!(u, 0.0, "inside the band the command stays zero");
+    assert!(moved.abs() < 1e-9, "inside the band the motor stays: moved {moved} m");
+    let (moved, u) = nudge(&without);
+    assert!(u > 0.0 && moved > 2e-6, "without the band it follows: moved {moved} m, command {u} V");
+}
+
+#[test]
+fn teleoperation_is_refused_until_enabled_and_homed() {
+    let ws = ws();
+    let mut s = ws.initial_state(1);
+    let mut events = Vec::new();
+    let r = ws.command(&mut s, Command::Engage, &mut events).unwrap_err();
+    assert_eq!(r.state, OperatingState::Disabled);
+    assert!(r.to_string().contains("disabled: enable and home first"), "{r}");
+    assert!(
+        matches!(&events[0].event, Event::CommandRefused { reason } if reason.contains("DISABLED") || reason.contains("Disabled"))
+    );
+    assert!(!s.slave.teleop_engaged);
+    let sp = s.setpoint;
+    assert_eq!(ws.servo_jp(&mut s, &sp), Err(ServoJpRefusal::State(OperatingState::Disabled)));
+    // Without power nothing moves and the commands are zero.
+    let input = hand_at(ws.handle_home, true);
+    for _ in 0..50 {
+        ws.cycle(&mut s, &input, &mut events);
+    }
+    assert_eq!(s.command, [0.0; 7]);
+    ws.command(&mut s, Command::Enable, &mut events).unwrap();
+    let r = ws.command(&mut s, Command::Engage, &mut events).unwrap_err();
+    assert!(r.to_string().contains("not homed"), "{r}");
+    ws.command(&mut s, Command::Home, &mut events).unwrap();
+    let r = ws.command(&mut s, Command::Engage, &mut events).unwrap_err();
+    assert!(r.to_string().contains("busy"), "{r}");
+    // A setpoint beyond a limit is refused with the joint and the value.
+    let mut s = enabled_and_homed(&ws, 1);
+    let mut sp = s.setpoint;
+    sp[4] = 1.0;
+    let e = ws.servo_jp(&mut s, &sp).unwrap_err();
+    assert!(e.to_string().contains("theta1 = 1"), "{e}");
+    // A fault latches and cuts power until disabled.
+    s.slave.fault();
+    assert!(!s.slave.powered());
+    assert!(ws.command(&mut s, Command::Enable, &mut events).is_err());
+    ws.command(&mut s, Command::Disable, &mut events).unwrap();
+    ws.command(&mut s, Command::Enable, &mut events).unwrap();
+}
+
+#[test]
+fn engaging_needs_the_handle_aligned_with_the_tool() {
+    let ws = ws();
+    let mut s = enabled_and_homed(&ws, 1);
+    let mut events = Vec::new();
+    // Turn the handle 30 deg about its stylus before pressing the clutch: refused, with the angle.
+    let turned = Se3::new(ws.handle_home.r * fulcrum_kinematics::se3::rot_y(0.52), ws.handle_home.p);
+    for _ in 0..600 {
+        ws.cycle(&mut s, &hand_at(turned, false), &mut events);
+    }
+    ws.cycle(&mut s, &hand_at(turned, true), &mut events);
+    assert!(!s.slave.teleop_engaged);
+    let refused = events.iter().find_map(|e| match &e.event {
+        Event::EngageRefused { reason } => Some(reason.clone()),
+        _ => None,
+    });
+    assert!(refused.as_deref().is_some_and(|r| r.contains("align the handle first")), "{refused:?}");
+}
+
+#[test]
+fn the_clutch_indexes_without_a_jump() {
+    let ws = ws();
+    let mut s = enabled_and_homed(&ws, 1);
+    let mut events = Vec::new();
+    let home = ws.handle_home;
+    let at = |dx: f64| Se3::new(home.r, home.p + Vector3::new(dx, 0.0, 0.0));
+    let run =
+        |s: &mut fulcrum_sim::WorkstationState, events: &mut Vec<_>, from: f64, to: f64, engage: bool, n: usize| {
+            for i in 0..n {
+                let x = from + (to - from) * (i as f64 / n as f64);
+                ws.cycle(s, &hand_at(at(x), engage), events);
+            }
+        };
+    run(&mut s, &mut events, 0.0, 0.0, true, 300);
+    assert!(s.slave.teleop_engaged);
+    run(&mut s, &mut events, 0.0, 0.02, true, 1000);
+    run(&mut s, &mut events, 0.02, 0.02, true, 300);
+    let before = s.setpoint_cp;
+    // Release, bring the handle back, and engage again.
+    run(&mut s, &mut events, 0.02, 0.0, false, 1000);
+    assert!(!s.slave.teleop_engaged);
+    assert!((s.setpoint_cp.p - before.p).norm() < 1e-12, "the slave holds while disengaged");
+    let held = s.setpoint;
+    ws.cycle(&mut s, &hand_at(at(0.0), true), &mut events);
+    assert!(s.slave.teleop_engaged);
+    let jump = (0..6).map(|k| (s.setpoint[k] - held[k]).abs()).fold(0.0, f64::max);
+    assert!(jump < 2e-4, "re-engaging moved a setpoint by {jump}");
+    // Moving on from the new anchor adds to where the slave is: 10 mm of master is 5 mm of slave.
+    run(&mut s, &mut events, 0.0, 0.01, true, 800);
+    run(&mut s, &mut events, 0.01, 0.01, true, 300);
+    let moved = (s.setpoint_cp.p - before.p).norm();
+    let expected = 0.01 * ws.teleop.position_scale;
+    assert!((moved - expected).abs() < 0.1 * expected, "moved {moved} m, expected about {expected} m");
+    assert!(events.iter().any(|e| e.event == Event::Disengaged));
+}
+
+#[test]
+fn an_unreachable_command_is_clamped_and_reported() {
+    let ws = ws();
+    let mut s = enabled_and_homed(&ws, 1);
+    let mut events = Vec::new();
+    let home = ws.handle_home;
+    for _ in 0..300 {
+        ws.cycle(&mut s, &hand_at(home, true), &mut events);
+    }
+    // Yaw the handle 80 deg: the wrist's yaw would pass its 60 deg limit.
+    for i in 0..2000 {
+        let u = (i as f64 / 1500.0).min(1.0);
+        let pose = Se3::new(home.r * rot_z(-1.4 * u), home.p);
+        ws.cycle(&mut s, &hand_at(pose, true), &mut events);
+        assert!(s.setpoint.iter().all(|x| x.is_finite()), "a setpoint went non-finite");
+        for k in 0..6 {
+            let [lo, hi] = ws.robot.slave.limits[k];
+            assert!(s.setpoint[k] >= lo - 1e-9 && s.setpoint[k] <= hi + 1e-9, "setpoint {k} beyond its limits");
+        }
+    }
+    assert!(s.clamped, "the setpoint should be clamped at the end");
+    assert!(s.teleop.clamped > 100);
+    let reason = events.iter().find_map(|e| match &e.event {
+        Event::ClampStarted { reason } => Some(reason.clone()),
+        _ => None,
+    });
+    assert!(reason.as_deref().is_some_and(|r| r.contains("outside its limits")), "{reason:?}");
+}
+
+fn short_run(seed: u64, log: bool) -> (fulcrum_sim::Summary, Vec<u8>, fulcrum_sim::metrics::Trace) {
+    let ws = ws();
+    let sc = Scenario::built_in("suturing").unwrap();
+    let opts = RunOptions { duration: Some(3.0), seed };
+    if log {
+        let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &Default::default()).unwrap();
+        let out = fulcrum_sim::run(&ws, &sc, &opts, &mut rec, |_, _| {}).unwrap();
+        (out.summary, rec.finish().unwrap().into_inner(), out.trace)
+    } else {
+        let out = fulcrum_sim::run(&ws, &sc, &opts, &mut NoRecord, |_, _| {}).unwrap();
+        (out.summary, Vec::new(), out.trace)
+    }
+}
+
+#[test]
+fn the_same_inputs_give_the_same_run_and_the_same_log_bytes() {
+    let (mut a, log_a, trace_a) = short_run(5, true);
+    let (mut b, log_b, _) = short_run(5, true);
+    let (mut c, _, _) = short_run(6, false);
+    // The real-time factor is wall-clock time: the one field that may differ.
+    a.realtime_factor = 0.0;
+    b.realtime_factor = 0.0;
+    c.realtime_factor = 0.0;
+    assert_eq!(a, b);
+    assert!(!log_a.is_empty());
+    assert!(log_a == log_b, "two runs wrote different logs");
+    // Another noise seed changes the roll (its analog sensor), so the runs differ.
+    assert_ne!(a.joints["theta1"], c.joints["theta1"]);
+    // The log holds the trace.
+    let back = read_tracking(&log_a).unwrap();
+    assert_eq!(back.len(), trace_a.len());
+    for i in (0..back.len()).step_by(97) {
+        assert_eq!(back.engaged[i], trace_a.engaged[i]);
+        for k in 0..7 {
+            assert!(
+                (back.setpoint[i][k] - trace_a.setpoint[i][k]).abs() <= 1e-12 * (1.0 + trace_a.setpoint[i][k].abs())
+            );
+            assert!((back.actual[i][k] - trace_a.actual[i][k]).abs() <= 1e-12 * (1.0 + trace_a.actual[i][k].abs()));
+        }
+    }
+}
+
+#[test]
+fn the_default_run_shows_the_papers_pattern() {
+    let ws = ws();
+    let sc = Scenario::built_in(fulcrum_sim::scenario::DEFAULT).unwrap();
+    let out = fulcrum_sim::run(&ws, &sc, &RunOptions::default(), &mut NoRecord, |_, _| {}).unwrap();
+    let j = &out.summary.joints;
+    let roll = j["theta1"];
+    assert_eq!(out.summary.clamped_setpoints, 0, "the built-in suturing stays within reach");
+    // The hydraulic roll behind its analog sensor is far the worst, with a latency of the order
+    // of the paper's 135 ms; every other joint is fast.
+    assert!(roll.latency_ms > 60.0 && roll.latency_ms < 200.0, "roll latency {} ms", roll.latency_ms);
+    assert!(roll.rms_error > 2.0, "roll RMS {} deg", roll.rms_error);
+    for name in ["l0", "l1", "l2"] {
+        assert!(j[name].rms_error < 1.0, "{name} RMS {} mm", j[name].rms_error);
+        assert!(j[name].latency_ms < 20.0, "{name} latency {} ms", j[name].latency_ms);
+    }
+    for name in ["theta0", "theta2"] {
+        assert!(j[name].rms_error < roll.rms_error / 4.0, "{name} RMS {} deg", j[name].rms_error);
+        assert!(j[name].latency_ms < roll.latency_ms / 3.0, "{name} latency {} ms", j[name].latency_ms);
+    }
+    let events: Vec<_> = out.summary.events.iter().map(|e| &e.event).collect();
+    assert!(events.contains(&&Event::Homed) && events.contains(&&Event::Engaged));
+}
+
+#[test]
+fn a_generated_recording_replays_in_closed_loop() {
+    use fulcrum_sim::jigsaws::{self, ArmSample, Frame, Hand, ReplayMapping};
+    let frames: Vec<Frame> = (0..90)
+        .map(|k| {
+            let t = k as f64 / jigsaws::RATE_HZ;
+            let arm = ArmSample {
+                p: Vector3::new(0.1 + 0.01 * t.sin(), -0.05 + 0.005 * t, 0.3),
+                r: rot_z(0.1 * t.sin()),
+                v: Vector3::zeros(),
+                w: Vector3::zeros(),
+                gripper: 0.3 + 0.2 * (2.0 * t).sin(),
+            };
+            Frame { master: [arm, arm], instrument: [arm, arm] }
+        })
+        .collect();
+    let text = jigsaws::format(&frames);
+    let parsed = jigsaws::parse(&text, "generated.txt").unwrap();
+    let ws = ws();
+    let mapping = ReplayMapping::fit(&parsed, Hand::Right, &ws.robot.master, 0.03);
+    let sc = Scenario::from_recording("generated", &parsed, mapping);
+    assert!((sc.duration() - 89.0 / 30.0).abs() < 1e-12);
+    let out = fulcrum_sim::run(&ws, &sc, &RunOptions::default(), &mut NoRecord, |_, _| {}).unwrap();
+    assert!(out.summary.engaged_s > 2.5, "engaged {} s", out.summary.engaged_s);
+    assert!(out.summary.joints.values().all(|j| j.rms_error.is_finite()));
+    assert!(out.trace.setpoint.iter().flatten().all(|x| x.is_finite()));
+}
