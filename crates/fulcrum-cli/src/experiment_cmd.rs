@@ -11,6 +11,9 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use serde_json::json;
 
+use fulcrum_control::SERVO_JOINTS;
+use fulcrum_sim::experiments::{StepResponse, step_response};
+
 use crate::plot;
 
 #[derive(Subcommand)]
@@ -22,6 +25,8 @@ pub enum ExperimentCommand {
     FrequencyResponse(Common),
     /// Tables I and II: goal, value achieved by the simulated robot, met or not.
     Specs(Common),
+    /// Closed loop: the step response of every joint servo with the robot's gains (`[control]`).
+    StepResponse(Common),
 }
 
 #[derive(Args)]
@@ -41,6 +46,49 @@ pub fn run(robot: &Robot, cmd: ExperimentCommand) -> Result<(), String> {
     let plant = Plant::new(&robot.description).map_err(|e| e.to_string())?;
     let name = robot.description.robot.name.clone();
     match cmd {
+        ExperimentCommand::StepResponse(c) => {
+            let ws = fulcrum_sim::Workstation::new(robot.clone()).map_err(|e| e.to_string())?;
+            let rs: Vec<StepResponse> =
+                STEPS.iter().enumerate().map(|(k, st)| step_response(&ws, k, *st, 1.0)).collect();
+            let joints: serde_json::Map<String, serde_json::Value> = rs
+                .iter()
+                .map(|r| {
+                    let (unit, f) = unit(r.joint);
+                    (
+                        SERVO_JOINTS[r.joint].to_string(),
+                        json!({ "step": r.step * f, "unit": unit, "rise_time_ms": r.rise_time.map(|t| t * 1e3),
+                            "overshoot_percent": r.overshoot * 100.0, "settling_time_ms": r.settling_time.map(|t| t * 1e3),
+                            "final_error": r.final_error * f }),
+                    )
+                })
+                .collect();
+            let doc = json!({ "robot": name, "joints": joints });
+            let files = write(&c, "step-response", &doc, Some(&StepFigure(&rs)))?;
+            if c.json {
+                return print_json(&doc);
+            }
+            println!("Closed-loop step response of each joint servo, {name} (gains of [control.servo])\n");
+            println!(
+                "  {:<8} {:>10} {:<4} {:>12} {:>12} {:>14} {:>14}",
+                "joint", "step", "", "rise ms", "overshoot %", "settling ms", "final error"
+            );
+            let ms = |t: Option<f64>| t.map_or("never".to_string(), |t| format!("{:.1}", t * 1e3));
+            for r in &rs {
+                let (u, f) = unit(r.joint);
+                println!(
+                    "  {:<8} {:>10.2} {:<4} {:>12} {:>12.1} {:>14} {:>10.4} {u}",
+                    SERVO_JOINTS[r.joint],
+                    r.step * f,
+                    u,
+                    ms(r.rise_time),
+                    r.overshoot * 100.0,
+                    ms(r.settling_time),
+                    r.final_error * f
+                );
+            }
+            println!("\n  rise: 10-90 %; settling: to within 5 % of the step; the paper gives no step responses");
+            done(&files);
+        }
         ExperimentCommand::HydraulicDelay(c) => {
             let r = experiments::hydraulic_delay(&plant);
             let doc = json!({ "robot": name, "sections": r.sections, "predicted_total_ms": r.predicted_total_ms,
@@ -126,6 +174,51 @@ pub fn run(robot: &Robot, cmd: ExperimentCommand) -> Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// Step sizes of the step-response experiment: 2 mm, 0.1 rad, 0.2 rad (roll), 0.1 rad, 2 mm.
+const STEPS: [f64; 7] = [2e-3, 2e-3, 2e-3, 0.1, 0.2, 0.1, 2e-3];
+
+fn unit(k: usize) -> (&'static str, f64) {
+    if k < 3 || k == 6 { ("mm", 1e3) } else { ("deg", 180.0 / std::f64::consts::PI) }
+}
+
+struct StepFigure<'a>(&'a [StepResponse]);
+
+impl plot::Figure for StepFigure<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        let root =
+            root.titled("Closed-loop step responses (fraction of the step)", ("sans-serif", 24)).map_err(plot::err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..1000.0f64, -0.1..1.6f64)
+            .map_err(plot::err)?;
+        chart.configure_mesh().x_desc("t (ms)").y_desc("response / step").draw().map_err(plot::err)?;
+        for (i, r) in self.0.iter().enumerate() {
+            if i == 1 || i == 2 {
+                continue; // l1, l2 are l0's twins
+            }
+            let base = r.start;
+            let color = Palette99::pick(i).to_rgba();
+            chart
+                .draw_series(LineSeries::new(
+                    r.samples.iter().map(|(t, x)| (t * 1e3, (x - base) / r.step)),
+                    color.stroke_width(2),
+                ))
+                .map_err(plot::err)?
+                .label(SERVO_JOINTS[r.joint])
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(plot::err)?;
+        Ok(())
+    }
 }
 
 fn print_json(doc: &serde_json::Value) -> Result<(), String> {

@@ -36,7 +36,7 @@ pub struct SimArgs {
     #[arg(long, default_value = scenario::DEFAULT, value_name = "NAME|FILE")]
     scenario: String,
     /// Length of the motion (s); default: the scenario's own.
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
     duration: Option<f64>,
     /// Seed of the sensor noise.
     #[arg(long, default_value_t = 1, value_name = "N")]

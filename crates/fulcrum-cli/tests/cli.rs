@@ -155,9 +155,14 @@ fn bench_json_reports_every_kernel_with_zero_allocations() {
         "slave_fk_warm_ns",
         "slave_fk_cold_ns",
         "plant_step_ns",
+        "control_cycle_ns",
+        "sim_realtime_factor_logged",
+        "sim_realtime_factor_unlogged",
     ] {
         assert!(v[k].as_f64().unwrap() > 0.0, "{k}");
     }
+    // Logging costs time.
+    assert!(v["sim_realtime_factor_unlogged"].as_f64().unwrap() > v["sim_realtime_factor_logged"].as_f64().unwrap());
     assert_eq!(v["allocations_per_call"].as_f64().unwrap(), 0.0);
 }
 
@@ -195,5 +200,87 @@ fn experiments_print_the_documented_json() {
     for f in ["hydraulic-delay.png", "hydraulic-delay.svg", "frequency-response.png", "specs.json"] {
         assert!(dir.join(f).exists(), "{f}");
     }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn sim_writes_the_summary_report_plots_and_log_and_plot_redraws_them() {
+    let dir = std::env::temp_dir().join(format!("fulcrum-sim-test-{}", std::process::id()));
+    let d = dir.to_str().unwrap();
+    let out = fulcrum(&["sim", "--duration", "2", "--seed", "3", "--json", "--out", d], "");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["robot"], "berkeley-ucsf-1999");
+    assert_eq!(v["scenario"], "suturing");
+    assert!(v["duration_s"].as_f64().unwrap() > 2.0);
+    assert!(v["realtime_factor"].as_f64().unwrap() > 0.0);
+    assert!(v["clamped_setpoints"].is_u64());
+    assert!(v["events"].as_array().unwrap().iter().any(|e| e["event"] == "engaged"));
+    for (j, unit) in [("l0", "mm"), ("l1", "mm"), ("l2", "mm"), ("theta0", "deg"), ("theta1", "deg"), ("theta2", "deg")]
+    {
+        let e = &v["joints"][j];
+        assert!(e["rms_error"].as_f64().unwrap() >= 0.0, "{j}");
+        assert!(e["latency_ms"].as_f64().unwrap() >= 0.0, "{j}");
+        assert_eq!(e["unit"], unit, "{j}");
+        assert!(e["paper"]["rms_error"].as_f64().unwrap() > 0.0, "{j}");
+    }
+    for f in ["summary.json", "report.md", "tracking.png", "tracking.svg", "run.mcap"] {
+        let meta = std::fs::metadata(dir.join(f)).unwrap_or_else(|_| panic!("{f} not written"));
+        assert!(meta.len() > 500, "{f} is too small");
+    }
+    let summary: Value = serde_json::from_slice(&std::fs::read(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["joints"], v["joints"]);
+    let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(report.contains("| theta1 |") && report.contains("10.2 deg"), "{report}");
+    let mcap = std::fs::read(dir.join("run.mcap")).unwrap();
+    assert_eq!(&mcap[..8], b"\x89MCAP0\r\n");
+    // Redraw from the log alone.
+    let redrawn = dir.join("redrawn");
+    let out = fulcrum(&["plot", dir.join("run.mcap").to_str().unwrap(), "--out", redrawn.to_str().unwrap()], "");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(std::fs::metadata(redrawn.join("tracking.png")).unwrap().len() > 1000);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn sim_refuses_bad_arguments_naming_them() {
+    let out = fulcrum(&["sim", "--duration", "-1", "--no-log"], "");
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--duration -1"));
+    let out = fulcrum(&["sim", "--scenario", "juggling", "--no-log"], "");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("juggling") && err.contains("suturing"), "{err}");
+    let out = fulcrum(&["plot", "no-such.mcap"], "");
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no-such.mcap"));
+}
+
+#[test]
+fn a_bad_gain_is_refused_at_load_naming_the_key() {
+    let dir = std::env::temp_dir().join(format!("fulcrum-cli-gain-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("bad-gain.toml");
+    let text = fulcrum_kinematics::description::BERKELEY_UCSF_1999.replacen("kp = 5.0e5", "kp = -5.0e5", 1);
+    assert_ne!(text, fulcrum_kinematics::description::BERKELEY_UCSF_1999);
+    std::fs::write(&path, text).unwrap();
+    let out = fulcrum(&["--robot", path.to_str().unwrap(), "sim", "--no-log"], "");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("control.servo.theta1.kp") && err.contains("-500000"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_step_response_experiment_reports_every_joint() {
+    let dir = std::env::temp_dir().join(format!("fulcrum-step-test-{}", std::process::id()));
+    let out = fulcrum(&["experiment", "step-response", "--json", "--out", dir.to_str().unwrap()], "");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    for j in ["l0", "l1", "l2", "theta0", "theta1", "theta2", "gripper"] {
+        assert!(v["joints"][j]["rise_time_ms"].as_f64().unwrap() > 0.0, "{j}");
+        assert!(v["joints"][j]["overshoot_percent"].is_number(), "{j}");
+    }
+    assert!(dir.join("step-response.svg").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -15,6 +15,8 @@ pub struct StepResponse {
     pub joint: usize,
     /// Step size (m or rad).
     pub step: f64,
+    /// Position before the step (m or rad).
+    pub start: f64,
     /// Time from 10 % to 90 % of the step (s); `None` if never reached.
     pub rise_time: Option<f64>,
     /// Largest excursion past the target, as a fraction of the step.
@@ -82,6 +84,7 @@ pub fn step_response(ws: &Workstation, k: usize, step: f64, duration: f64) -> St
     StepResponse {
         joint: k,
         step,
+        start: x0,
         rise_time: t10.zip(t90).map(|(a, b)| b - a),
         overshoot,
         settling_time,

@@ -4,7 +4,7 @@
 //! - [`workstation`]: the assembled models, the state of the whole workstation as one value, and
 //!   the deterministic multi-rate cycle (servo and teleoperation at 1 kHz, the plant at 10 kHz);
 //! - [`scenario`]: surgeon motion, scripted (`scenarios/`) or recorded ([`jigsaws`]);
-//! - [`run`]: a session (enable, home, engage, motion) and its summary, as in Sec. V;
+//! - [`mod@run`]: a session (enable, home, engage, motion) and its summary, as in Sec. V;
 //! - [`metrics`]: RMS tracking error and latency per joint, eq. (44);
 //! - [`record`]: the MCAP log of every servo cycle.
 

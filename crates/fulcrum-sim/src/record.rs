@@ -216,6 +216,7 @@ impl<W: Write + Seek> McapRecorder<W> {
             .profile("")
             .library(concat!("fulcrum ", env!("CARGO_PKG_VERSION")))
             .compression(Some(mcap::Compression::Zstd))
+            .compression_level(1)
             .compression_threads(0);
         let mut writer = opts.create(w)?;
         let none = BTreeMap::new();

@@ -350,7 +350,7 @@ fn sample_script(script: &Script, starts: &[f64], home: &Se3, t: f64) -> HandSam
         pose,
         velocity: (to_p - from_p) * rate,
         angular_velocity: w,
-        grip: from_g + (p.grip - from_g) * s,
+        grip: (from_g + (p.grip - from_g) * s).clamp(0.0, 1.0),
         engaged: p.engaged,
         phase: i,
     }

@@ -318,3 +318,22 @@ fn a_generated_recording_replays_in_closed_loop() {
     assert!(out.summary.joints.values().all(|j| j.rms_error.is_finite()));
     assert!(out.trace.setpoint.iter().flatten().all(|x| x.is_finite()));
 }
+
+#[test]
+fn the_recorded_suturing_trial_runs_in_closed_loop_when_present() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/jigsaws/Suturing_D005.txt");
+    if !path.exists() {
+        eprintln!("skipped: {} is not here", path.display());
+        return;
+    }
+    let ws = ws();
+    let sc = Scenario::from_file(&path, fulcrum_sim::jigsaws::Hand::Right, None, &ws.robot.master).unwrap();
+    let out =
+        fulcrum_sim::run(&ws, &sc, &RunOptions { duration: Some(8.0), seed: 1 }, &mut NoRecord, |_, _| {}).unwrap();
+    assert!(out.summary.engaged_s > 7.5);
+    assert!(out.trace.setpoint.iter().flatten().all(|x| x.is_finite()));
+    // The surgeon's wrist asks for more roll than the 1999 wrist has: some setpoints are clamped,
+    // and each clamp is reported.
+    let starts = out.summary.events.iter().filter(|e| matches!(e.event, Event::ClampStarted { .. })).count();
+    assert!(out.summary.clamped_setpoints == 0 || starts > 0);
+}
