@@ -58,8 +58,12 @@ pub struct SimArgs {
     replay_scale: Option<f64>,
     /// Replay: where the recording's mean position lands, mm in the master's base frame from the
     /// handle's home position, `x,y,z` (default 0,0,0).
-    #[arg(long, value_name = "X,Y,Z", value_delimiter = ',', num_args = 3)]
+    #[arg(long, value_name = "X,Y,Z", value_delimiter = ',', allow_negative_numbers = true)]
     replay_offset_mm: Option<Vec<f64>>,
+    /// Replay: rotation from the recording's frame to the master's base frame, X-Y-Z Euler angles
+    /// in degrees (default 0,0,0: directions kept).
+    #[arg(long, value_name = "A,B,C", value_delimiter = ',', allow_negative_numbers = true)]
+    replay_align_deg: Option<Vec<f64>>,
 }
 
 fn scenario_for(robot: &Robot, a: &SimArgs) -> Result<Scenario, String> {
@@ -69,7 +73,7 @@ fn scenario_for(robot: &Robot, a: &SimArgs) -> Result<Scenario, String> {
     };
     let mut sc = Scenario::resolve(&a.scenario, hand, None, &robot.master).map_err(|e| e.to_string())?;
     if let Motion::Replay { mapping, .. } = &sc.motion
-        && (a.replay_scale.is_some() || a.replay_offset_mm.is_some())
+        && (a.replay_scale.is_some() || a.replay_offset_mm.is_some() || a.replay_align_deg.is_some())
     {
         let mut m: ReplayMapping = *mapping;
         if let Some(s) = a.replay_scale {
@@ -79,10 +83,21 @@ fn scenario_for(robot: &Robot, a: &SimArgs) -> Result<Scenario, String> {
             m.scale = s;
         }
         if let Some(o) = &a.replay_offset_mm {
-            if o.iter().any(|v| !v.is_finite()) {
-                return Err(format!("--replay-offset-mm {o:?}: must be finite"));
+            if o.len() != 3 || o.iter().any(|v| !v.is_finite()) {
+                return Err(format!("--replay-offset-mm {o:?}: three finite numbers x,y,z"));
             }
             m.offset = robot.master.fk(&[0.0; 6]).p + Vector3::new(o[0], o[1], o[2]) * 1e-3;
+        }
+        if let Some(r) = &a.replay_align_deg {
+            if r.len() != 3 || r.iter().any(|v| !v.is_finite()) {
+                return Err(format!("--replay-align-deg {r:?}: three finite angles a,b,c"));
+            }
+            use fulcrum_kinematics::se3::{rot_x, rot_y, rot_z};
+            let r_align = rot_x(r[0].to_radians()) * rot_y(r[1].to_radians()) * rot_z(r[2].to_radians());
+            // Keep the first frame's orientation on the handle's home orientation.
+            let home = robot.master.fk(&[0.0; 6]).r;
+            m.r_tool = m.r_tool * home.transpose() * m.r_align * r_align.transpose() * home;
+            m.r_align = r_align;
         }
         sc = Scenario::resolve(&a.scenario, hand, Some(m), &robot.master).map_err(|e| e.to_string())?;
     }

@@ -170,8 +170,10 @@ pub fn hand_at(ws: &Workstation, scenario: &Scenario, t: f64) -> HandSample {
     }
 }
 
-/// The handle orientation that asks for the tool at the straight-wrist pose of the slave's arm at
-/// the mapped position, turned by the script's wrist rotation: `pose.r = home.r R_delta`. The arm
+/// The handle orientation that asks for the tool at its home orientation carried by the slave's
+/// arm to the mapped position, turned by the script's wrist rotation `R_delta` (`pose.r = home.r
+/// R_delta`) about the tool's own axes: the stylus's roll turns about the gripper's axis, the
+/// handle's yaw about the wrist's yaw axis. The arm
 /// swings from its home direction without twist (the rotation about the common normal of the two
 /// directions), carrying the tool's home orientation with it. The position mapping is the one of an engagement at the home poses.
 pub fn straight_wrist_handle(ws: &Workstation, pose: &Se3) -> Matrix3<f64> {
@@ -187,8 +189,10 @@ pub fn straight_wrist_handle(ws: &Workstation, pose: &Se3) -> Matrix3<f64> {
     } else {
         ws.home_pose.r
     };
-    // R_tool = r_fm R_h r_ht, and R_tool = R_arm (r_ht^T R_delta r_ht).
-    t.r_fm.transpose() * r_arm * t.r_handle_tool.transpose() * r_delta
+    // The wrist's rotation about the tool's own axes (the stylus about the gripper's axis), then
+    // the handle that asks for it: R_tool = r_fm R_h r_ht.
+    let r_tool = r_arm * ws.handle_to_tool * r_delta * ws.handle_to_tool.transpose();
+    t.r_fm.transpose() * r_tool * t.r_handle_tool.transpose()
 }
 
 /// Runs a scenario, recording every cycle; `progress(done, total)` is called every 1000 cycles.

@@ -85,6 +85,9 @@ pub struct Workstation {
     pub home_pose: Se3,
     /// The handle's pose at the master's zero configuration.
     pub handle_home: Se3,
+    /// Handle axes to tool axes with the wrist straight (`v_tool = handle_to_tool v_handle`): the
+    /// stylus along the gripper's axis.
+    pub handle_to_tool: Matrix3<f64>,
     /// Gross-stage Newton options for `measured_cp`.
     pub newton: NewtonOptions,
 }
@@ -243,6 +246,10 @@ impl Workstation {
         // Orientation alignment: the handle at the master's zero configuration asks for the tool
         // at the slave's home orientation (the stylus axis along the gripper's).
         let r_handle_tool: Matrix3<f64> = (r_fm * handle_home.r).transpose() * home_pose.r;
+        // The tool at home with the wrist straight: theta_s5 = theta2 turns about the tool's y last
+        // but one (eq. (3)), so the straight tool is the home tool turned back by the home yaw.
+        let r_straight = home_pose.r * fulcrum_kinematics::se3::rot_y(-home.theta2);
+        let handle_to_tool = r_straight.transpose() * r_fm * handle_home.r;
         let teleop = TeleopConfig {
             r_fm,
             r_handle_tool,
@@ -269,6 +276,7 @@ impl Workstation {
             home,
             home_pose,
             handle_home,
+            handle_to_tool,
             newton: NewtonOptions::default(),
         })
     }
