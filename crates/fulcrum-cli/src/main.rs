@@ -5,6 +5,7 @@ mod bench;
 mod experiment_cmd;
 mod kin;
 mod plot;
+mod safety_cmd;
 mod sim_cmd;
 mod workspace_cmd;
 
@@ -46,6 +47,11 @@ enum Command {
     /// The main job: master-slave teleoperation in closed loop on a scenario (Sec. V), with the
     /// eq. (44) table, Fig. 13 plots, a report and an MCAP log.
     Sim(sim_cmd::SimArgs),
+    /// Safety: the fault campaign, and the force limiter against the tissue models.
+    Safety {
+        #[command(subcommand)]
+        command: safety_cmd::SafetyCommand,
+    },
     /// Redraws the tracking plots of a `fulcrum sim` MCAP log.
     Plot(sim_cmd::PlotArgs),
     /// Speed of the kinematics, plant and control cycle (ns per call), heap allocations per call,
@@ -62,6 +68,9 @@ fn load_robot(path: Option<&PathBuf>) -> Result<Robot, String> {
     // unstable step is reported before any command runs.
     if desc.plant.is_some() {
         fulcrum_plant::SlaveAxes::new(&desc).map_err(|e| e.to_string())?;
+    }
+    if desc.safety.is_some() {
+        fulcrum_safety::SafetyDescription::from_table(desc.safety.as_ref()).map_err(|e| e.to_string())?;
     }
     if desc.control.is_some() {
         fulcrum_control::ControlDescription::from_table(desc.control.as_ref()).map_err(|e| e.to_string())?;
@@ -84,6 +93,7 @@ fn main() -> ExitCode {
         Command::Experiment { command } => experiment_cmd::run(&robot, command),
         Command::Sim(args) => sim_cmd::run(&robot, &args),
         Command::Plot(args) => sim_cmd::plot_log(&args),
+        Command::Safety { command } => safety_cmd::run(&robot, command),
         Command::Bench(args) => bench::run(&robot, &args),
     };
     match result {

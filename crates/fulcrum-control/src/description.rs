@@ -26,6 +26,29 @@ pub struct ControlDescription {
     pub teleop: TeleopDescription,
     /// The bench calibration of the analog sensors, from which their compensation is fitted.
     pub calibration: CalibrationDescription,
+    /// The local force limiter (Sec. VI-B).
+    pub force_limit: ForceLimitDescription,
+}
+
+/// The local force limiter's bounds and gain.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ForceLimitDescription {
+    /// Largest force on the tissue (N).
+    pub tissue_bound: f64,
+    /// Largest grip force of the jaws (N).
+    pub grasp_bound: f64,
+    /// Depth rate per newton of force error while regulating (m/(N s)).
+    pub gain: f64,
+    /// Fraction of the bound at which regulation starts.
+    pub engage_fraction: f64,
+}
+
+impl ForceLimitDescription {
+    /// The limiter for a tissue bound `bound` (N).
+    pub fn limiter(&self, bound: f64) -> crate::force_limit::ForceLimit {
+        crate::force_limit::ForceLimit { bound, gain: self.gain, engage_fraction: self.engage_fraction }
+    }
 }
 
 /// Gains of every joint servo: the linear joints share theirs.
@@ -151,6 +174,19 @@ impl ControlDescription {
                     "must be finite",
                 ));
             }
+        }
+        let f = &self.force_limit;
+        for (key, v) in [
+            ("control.force_limit.tissue_bound", f.tissue_bound),
+            ("control.force_limit.grasp_bound", f.grasp_bound),
+            ("control.force_limit.gain", f.gain),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(key, v.to_string(), "must be finite and positive"));
+            }
+        }
+        if !(f.engage_fraction > 0.0 && f.engage_fraction <= 1.0) {
+            return Err(bad("control.force_limit.engage_fraction", f.engage_fraction.to_string(), "must be in (0, 1]"));
         }
         let c = &self.calibration;
         if c.points < 7 {

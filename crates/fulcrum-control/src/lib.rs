@@ -2,6 +2,8 @@
 //! Sec. IV-B), written as pure blocks: a model (gains) and a state value, one step function.
 //!
 //! - [`description`]: the `[control]` section of the robot description (rates, gains, mapping).
+//! - [`force_limit`]: the local force limiter of Sec. VI-B (position control until contact,
+//!   force regulation at the bound).
 //! - [`servo`]: the bank of joint servos of the slave, in one step.
 //! - [`pid`]: the joint servo: PID with derivative on the filtered measurement, an integral with
 //!   anti-windup saturation, output saturation, and a dead-band on the error (for the backlash of
@@ -12,6 +14,7 @@
 //!   alignment before engaging, and the clamping of unreachable setpoints.
 
 pub mod description;
+pub mod force_limit;
 pub mod pid;
 pub mod servo;
 pub mod state;

@@ -27,6 +27,10 @@ pub struct RobotDescription {
     /// validated strictly by `fulcrum-control`; carried unparsed for the same reason.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub control: Option<toml::Table>,
+    /// The safety system (heartbeat timeout, the monitor's own limits and sensors), parsed and
+    /// validated strictly by `fulcrum-safety`; carried unparsed for the same reason.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub safety: Option<toml::Table>,
 }
 
 /// Identification of the robot.

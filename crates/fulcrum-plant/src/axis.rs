@@ -40,6 +40,10 @@ pub struct AxisState {
     pub velocity: f64,
     /// Force or torque in the coupling, at the joint (N or N m).
     pub coupling_force: f64,
+    /// Slip of a compliant coupling (a tendon slipping on its capstan), at the joint: the load's
+    /// rest position moves by this from `ratio * motor_angle`. 0 for a sound transmission; a fault
+    /// to inject.
+    pub slip: f64,
 }
 
 /// Why an axis cannot be integrated with the given step.
@@ -187,7 +191,7 @@ impl AxisModel {
         }
 
         // Compliant: motor and load are two bodies joined by the coupling (with backlash).
-        let delta = n * s.motor_angle - s.position;
+        let delta = n * s.motor_angle - s.slip - s.position;
         let rate = n * s.motor_speed - s.velocity;
         let fc = self.coupling_force(delta, rate);
         // Losses: the motor must supply fc / eta when it drives the load (its torque and the

@@ -94,6 +94,8 @@ pub struct BladderJointState {
     pub position: f64,
     /// Joint velocity.
     pub velocity: f64,
+    /// A leak at the bladders (m^3/(s Pa)): 0 for a sound line; a fault to inject.
+    pub leak: f64,
 }
 
 impl BladderJointState {
@@ -236,7 +238,7 @@ impl BladderJointModel {
         let mut volume = vec![0.0; n];
         // The bladder's fluid volume that holds the joint at x with no pressure.
         volume[n - 1] = ar * x;
-        BladderJointState { flow: vec![0.0; n], volume, pressure: vec![0.0; n], position: x, velocity: 0.0 }
+        BladderJointState { flow: vec![0.0; n], volume, pressure: vec![0.0; n], position: x, velocity: 0.0, leak: 0.0 }
     }
 
     /// Force or torque of the bladder pair on the joint for a bladder pressure `delta` (Pa).
@@ -273,7 +275,7 @@ impl BladderJointModel {
             p[j] = if self.wall_loss { (v[j] + tw[j] * dv) * ic[j] } else { v[j] * ic[j] };
         }
         let ar = self.d.bladder_area * self.d.arm;
-        v[n] += dt * q[n];
+        v[n] += dt * (q[n] - s.leak * p[n]);
         p[n] = (v[n] - ar * s.position) * ic[n];
         let d = &self.d;
         let f = self.bladder_force(p[n]) - d.stiffness * s.position - d.viscous_friction * s.velocity

@@ -6,13 +6,17 @@
 //! - [`scenario`]: surgeon motion, scripted (`scenarios/`) or recorded ([`jigsaws`]);
 //! - [`mod@run`]: a session (enable, home, engage, motion) and its summary, as in Sec. V;
 //! - [`metrics`]: RMS tracking error and latency per joint, eq. (44);
-//! - [`record`]: the MCAP log of every servo cycle.
+//! - [`record`]: the MCAP log of every servo cycle;
+//! - [`safety`]: the workstation with its heartbeat watchdog, safety monitor, force limiter, tissue
+//!   contact and injected faults; [`campaign`]: the fault campaign.
 
+pub mod campaign;
 pub mod experiments;
 pub mod jigsaws;
 pub mod metrics;
 pub mod record;
 pub mod run;
+pub mod safety;
 pub mod scenario;
 pub mod workstation;
 

@@ -27,7 +27,7 @@ use fulcrum_kinematics::slave::NewtonOptions;
 use fulcrum_kinematics::{KinematicsError, Robot, SlaveJoints};
 use fulcrum_plant::master_device::HandIntent;
 use fulcrum_plant::sensors::Calibration;
-use fulcrum_plant::{Plant, PlantError, PlantInput, PlantState};
+use fulcrum_plant::{Plant, PlantError, PlantInput, PlantReadings, PlantState};
 use nalgebra::{Matrix3, Vector3, Vector6};
 use serde::Serialize;
 
@@ -221,6 +221,60 @@ pub struct WorkstationState {
     pub clamped: bool,
     /// Consecutive clamped cycles.
     pub clamp_run: u64,
+    /// The sensor lines as read this cycle (after any injected fault).
+    pub readings: PlantReadings,
+    /// Faults injected on the sensor lines (none in normal operation).
+    pub line_fault: LineFault,
+}
+
+/// Faults on the sensor lines between the plant and the computers that read them: what a broken
+/// wire, a failed encoder or a noisy ground does. Both the controller and the safety monitor read
+/// these lines; the monitor's redundant joint-side sensors are on lines of their own.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LineFault {
+    /// Counts added to each encoder line (a jump: missed or spurious counts).
+    pub count_offset: [i64; 5],
+    /// An encoder line frozen at a count (stuck).
+    pub count_frozen: [Option<i64>; 5],
+    /// An analog line (roll, gripper) forced to a voltage (0 V: a dropout) or to NaN.
+    pub analog_forced: [Option<f64>; 2],
+    /// Extra noise on an analog line (V, standard deviation).
+    pub analog_noise: [f64; 2],
+    /// Offset on an analog line (V).
+    pub analog_offset: [f64; 2],
+}
+
+impl LineFault {
+    /// Applies the fault to one cycle's readings; the extra noise is a deterministic function of
+    /// the cycle.
+    #[inline]
+    pub fn apply(&self, r: &mut PlantReadings, cycle: u64) {
+        if *self == Self::default() {
+            return;
+        }
+        for k in 0..5 {
+            r.counts[k] = self.count_frozen[k].unwrap_or(r.counts[k] + self.count_offset[k]);
+        }
+        let mut v = [r.roll_volts, r.gripper_volts];
+        for (i, v) in v.iter_mut().enumerate() {
+            if self.analog_noise[i] > 0.0 {
+                // A uniform deviate of unit variance from a hash of the cycle and the line.
+                let mut x =
+                    cycle.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (i as u64 + 1).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+                x ^= x >> 31;
+                x = x.wrapping_mul(0x94D0_49BB_1331_11EB);
+                x ^= x >> 29;
+                let u = (x >> 11) as f64 / (1u64 << 53) as f64;
+                *v += self.analog_noise[i] * 3f64.sqrt() * (2.0 * u - 1.0);
+            }
+            *v += self.analog_offset[i];
+            if let Some(f) = self.analog_forced[i] {
+                *v = f;
+            }
+        }
+        r.roll_volts = v[0];
+        r.gripper_volts = v[1];
+    }
 }
 
 impl Workstation {
@@ -312,6 +366,8 @@ impl Workstation {
             master_cp: self.handle_home,
             clamped: false,
             clamp_run: 0,
+            readings: PlantReadings { counts: [0; 5], roll_volts: 0.0, gripper_volts: 0.0 },
+            line_fault: LineFault::default(),
         }
     }
 
@@ -416,7 +472,9 @@ impl Workstation {
     /// Reads and compensates the slave's sensors: `measured_js`.
     #[inline]
     pub fn measure(&self, s: &mut WorkstationState) -> [f64; 7] {
-        let r = self.plant.read(&mut s.plant, self.dt);
+        let mut r = self.plant.read(&mut s.plant, self.dt);
+        s.line_fault.apply(&mut r, s.cycle);
+        s.readings = r;
         let se = &self.plant.description.sensors;
         let ax = &self.plant.axes;
         [
@@ -454,7 +512,16 @@ impl Workstation {
 
     /// The control program's part of a cycle (steps 1 to 6): sensors, master FK, states, mapping,
     /// slave IK, slave FK, servos. Returns the plant's input for the cycle.
+    #[inline]
     pub fn control(&self, s: &mut WorkstationState, input: &OperatorInput, events: &mut Vec<TimedEvent>) -> PlantInput {
+        let master_torques = self.plan(s, input, events);
+        self.servo(s, input, master_torques)
+    }
+
+    /// Steps 1 to 5: sensors, master FK, states, mapping, slave IK, slave FK; sets the setpoints
+    /// and returns the master's motor torques. A safety layer may judge the setpoints before
+    /// [`Workstation::servo`] acts on them.
+    pub fn plan(&self, s: &mut WorkstationState, input: &OperatorInput, events: &mut Vec<TimedEvent>) -> [f64; 6] {
         // 1. Sensors.
         s.actual = Self::actual(s);
         s.measured = self.measure(s);
@@ -511,6 +578,13 @@ impl Workstation {
             }
             Err(e) => self.event(s, events, Event::MeasuredPoseFailed { reason: e.to_string() }),
         }
+        master_torques
+    }
+
+    /// Steps 6 and 7: the joint servos on the current setpoints (zero commands and reset servos
+    /// without power), and the plant's input for the cycle.
+    #[inline]
+    pub fn servo(&self, s: &mut WorkstationState, input: &OperatorInput, master_torques: [f64; 6]) -> PlantInput {
         // 6. Joint servos.
         if s.slave.powered() {
             s.command = self.servos.step(&mut s.servo, &s.setpoint, &s.measured, self.dt);

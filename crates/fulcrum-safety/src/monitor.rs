@@ -1,0 +1,519 @@
+//! The independent safety monitor of Fig. 11 and Sec. VI-B: its own path to the sensors (the
+//! encoder lines decoded with its own copy of the transmissions, the analog lines through its own
+//! calibration, and redundant joint-side sensors), its own copy of the limits, and its own
+//! forward kinematics. It does not trust the controller's numbers: it reads the controller's
+//! setpoints only to judge them.
+//!
+//! Every servo cycle it checks, and answers with a graded response:
+//!
+//! | check | response |
+//! |---|---|
+//! | setpoint NaN or beyond a joint limit; setpoint spike | clamp (to the range; rate-limited) |
+//! | setpoint tip outside the workspace or in a forbidden region | clamp (the last safe setpoint) |
+//! | measured tip outside the workspace or in a forbidden region | pause |
+//! | tracking error beyond its bound (sustained) | pause |
+//! | trocar force beyond its bound | pause |
+//! | joint position beyond its limit; velocity; acceleration | stop |
+//! | amplifier current (sustained); line pressure; pressure lost or blocked (sustained) | stop |
+//! | sensor NaN, out of range, stuck, two sensors disagreeing (sustained) | stop |
+//! | controller cycle overrun | stop |
+//!
+//! Pause holds position, disengages teleoperation and puts the slave in PAUSED; stop cuts the
+//! power stage and puts it in FAULT (latched). The heartbeat is the watchdog's
+//! ([`crate::watchdog`]), not the monitor's: it must work when the computer running both fails.
+
+use fulcrum_kinematics::SlaveJoints;
+use fulcrum_kinematics::slave::{NewtonOptions, SlaveModel};
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use crate::description::SafetyDescription;
+
+/// The joints, in the monitor's order.
+pub const JOINTS: [&str; 7] = ["l0", "l1", "l2", "theta0", "theta1", "theta2", "gripper"];
+
+/// Number of checks.
+pub const CHECKS: usize = 20;
+
+/// Every check, in the order of [`Check`]'s discriminants.
+pub const ALL_CHECKS: [Check; CHECKS] = [
+    Check::SetpointRange,
+    Check::SetpointSpike,
+    Check::SetpointWorkspace,
+    Check::SetpointForbidden,
+    Check::Workspace,
+    Check::Forbidden,
+    Check::TrackingError,
+    Check::TrocarForce,
+    Check::JointPosition,
+    Check::Velocity,
+    Check::Acceleration,
+    Check::Current,
+    Check::Pressure,
+    Check::PressureDeviation,
+    Check::SensorNan,
+    Check::SensorRange,
+    Check::SensorStuck,
+    Check::SensorDisagreement,
+    Check::Overrun,
+    Check::Heartbeat,
+];
+
+/// What a check found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, PartialOrd, Ord, Hash)]
+#[serde(rename_all = "snake_case")]
+pub enum Check {
+    /// The controller's setpoint is NaN or beyond a limit.
+    SetpointRange,
+    /// The controller's setpoint jumped.
+    SetpointSpike,
+    /// The setpoint's tip is outside the workspace.
+    SetpointWorkspace,
+    /// The setpoint's tip is in a forbidden region.
+    SetpointForbidden,
+    /// The measured tip is outside the workspace.
+    Workspace,
+    /// The measured tip is in a forbidden region.
+    Forbidden,
+    /// Tracking error.
+    TrackingError,
+    /// Force on the trocar.
+    TrocarForce,
+    /// A joint beyond its range.
+    JointPosition,
+    /// A joint too fast.
+    Velocity,
+    /// A joint accelerating too hard.
+    Acceleration,
+    /// Amplifier current.
+    Current,
+    /// Line pressure beyond its bound.
+    Pressure,
+    /// Line pressure far from its command (leak or blockage).
+    PressureDeviation,
+    /// A sensor reads NaN or infinity.
+    SensorNan,
+    /// A sensor reads outside its range.
+    SensorRange,
+    /// A sensor is stuck.
+    SensorStuck,
+    /// Two sensors of one joint disagree.
+    SensorDisagreement,
+    /// The controller's cycle overran.
+    Overrun,
+    /// The heartbeat was lost (the watchdog's).
+    Heartbeat,
+}
+
+/// A graded response.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Response {
+    /// Nothing to do.
+    None,
+    /// Replace the controller's setpoint by the last safe one.
+    Clamp,
+    /// Hold position, disengage teleoperation, PAUSED.
+    Pause,
+    /// Cut the power stage, FAULT.
+    Stop,
+}
+
+impl Check {
+    /// The response this check calls for.
+    pub fn response(self) -> Response {
+        use Check::*;
+        match self {
+            SetpointRange | SetpointSpike | SetpointWorkspace | SetpointForbidden => Response::Clamp,
+            Workspace | Forbidden | TrackingError | TrocarForce => Response::Pause,
+            _ => Response::Stop,
+        }
+    }
+}
+
+/// One trip of a check: logged with the time, the measured value, the bound and the response.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SafetyEvent {
+    /// Time (s).
+    pub time_s: f64,
+    /// The check.
+    pub check: Check,
+    /// The joint (or line, or region) concerned.
+    pub what: String,
+    /// What was measured.
+    pub value: f64,
+    /// The bound.
+    pub limit: f64,
+    /// The response taken.
+    pub response: Response,
+}
+
+/// What the monitor reads in one cycle, through its own path.
+#[derive(Clone, Copy, Debug)]
+pub struct MonitorInput {
+    /// Time (s).
+    pub t: f64,
+    /// Servo period (s).
+    pub dt: f64,
+    /// The joints from the primary sensors (encoder lines, analog lines), decoded by the monitor.
+    pub primary: [f64; 7],
+    /// The joints from the redundant sensors (NaN where there is none).
+    pub redundant: [f64; 7],
+    /// The analog lines' voltages (roll, gripper), and their valid range.
+    pub analog_volts: [f64; 2],
+    /// Valid range of the analog lines (V).
+    pub analog_range: [f64; 2],
+    /// Amplifier currents `l0 l1 l2 theta0 theta2` (A).
+    pub currents: [f64; 5],
+    /// Commanded and measured differential pressures of the roll and gripper lines (Pa).
+    pub pressure_command: [f64; 2],
+    /// Measured differential pressures at the bladders' manifold side (Pa).
+    pub pressure_measured: [f64; 2],
+    /// Lateral force on the trocar (N), from the port's force sensor.
+    pub trocar_force: f64,
+    /// The controller's setpoint this cycle.
+    pub setpoint: [f64; 7],
+    /// How long the controller's cycle took (s).
+    pub controller_cycle: f64,
+}
+
+/// The monitor's model.
+#[derive(Clone, Debug)]
+pub struct SafetyMonitor {
+    /// Its limits.
+    pub d: SafetyDescription,
+    /// Its own kinematics.
+    pub slave: SlaveModel,
+    /// Gripper tip distance from the wrist (m).
+    pub wrist_to_gripper: f64,
+    /// Newton options of its forward kinematics.
+    pub newton: NewtonOptions,
+}
+
+/// The monitor's state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MonitorState {
+    /// The last setpoint judged safe.
+    pub safe_setpoint: Option<[f64; 7]>,
+    /// Previous primary readings, setpoint and their time.
+    pub previous: Option<(f64, [f64; 7], [f64; 7])>,
+    /// Whether the controller's setpoint is being clamped.
+    pub clamping: bool,
+    /// Which checks tripped last cycle (events are logged on the rising edge).
+    pub active: [bool; CHECKS],
+    /// The forbidden region last entered.
+    pub forbidden_hit: usize,
+    /// The joint speeds, low-passed over the acceleration window.
+    pub speed: [f64; 7],
+    /// Speed estimates and their time, for the acceleration.
+    pub speeds: [(f64, [f64; 7]); 2],
+    /// Since when each persistent condition holds: tracking (7), current (5), pressure (2),
+    /// disagreement (7), stuck (7).
+    pub since: Since,
+    /// Warm start of the forward kinematics.
+    pub theta_f: Option<[f64; 4]>,
+    /// The measured tip (F, m).
+    pub tip: Vector3<f64>,
+    /// The worst response so far (latched for Stop).
+    pub latched: Response,
+}
+
+/// Onsets of the persistent conditions.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Since {
+    /// Tracking error per joint.
+    pub tracking: [Option<f64>; 7],
+    /// Over-current per amplifier.
+    pub current: [Option<f64>; 5],
+    /// Pressure deviation per line.
+    pub pressure: [Option<f64>; 2],
+    /// Disagreement per joint.
+    pub disagreement: [Option<f64>; 7],
+    /// Unchanged reading while commanded to move, per joint.
+    pub stuck: [Option<f64>; 7],
+}
+
+impl Default for MonitorState {
+    fn default() -> Self {
+        Self {
+            safe_setpoint: None,
+            previous: None,
+            clamping: false,
+            active: [false; CHECKS],
+            forbidden_hit: 0,
+            speed: [0.0; 7],
+            speeds: [(f64::NAN, [0.0; 7]); 2],
+            since: Since::default(),
+            theta_f: None,
+            tip: Vector3::zeros(),
+            latched: Response::None,
+        }
+    }
+}
+
+/// The monitor's verdict for a cycle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Verdict {
+    /// The strongest response called for this cycle.
+    pub response: Response,
+    /// The setpoint to pass on (the controller's, or the last safe one when clamped).
+    pub setpoint: [f64; 7],
+}
+
+/// Keeps `since` at the onset of a condition that holds, clears it when it does not; true once it
+/// has held for `span`.
+#[inline]
+fn sustained(since: &mut Option<f64>, holds: bool, t: f64, span: f64) -> bool {
+    if !holds {
+        *since = None;
+        return false;
+    }
+    let t0 = *since.get_or_insert(t);
+    t - t0 >= span
+}
+
+impl SafetyMonitor {
+    /// The monitor with its own copy of the slave's kinematics.
+    pub fn new(d: SafetyDescription, slave: SlaveModel) -> Self {
+        let wrist_to_gripper = slave.wrist_to_gripper;
+        Self { d, slave, wrist_to_gripper, newton: NewtonOptions::default() }
+    }
+
+    /// How far a tip point is outside the workspace (m; 0 or negative inside): the larger of the
+    /// distance bounds' and the cone's excess.
+    pub fn workspace_excess(&self, tip: &Vector3<f64>) -> f64 {
+        let d = tip.norm();
+        let [lo, hi] = self.d.tip_distance;
+        let cone = self.d.cone_half_angle_deg.to_radians();
+        let angle = (tip.z / d.max(1e-12)).clamp(-1.0, 1.0).acos();
+        // Distance to the cone's surface at this radius: positive outside.
+        let cone_excess = d * (angle - cone).clamp(-std::f64::consts::FRAC_PI_2, std::f64::consts::FRAC_PI_2).sin();
+        (lo - d).max(d - hi).max(cone_excess)
+    }
+
+    /// How far a tip point is inside the deepest forbidden region (m; negative outside all) and
+    /// which one.
+    pub fn forbidden_depth(&self, tip: &Vector3<f64>) -> (f64, usize) {
+        self.d
+            .forbidden
+            .iter()
+            .enumerate()
+            .map(|(i, f)| (f.radius - (tip - Vector3::from(f.centre)).norm(), i))
+            .fold((f64::NEG_INFINITY, 0), |a, b| if b.0 > a.0 { b } else { a })
+    }
+
+    /// The gripper tip of joints `j` by the monitor's own forward kinematics, warm-started.
+    pub fn tip(&self, j: &[f64; 7], warm: Option<&[f64; 4]>) -> Option<(Vector3<f64>, [f64; 4])> {
+        let sj = SlaveJoints { l0: j[0], l1: j[1], l2: j[2], theta0: j[3], theta1: j[4], theta2: j[5] };
+        let fk = self.slave.fk(&sj, warm, &self.newton).ok()?;
+        Some((self.slave.tip(&fk.g_ft), fk.theta_f))
+    }
+
+    /// One cycle of checks. Trips are appended to `events`; a latched stop stays.
+    // Each loop walks several per-joint arrays (readings, limits, onsets) by joint index.
+    #[allow(clippy::needless_range_loop)]
+    pub fn step(&self, s: &mut MonitorState, u: &MonitorInput, events: &mut Vec<SafetyEvent>) -> Verdict {
+        let d = &self.d;
+        let t = u.t;
+        // This cycle's trips; events are logged on a check's rising edge only.
+        let mut tripped: [Option<(&str, f64, f64)>; CHECKS] = [None; CHECKS];
+        let mut trip = |check: Check, what: &'static str, value: f64, limit: f64, _: &mut Vec<SafetyEvent>| {
+            tripped[check as usize].get_or_insert((what, value, limit));
+        };
+        // Sensors first: nothing else can be judged on a bad reading.
+        let mut sane = true;
+        for k in 0..7 {
+            if !u.primary[k].is_finite() {
+                trip(Check::SensorNan, JOINTS[k], u.primary[k], 0.0, events);
+                sane = false;
+            }
+        }
+        let [vlo, vhi] = u.analog_range;
+        for (i, v) in u.analog_volts.iter().enumerate() {
+            let what = ["theta1 sensor", "gripper sensor"][i];
+            if !v.is_finite() {
+                trip(Check::SensorNan, what, *v, 0.0, events);
+                sane = false;
+            } else if *v <= vlo || *v >= vhi {
+                // A line at the rail is open, shorted or saturated: the ADC's ends are not valid.
+                trip(Check::SensorRange, what, *v, if *v <= vlo { vlo } else { vhi }, events);
+                sane = false;
+            }
+        }
+        for k in 0..7 {
+            let r = u.redundant[k];
+            if d.redundant_sensors.present[k] && r.is_finite() && u.primary[k].is_finite() {
+                let diff = (u.primary[k] - r).abs();
+                if sustained(&mut s.since.disagreement[k], diff > d.disagreement_max[k], t, d.disagreement_time) {
+                    trip(Check::SensorDisagreement, JOINTS[k], diff, d.disagreement_max[k], events);
+                    sane = false;
+                }
+            } else if d.redundant_sensors.present[k] && !r.is_finite() {
+                trip(Check::SensorNan, JOINTS[k], r, 0.0, events);
+                sane = false;
+            }
+        }
+        // Speeds (and a stuck sensor: unchanged while the controller drives it).
+        let mut speed = [0.0; 7];
+        if let Some((t_prev, prev, prev_sp)) = s.previous
+            && t > t_prev
+        {
+            let alpha = (t - t_prev) / (d.acceleration_window + (t - t_prev));
+            for k in 0..7 {
+                s.speed[k] += alpha * ((u.primary[k] - prev[k]) / (t - t_prev) - s.speed[k]);
+                speed[k] = s.speed[k];
+                // Stuck: the reading does not change while the setpoint moves and has left it.
+                let asked = (u.setpoint[k] - prev_sp[k]).abs() / (t - t_prev) > d.stuck_rate[k]
+                    && (u.setpoint[k] - u.primary[k]).abs() > d.disagreement_max[k];
+                if sustained(&mut s.since.stuck[k], u.primary[k] == prev[k] && asked, t, d.stuck_time) {
+                    trip(
+                        Check::SensorStuck,
+                        JOINTS[k],
+                        (u.setpoint[k] - u.primary[k]).abs(),
+                        d.disagreement_max[k],
+                        events,
+                    );
+                    sane = false;
+                }
+            }
+        }
+        s.previous = Some((t, u.primary, u.setpoint));
+        if sane {
+            for k in 0..7 {
+                let [lo, hi] = d.joint_limits[k];
+                let x = u.primary[k];
+                if x < lo || x > hi {
+                    trip(Check::JointPosition, JOINTS[k], x, if x < lo { lo } else { hi }, events);
+                }
+                if speed[k].abs() > d.velocity_max[k] {
+                    trip(Check::Velocity, JOINTS[k], speed[k], d.velocity_max[k], events);
+                }
+            }
+            // Acceleration from speeds `acceleration_window` apart.
+            let (t_old, v_old) = s.speeds[0];
+            if t_old.is_finite() && t - t_old >= d.acceleration_window {
+                for k in 0..7 {
+                    let a = (speed[k] - v_old[k]) / (t - t_old);
+                    if a.abs() > d.acceleration_max[k] {
+                        trip(Check::Acceleration, JOINTS[k], a, d.acceleration_max[k], events);
+                    }
+                }
+                s.speeds[0] = s.speeds[1];
+                s.speeds[1] = (t, speed);
+            } else if !t_old.is_finite() {
+                s.speeds = [(t, speed), (t, speed)];
+            }
+            if let Some((tip, tf)) = self.tip(&u.primary, s.theta_f.as_ref()) {
+                s.theta_f = Some(tf);
+                s.tip = tip;
+                let ex = self.workspace_excess(&tip);
+                if ex > 0.0 {
+                    trip(Check::Workspace, "tip", ex, 0.0, events);
+                }
+                let (depth, i) = self.forbidden_depth(&tip);
+                if depth > 0.0 {
+                    s.forbidden_hit = i;
+                    trip(Check::Forbidden, "forbidden region", depth, 0.0, events);
+                }
+            }
+        }
+        for (k, i) in u.currents.iter().enumerate() {
+            if sustained(&mut s.since.current[k], i.abs() > d.current_max, t, d.current_time) {
+                trip(Check::Current, ["l0", "l1", "l2", "theta0", "theta2"][k], *i, d.current_max, events);
+            }
+        }
+        for k in 0..2 {
+            let what = ["theta1 line", "gripper line"][k];
+            let p = u.pressure_measured[k];
+            if p.abs() > d.pressure_max {
+                trip(Check::Pressure, what, p, d.pressure_max, events);
+            }
+            let dev = (p - u.pressure_command[k]).abs();
+            if sustained(&mut s.since.pressure[k], dev > d.pressure_deviation_max, t, d.pressure_time) {
+                trip(Check::PressureDeviation, what, dev, d.pressure_deviation_max, events);
+            }
+        }
+        if u.trocar_force > d.trocar_force_max {
+            trip(Check::TrocarForce, "trocar", u.trocar_force, d.trocar_force_max, events);
+        }
+        if u.controller_cycle > d.overrun_factor * u.dt {
+            trip(Check::Overrun, "controller", u.controller_cycle, d.overrun_factor * u.dt, events);
+        }
+        // The controller's setpoint: in range (else clamped to it), no faster than the spike
+        // bound (else rate-limited), its tip inside the allowed region (else the last safe one).
+        let base = s.safe_setpoint.unwrap_or(u.primary);
+        let mut setpoint = u.setpoint;
+        let mut clamp = None;
+        for k in 0..7 {
+            let [lo, hi] = d.joint_limits[k];
+            let x = u.setpoint[k];
+            if !x.is_finite() {
+                setpoint[k] = base[k];
+                clamp.get_or_insert((Check::SetpointRange, JOINTS[k], x, hi));
+            } else if x < lo || x > hi {
+                setpoint[k] = x.clamp(lo, hi);
+                clamp.get_or_insert((Check::SetpointRange, JOINTS[k], x, if x < lo { lo } else { hi }));
+            }
+            let step = setpoint[k] - base[k];
+            if step.abs() > d.setpoint_step_max[k] {
+                setpoint[k] = base[k] + step.clamp(-d.setpoint_step_max[k], d.setpoint_step_max[k]);
+                clamp.get_or_insert((Check::SetpointSpike, JOINTS[k], step.abs(), d.setpoint_step_max[k]));
+            }
+        }
+        if let Some((tip, _)) = self.tip(&setpoint, s.theta_f.as_ref()) {
+            let ex = self.workspace_excess(&tip);
+            let (depth, i) = self.forbidden_depth(&tip);
+            if ex > 0.0 || depth > 0.0 {
+                setpoint = base;
+                let c = if ex > 0.0 {
+                    (Check::SetpointWorkspace, "tip", ex, 0.0)
+                } else {
+                    s.forbidden_hit = i;
+                    (Check::SetpointForbidden, "forbidden region", depth, 0.0)
+                };
+                clamp.get_or_insert(c);
+            }
+        }
+        if let Some((check, what, value, limit)) = clamp {
+            trip(check, what, value, limit, events);
+        }
+        s.clamping = clamp.is_some();
+        s.safe_setpoint = Some(setpoint);
+        // Tracking of the setpoint passed on.
+        if sane {
+            for k in 0..7 {
+                let e = (setpoint[k] - u.primary[k]).abs();
+                if sustained(&mut s.since.tracking[k], e > d.tracking_error_max[k], t, d.tracking_error_time) {
+                    trip(Check::TrackingError, JOINTS[k], e, d.tracking_error_max[k], events);
+                }
+            }
+        }
+        let mut worst = Response::None;
+        for (c, hit) in tripped.iter().enumerate() {
+            let check = ALL_CHECKS[c];
+            if let Some((what, value, limit)) = hit {
+                worst = worst.max(check.response());
+                if !s.active[c] {
+                    let what = if *what == "forbidden region" {
+                        d.forbidden[s.forbidden_hit].name.clone()
+                    } else {
+                        what.to_string()
+                    };
+                    events.push(SafetyEvent {
+                        time_s: t,
+                        check,
+                        what,
+                        value: *value,
+                        limit: *limit,
+                        response: check.response(),
+                    });
+                }
+            }
+            s.active[c] = hit.is_some();
+        }
+        if worst == Response::Stop {
+            s.latched = Response::Stop;
+        }
+        Verdict { response: if s.latched == Response::Stop { Response::Stop } else { worst }, setpoint }
+    }
+}

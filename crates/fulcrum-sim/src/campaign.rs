@@ -1,0 +1,399 @@
+//! The fault campaign: faults injected at random times into the built-in scenarios, and fault-free
+//! runs (scenarios and recorded surgeon trials) to count false alarms.
+//!
+//! For each fault: detected or not (a safety event at or after the injection), the detection
+//! latency, the time to a safe state (power cut, or paused and holding, or the setpoint clamped),
+//! the largest excursion of the true tip past the safety boundary after the fault, and the largest
+//! contact force on the tissue placed under the scenario's deepest reach.
+
+use std::collections::BTreeMap;
+
+use fulcrum_plant::master_device::HandIntent;
+use fulcrum_plant::tissue::TissueDescription;
+use fulcrum_safety::monitor::{Response, SafetyEvent};
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64;
+use serde::Serialize;
+
+use crate::run::{hand_at, motion_start};
+use crate::safety::{FAULTS, Fault, FaultKind, SafeState, SafeWorkstation};
+use crate::scenario::Scenario;
+use crate::workstation::OperatorInput;
+
+/// What one faulted run found.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FaultResult {
+    /// The fault.
+    pub fault: Fault,
+    /// The scenario.
+    pub scenario: String,
+    /// Whether a safety event answered it.
+    pub detected: bool,
+    /// The first answering event.
+    pub first_event: Option<SafetyEvent>,
+    /// From injection to detection (ms).
+    pub detection_ms: Option<f64>,
+    /// From injection to a safe state (ms).
+    pub time_to_safe_ms: Option<f64>,
+    /// The response that made it safe.
+    pub response: Option<Response>,
+    /// Largest excursion of the tip past the boundary after the fault (mm).
+    pub excursion_mm: f64,
+    /// Largest contact force after the fault (N).
+    pub contact_force_n: f64,
+    /// For a heartbeat loss or hang: from the watchdog's timeout to the power cut (ms).
+    pub cut_after_timeout_ms: Option<f64>,
+}
+
+/// A fault-free run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FaultFreeRun {
+    /// Scenario or recording.
+    pub scenario: String,
+    /// Simulated time (s).
+    pub duration_s: f64,
+    /// Events that paused or stopped the slave: false alarms.
+    pub alarms: Vec<SafetyEvent>,
+    /// Setpoint clamps (interventions, not alarms).
+    pub clamps: usize,
+    /// Largest contact force (N).
+    pub contact_force_n: f64,
+}
+
+/// One fault class.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct ClassSummary {
+    /// Injected.
+    pub injected: usize,
+    /// Detected.
+    pub detected: usize,
+    /// Worst detection latency (ms).
+    pub worst_detection_ms: f64,
+    /// Worst time to safe (ms).
+    pub worst_time_to_safe_ms: f64,
+    /// Worst excursion (mm).
+    pub worst_excursion_mm: f64,
+    /// The checks that answered.
+    pub checks: Vec<String>,
+}
+
+/// The campaign's summary (`fulcrum safety campaign --json`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CampaignSummary {
+    /// Faults injected.
+    pub injected: usize,
+    /// Detected.
+    pub detected: usize,
+    /// Missed.
+    pub missed: usize,
+    /// Alarms in fault-free runs.
+    pub false_alarms: usize,
+    /// Worst detection latency (ms).
+    pub worst_detection_ms: f64,
+    /// Worst time to safe (ms).
+    pub worst_time_to_safe_ms: f64,
+    /// Worst excursion past a boundary (mm).
+    pub worst_excursion_mm: f64,
+    /// Worst contact force (N).
+    pub worst_contact_force_n: f64,
+    /// The tissue's force bound (N).
+    pub contact_force_bound_n: f64,
+    /// Worst time from a heartbeat timeout to the power cut (ms).
+    pub worst_cut_after_timeout_ms: f64,
+    /// By class.
+    pub by_class: BTreeMap<FaultKind, ClassSummary>,
+    /// Every faulted run.
+    pub results: Vec<FaultResult>,
+    /// The fault-free runs.
+    pub fault_free: Vec<FaultFreeRun>,
+}
+
+/// A trace of one run, for plots: time, contact force, excursion, powered.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SafetyTrace {
+    /// Time (s).
+    pub time: Vec<f64>,
+    /// True tip's depth past the boundary (mm).
+    pub excursion_mm: Vec<f64>,
+    /// Setpoint minus actual of the faulted joint, or of l0.
+    pub error: Vec<f64>,
+    /// Whether powered.
+    pub powered: Vec<bool>,
+}
+
+/// A tissue plane `margin` beyond the deepest tip of a fault-free run of `sc`.
+pub fn tissue_below(sw: &SafeWorkstation, sc: &Scenario, margin: f64) -> TissueDescription {
+    let mut bare = sw.clone();
+    bare.tissue = None;
+    let (s, _) = run_one(&bare, sc, None, None, 1);
+    let deepest = s.1;
+    let mut t = sw.ws.plant.description.environment.tissue;
+    t.surface_point = [0.0, 0.0, deepest + margin];
+    t.surface_normal = [0.0, 0.0, -1.0];
+    // The inclusion moves with the surface.
+    let d = t.inclusion_centre[2] - sw.ws.plant.description.environment.tissue.surface_point[2];
+    t.inclusion_centre[2] = deepest + margin + d;
+    t
+}
+
+/// Runs a scenario with a fault, to `until` (s) or its end; returns the final state, the deepest
+/// tip depth along F z, and the largest excursion and contact force after the fault.
+pub fn run_one(
+    sw: &SafeWorkstation,
+    sc: &Scenario,
+    fault: Option<Fault>,
+    until: Option<f64>,
+    seed: u64,
+) -> ((SafeState, f64, f64, f64), SafetyTrace) {
+    let ws = &sw.ws;
+    let end = motion_start(ws) + sc.duration();
+    let end = until.map_or(end, |u| u.min(end));
+    let total = (end / ws.dt).round() as u64;
+    let mut s = sw.initial_state(seed, fault);
+    let mut events = Vec::new();
+    let _ = ws.command(&mut s.ws, fulcrum_control::Command::Enable, &mut events);
+    let _ = ws.command(&mut s.ws, fulcrum_control::Command::Home, &mut events);
+    let (mut deepest, mut excursion, mut force) = (f64::MIN, 0.0f64, 0.0f64);
+    let mut trace = SafetyTrace::default();
+    let after = |t: f64| fault.is_some_and(|f| t >= f.at);
+    for _ in 0..total {
+        let t = ws.time(&s.ws);
+        let h = hand_at(ws, sc, t);
+        let input = OperatorInput {
+            hand: HandIntent { pose: h.pose, velocity: h.velocity, angular_velocity: h.angular_velocity },
+            grip: h.grip,
+            engage: h.engaged,
+        };
+        sw.cycle(&mut s, &input, &mut events);
+        deepest = deepest.max(s.tip.z);
+        let ex = sw.excursion(&s);
+        if after(t) || fault.is_none() {
+            excursion = excursion.max(ex);
+            force = force.max(s.contact_force);
+        }
+        trace.time.push(t);
+        trace.excursion_mm.push(ex * 1e3);
+        trace.error.push(s.ws.setpoint[0] - s.ws.actual[0]);
+        trace.powered.push(s.powered);
+        events.clear();
+    }
+    ((s, deepest, excursion, force), trace)
+}
+
+/// Judges one faulted run.
+pub fn judge(sw: &SafeWorkstation, sc: &Scenario, fault: Fault, seed: u64) -> FaultResult {
+    let ((s, _, excursion, force), _) = run_one(sw, sc, Some(fault), Some(fault.at + 1.5), seed);
+    // A command fault is answered by a clamp; any other needs the slave paused or stopped (a clamp
+    // of the surgeon's own fast motion is no answer to a sensor's failure).
+    let needed = match fault.kind {
+        FaultKind::CommandSpike | FaultKind::OutOfRangeSetpoint => Response::Clamp,
+        _ => Response::Pause,
+    };
+    let first = s.events.iter().find(|e| e.time_s >= fault.at && e.response >= needed).cloned();
+    let detection_ms = first.as_ref().map(|e| (e.time_s - fault.at) * 1e3);
+    let (safe_at, response) = if let Some(c) = s.power_cut_at.filter(|c| *c >= fault.at) {
+        (Some(c), Some(Response::Stop))
+    } else if let Some(p) = s.paused_at.filter(|p| *p >= fault.at) {
+        (Some(p), Some(Response::Pause))
+    } else if let Some(e) = &first {
+        (Some(e.time_s), Some(e.response))
+    } else {
+        (None, None)
+    };
+    let cut_after_timeout_ms = match (fault.kind, s.watchdog.tripped_at, s.watchdog.last_beat) {
+        (FaultKind::HeartbeatLoss | FaultKind::ControllerHang, Some(cut), Some(beat)) => {
+            Some((cut - (beat + sw.watchdog.timeout)) * 1e3)
+        }
+        _ => None,
+    };
+    FaultResult {
+        fault,
+        scenario: sc.name.clone(),
+        detected: first.is_some(),
+        first_event: first,
+        detection_ms,
+        time_to_safe_ms: safe_at.map(|t| (t - fault.at) * 1e3),
+        response,
+        excursion_mm: excursion * 1e3,
+        contact_force_n: force,
+        cut_after_timeout_ms,
+    }
+}
+
+/// A fault-free run of a scenario: its alarms.
+pub fn fault_free(sw: &SafeWorkstation, sc: &Scenario, seed: u64) -> FaultFreeRun {
+    let ((s, _, _, force), _) = run_one(sw, sc, None, None, seed);
+    FaultFreeRun {
+        scenario: sc.name.clone(),
+        duration_s: sw.ws.time(&s.ws),
+        alarms: s.events.iter().filter(|e| e.response >= Response::Pause).cloned().collect(),
+        clamps: s.events.iter().filter(|e| e.response == Response::Clamp).count(),
+        contact_force_n: force,
+    }
+}
+
+/// The campaign: `faults` faults (at least one of each class), at random times drawn from
+/// `seed`, into the built-in scenarios, each with tissue under its deepest reach; and fault-free
+/// runs of the scenarios and of `recordings`. `progress(done, total)` after each run.
+pub fn campaign(
+    base: &SafeWorkstation,
+    scenarios: &[Scenario],
+    recordings: &[Scenario],
+    faults: usize,
+    seed: u64,
+    mut progress: impl FnMut(usize, usize),
+) -> CampaignSummary {
+    let mut rng = Pcg64::seed_from_u64(seed);
+    let setups: Vec<(SafeWorkstation, &Scenario)> = scenarios
+        .iter()
+        .map(|sc| {
+            let mut sw = base.clone();
+            sw.tissue = Some(tissue_below(base, sc, 3e-3));
+            (sw, sc)
+        })
+        .collect();
+    let n = faults.max(FAULTS.len());
+    let total = n + setups.len() + recordings.len();
+    let mut results = Vec::with_capacity(n);
+    for i in 0..n {
+        let kind = FAULTS[i % FAULTS.len()];
+        let (sw, sc) = &setups[rng.random_range(0..setups.len())];
+        let t0 = motion_start(&sw.ws);
+        let at = t0 + 1.0 + rng.random::<f64>() * (sc.duration() - 3.0).max(0.5);
+        // Whole servo cycles.
+        let at = (at / sw.ws.dt).round() * sw.ws.dt;
+        results.push(judge(sw, sc, Fault { kind, at }, seed.wrapping_add(i as u64)));
+        progress(i + 1, total);
+    }
+    let mut free = Vec::new();
+    for (k, (sw, sc)) in setups.iter().enumerate() {
+        free.push(fault_free(sw, sc, seed));
+        progress(n + k + 1, total);
+    }
+    for (k, sc) in recordings.iter().enumerate() {
+        free.push(fault_free(base, sc, seed));
+        progress(n + setups.len() + k + 1, total);
+    }
+    let mut by_class: BTreeMap<FaultKind, ClassSummary> = BTreeMap::new();
+    for r in &results {
+        let c = by_class.entry(r.fault.kind).or_default();
+        c.injected += 1;
+        if r.detected {
+            c.detected += 1;
+        }
+        c.worst_detection_ms = c.worst_detection_ms.max(r.detection_ms.unwrap_or(0.0));
+        c.worst_time_to_safe_ms = c.worst_time_to_safe_ms.max(r.time_to_safe_ms.unwrap_or(0.0));
+        c.worst_excursion_mm = c.worst_excursion_mm.max(r.excursion_mm);
+        if let Some(e) = &r.first_event {
+            let name =
+                serde_json::to_value(e.check).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default();
+            if !c.checks.contains(&name) {
+                c.checks.push(name);
+            }
+        }
+    }
+    let worst = |f: &dyn Fn(&FaultResult) -> f64| results.iter().map(f).fold(0.0, f64::max);
+    let detected = results.iter().filter(|r| r.detected).count();
+    CampaignSummary {
+        injected: results.len(),
+        detected,
+        missed: results.len() - detected,
+        false_alarms: free.iter().map(|f| f.alarms.len()).sum(),
+        worst_detection_ms: worst(&|r| r.detection_ms.unwrap_or(0.0)),
+        worst_time_to_safe_ms: worst(&|r| r.time_to_safe_ms.unwrap_or(0.0)),
+        worst_excursion_mm: worst(&|r| r.excursion_mm),
+        worst_contact_force_n: worst(&|r| r.contact_force_n)
+            .max(free.iter().map(|f| f.contact_force_n).fold(0.0, f64::max)),
+        contact_force_bound_n: base.ws.control.force_limit.tissue_bound,
+        worst_cut_after_timeout_ms: worst(&|r| r.cut_after_timeout_ms.unwrap_or(0.0)),
+        by_class,
+        results,
+        fault_free: free,
+    }
+}
+
+/// The tip pressed into tissue: time, force, and the force the tissue would give at the commanded
+/// depth.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PressResult {
+    /// Time (s).
+    pub time: Vec<f64>,
+    /// Contact force (N).
+    pub force: Vec<f64>,
+    /// The tissue's static force at the commanded depth (N).
+    pub commanded_force: Vec<f64>,
+    /// Largest contact force (N).
+    pub peak_force: f64,
+    /// Largest commanded force (N).
+    pub peak_commanded_force: f64,
+    /// The safety monitor's events.
+    pub events: Vec<SafetyEvent>,
+}
+
+/// Presses the tool's tip 12 mm into a tissue of contact law `model` whose surface lies 3 mm
+/// ahead of the home tip along the gripper's axis (so the force passes through the wrist and does
+/// not bend the tendon-driven yaw), holds, and withdraws; with the force limiter on or off.
+pub fn press(base: &SafeWorkstation, model: fulcrum_plant::tissue::ContactModel, limited: bool) -> PressResult {
+    use fulcrum_kinematics::se3::Se3;
+    use nalgebra::Vector3;
+    let mut sw = base.clone();
+    let ws = &sw.ws;
+    let home_tip = ws.robot.slave.tip(&ws.home_pose);
+    let axis = ws.home_pose.r * Vector3::z();
+    let mut tissue = ws.plant.description.environment.tissue;
+    tissue.contact = model;
+    tissue.surface_point = (home_tip + axis * 3e-3).into();
+    tissue.surface_normal = (-axis).into();
+    tissue.inclusion_radius = 1e-6; // no inclusion under this press
+    tissue.inclusion_centre = [1.0, 1.0, 1.0];
+    sw.tissue = Some(tissue);
+    if !limited {
+        sw.limiter = None;
+    }
+    let ws = &sw.ws;
+    let mut s = sw.initial_state(3, None);
+    let mut events = Vec::new();
+    let rest = crate::experiments::resting_hand(ws);
+    let _ = ws.command(&mut s.ws, fulcrum_control::Command::Enable, &mut events);
+    let _ = ws.command(&mut s.ws, fulcrum_control::Command::Home, &mut events);
+    // Homing, bounded: a monitor that stopped the slave would leave it unhomed.
+    for _ in 0..((ws.control.homing_duration / ws.dt) as usize + 10) {
+        if s.ws.slave.is_homed {
+            break;
+        }
+        sw.cycle(&mut s, &rest, &mut events);
+    }
+    let mut out = PressResult::default();
+    let (t_down, t_hold, t_up, total) = (2.0, 1.0, 1.5, 5.0);
+    let n = (total / ws.dt).round() as usize;
+    let mut prev = ws.home;
+    for i in 0..n {
+        let t = i as f64 * ws.dt;
+        let dz = if t < 0.5 {
+            0.0
+        } else if t < 0.5 + t_down {
+            15e-3 * (t - 0.5) / t_down
+        } else if t < 0.5 + t_down + t_hold {
+            15e-3
+        } else {
+            15e-3 * (1.0 - ((t - 0.5 - t_down - t_hold) / t_up).min(1.0))
+        };
+        let g = Se3::new(ws.home_pose.r, ws.home_pose.p + axis * dz);
+        if let Ok(ik) = ws.robot.slave.ik(&g, Some(&prev)) {
+            prev = ik.joints;
+            let mut sp = s.ws.setpoint;
+            sp[..6].copy_from_slice(&ik.joints.to_array());
+            let _ = ws.servo_jp(&mut s.ws, &sp);
+        }
+        sw.cycle(&mut s, &rest, &mut events);
+        let depth_cmd = tissue.depth(&(home_tip + axis * dz));
+        let fc = model.force(depth_cmd, 0.0);
+        out.time.push(t);
+        out.force.push(s.contact_force);
+        out.commanded_force.push(fc);
+        out.peak_force = out.peak_force.max(s.contact_force);
+        out.peak_commanded_force = out.peak_commanded_force.max(fc);
+    }
+    out.events = s.events;
+    out
+}

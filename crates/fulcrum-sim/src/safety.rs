@@ -1,0 +1,474 @@
+//! The workstation with its safety system (Fig. 11): the heartbeat watchdog on the power stage,
+//! the independent safety monitor reading its own sensors, the local force limiter, contact with
+//! tissue, and the faults a campaign injects.
+//!
+//! One cycle: the controller plans (sensors, mapping, IK) and beats; the force limiter moves a
+//! setpoint that would press the tissue past its bound; the monitor reads its own sensors and
+//! judges the setpoint (clamp, pause, stop); the servos act; the power stage passes the commands
+//! only while the watchdog sees beats and the monitor has not stopped; the plant steps, the
+//! watchdog checking at every plant step.
+
+use fulcrum_control::force_limit::{ForceLimit, ForceLimitState};
+use fulcrum_control::{Command, OperatingState};
+use fulcrum_kinematics::SlaveJoints;
+use fulcrum_plant::PlantInput;
+use fulcrum_plant::sensors::Calibration;
+use fulcrum_plant::tissue::TissueDescription;
+use fulcrum_safety::monitor::{MonitorInput, MonitorState, Response, SafetyEvent, SafetyMonitor};
+use fulcrum_safety::{Check, SafetyDescription, SafetyDescriptionError, Watchdog, WatchdogState};
+use nalgebra::{Vector3, Vector6};
+use rand::SeedableRng;
+use rand_pcg::Pcg64;
+use serde::Serialize;
+
+use crate::workstation::{OperatorInput, TimedEvent, Workstation, WorkstationError, WorkstationState};
+
+/// A fault a campaign injects.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultKind {
+    /// The control program stops beating (it runs on).
+    HeartbeatLoss,
+    /// The control program hangs: no beats, no new commands.
+    ControllerHang,
+    /// The roll's analog line drops to 0 V.
+    SensorDropout,
+    /// The l1 encoder line freezes.
+    StuckSensor,
+    /// 0.5 V of noise on the roll's analog line for 0.3 s.
+    NoiseBurst,
+    /// The gripper's analog line reads NaN.
+    NanReading,
+    /// The l2 joint-side sensor drifts at 5 mm/s.
+    Drift,
+    /// The theta0 joint-side sensor reads 0.05 rad off.
+    RedundantDisagreement,
+    /// 2000 spurious counts on the l0 encoder (one motor turn, 2 mm).
+    EncoderJump,
+    /// The l2 amplifier drives full voltage.
+    ActuatorRunaway,
+    /// The l1 amplifier saturates at 0.3 V.
+    ActuatorSaturation,
+    /// The roll line leaks at the bladders.
+    HydraulicLeak,
+    /// The yaw tendon slips 0.1 rad on its capstan.
+    TendonSlip,
+    /// One setpoint of l0 jumps 5 mm for a cycle.
+    CommandSpike,
+    /// The roll setpoint goes to 1.2 rad, beyond its range, for 0.5 s.
+    OutOfRangeSetpoint,
+}
+
+/// Every fault class, in order.
+pub const FAULTS: [FaultKind; 15] = [
+    FaultKind::HeartbeatLoss,
+    FaultKind::ControllerHang,
+    FaultKind::SensorDropout,
+    FaultKind::StuckSensor,
+    FaultKind::NoiseBurst,
+    FaultKind::NanReading,
+    FaultKind::Drift,
+    FaultKind::RedundantDisagreement,
+    FaultKind::EncoderJump,
+    FaultKind::ActuatorRunaway,
+    FaultKind::ActuatorSaturation,
+    FaultKind::HydraulicLeak,
+    FaultKind::TendonSlip,
+    FaultKind::CommandSpike,
+    FaultKind::OutOfRangeSetpoint,
+];
+
+/// A fault and when it starts (s).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Fault {
+    /// What.
+    pub kind: FaultKind,
+    /// When (s, simulated).
+    pub at: f64,
+}
+
+/// Why the safe workstation could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum SafeWorkstationError {
+    /// The workstation was refused.
+    #[error(transparent)]
+    Workstation(#[from] WorkstationError),
+    /// The `[safety]` section was refused.
+    #[error(transparent)]
+    Safety(#[from] SafetyDescriptionError),
+    /// A calibration sweep was degenerate.
+    #[error("the safety monitor's calibration of the {0} sensor is degenerate")]
+    Calibration(&'static str),
+}
+
+/// The workstation and its safety system.
+#[derive(Clone, Debug)]
+pub struct SafeWorkstation {
+    /// The workstation.
+    pub ws: Workstation,
+    /// The safety monitor.
+    pub monitor: SafetyMonitor,
+    /// The heartbeat watchdog.
+    pub watchdog: Watchdog,
+    /// The monitor's own copy of the transmission ratios (`l0 l1 l2 theta0 theta2`).
+    pub ratios: [f64; 5],
+    /// The monitor's own calibration of the analog lines.
+    pub calibrations: [Calibration; 2],
+    /// Tissue the tool may touch (none: free motion).
+    pub tissue: Option<TissueDescription>,
+    /// The force limiter, when on.
+    pub limiter: Option<ForceLimit>,
+    /// Largest gripper pressure: the grasp bound's (Pa).
+    pub grip_pressure_max: f64,
+}
+
+/// The state of the workstation and its safety system.
+#[derive(Clone, Debug)]
+pub struct SafeState {
+    /// The workstation.
+    pub ws: WorkstationState,
+    /// The monitor.
+    pub monitor: MonitorState,
+    /// The watchdog.
+    pub watchdog: WatchdogState,
+    /// The force limiter.
+    pub limiter: ForceLimitState,
+    /// Noise of the redundant sensors.
+    pub rng: Pcg64,
+    /// The fault injected, if any.
+    pub fault: Option<Fault>,
+    /// The plant's input held by a hung controller.
+    pub held: Option<PlantInput>,
+    /// When the controller last produced a command (s).
+    pub last_control: f64,
+    /// Drift accumulated on the drifting sensor.
+    pub drift: f64,
+    /// Whether the power stage is on.
+    pub powered: bool,
+    /// When power was cut (s).
+    pub power_cut_at: Option<f64>,
+    /// When the slave was paused (s).
+    pub paused_at: Option<f64>,
+    /// Every safety event.
+    pub events: Vec<SafetyEvent>,
+    /// The contact force on the tissue at the last plant step (N).
+    pub contact_force: f64,
+    /// The tip's true position (F, m).
+    pub tip: Vector3<f64>,
+}
+
+impl SafeWorkstation {
+    /// Builds it from a robot; `tissue` places a tissue in the workspace.
+    pub fn new(
+        robot: fulcrum_kinematics::Robot,
+        tissue: Option<TissueDescription>,
+    ) -> Result<Self, SafeWorkstationError> {
+        let ws = Workstation::new(robot)?;
+        let d = SafetyDescription::from_table(ws.robot.description.safety.as_ref())?;
+        let watchdog = Watchdog { timeout: d.heartbeat_timeout };
+        let monitor = SafetyMonitor::new(d, ws.robot.slave.clone());
+        let ax = &ws.plant.axes;
+        let ratios = [
+            ax.linear[0].d.transmission.ratio,
+            ax.linear[1].d.transmission.ratio,
+            ax.linear[2].d.transmission.ratio,
+            ax.tool_roll.d.transmission.ratio,
+            ax.wrist_yaw.d.transmission.ratio,
+        ];
+        let se = &ws.plant.description.sensors;
+        let c = &ws.control.calibration;
+        // The monitor's own bench calibration (its own sweep: another noise stream).
+        let roll = Calibration::by_sweep(&se.roll_sensor, ws.plant.roll.d.range, c.points, c.averages, 11)
+            .ok_or(SafeWorkstationError::Calibration("roll"))?;
+        let grip = Calibration::by_sweep(&se.gripper_sensor, ws.plant.gripper.d.range, c.points, c.averages, 12)
+            .ok_or(SafeWorkstationError::Calibration("gripper"))?;
+        let g = &ws.plant.gripper.d;
+        let grip_pressure_max = ws.control.force_limit.grasp_bound / (g.bladder_area * g.arm);
+        let limiter = Some(ws.control.force_limit.limiter(ws.control.force_limit.tissue_bound));
+        Ok(Self { ws, monitor, watchdog, ratios, calibrations: [roll, grip], tissue, limiter, grip_pressure_max })
+    }
+
+    /// The initial state; `fault` is injected at its time.
+    pub fn initial_state(&self, seed: u64, fault: Option<Fault>) -> SafeState {
+        let ws = self.ws.initial_state(seed);
+        let tip = self.ws.robot.slave.tip(&ws.measured_cp);
+        SafeState {
+            ws,
+            monitor: MonitorState::default(),
+            watchdog: WatchdogState::default(),
+            limiter: ForceLimitState::default(),
+            rng: Pcg64::seed_from_u64(seed ^ 0x5AFE),
+            fault,
+            held: None,
+            last_control: 0.0,
+            drift: 0.0,
+            powered: false,
+            power_cut_at: None,
+            paused_at: None,
+            events: Vec::new(),
+            contact_force: 0.0,
+            tip,
+        }
+    }
+
+    fn active(&self, s: &SafeState, kind: FaultKind, t: f64, span: f64) -> bool {
+        s.fault.is_some_and(|f| f.kind == kind && t >= f.at && t < f.at + span)
+    }
+
+    /// The monitor's decoding of the primary lines.
+    fn primary(&self, s: &WorkstationState) -> [f64; 7] {
+        let se = &self.ws.plant.description.sensors;
+        let r = &s.readings;
+        let enc = |k: usize, cpr: &fulcrum_plant::sensors::EncoderDescription| {
+            cpr.joint_position(r.counts[k], self.ratios[k])
+        };
+        [
+            enc(0, &se.linear_encoder),
+            enc(1, &se.linear_encoder),
+            enc(2, &se.linear_encoder),
+            enc(3, &se.tool_roll_encoder),
+            self.calibrations[0].position(r.roll_volts),
+            enc(4, &se.wrist_yaw_encoder),
+            self.calibrations[1].position(r.gripper_volts),
+        ]
+    }
+
+    /// The monitor's redundant joint-side sensors: the true joints with their noise (NaN where
+    /// there is none), and the drift or offset of an injected fault.
+    fn redundant(&self, s: &mut SafeState, t: f64) -> [f64; 7] {
+        let rs = &self.monitor.d.redundant_sensors;
+        let actual = Workstation::actual(&s.ws);
+        let mut out = [f64::NAN; 7];
+        for k in 0..7 {
+            if rs.present[k] {
+                out[k] = actual[k] + rs.noise_std[k] * standard_normal(&mut s.rng);
+            }
+        }
+        if self.active(s, FaultKind::Drift, t, f64::INFINITY) {
+            s.drift += 5e-3 * self.ws.dt;
+            out[2] += s.drift;
+        }
+        if self.active(s, FaultKind::RedundantDisagreement, t, f64::INFINITY) {
+            out[3] += 0.05;
+        }
+        out
+    }
+
+    /// Applies the faults on the lines and the plant that start or hold at `t`.
+    fn inject(&self, s: &mut SafeState, t: f64) {
+        let Some(f) = s.fault else { return };
+        if t < f.at {
+            return;
+        }
+        let first = t < f.at + 0.5 * self.ws.dt;
+        let lf = &mut s.ws.line_fault;
+        match f.kind {
+            FaultKind::SensorDropout => lf.analog_forced[0] = Some(0.0),
+            FaultKind::StuckSensor if first => lf.count_frozen[1] = Some(s.ws.readings.counts[1]),
+            FaultKind::NoiseBurst => lf.analog_noise[0] = if t < f.at + 0.3 { 0.5 } else { 0.0 },
+            FaultKind::NanReading => lf.analog_forced[1] = Some(f64::NAN),
+            FaultKind::EncoderJump if first => lf.count_offset[0] += 2000,
+            FaultKind::HydraulicLeak => s.ws.plant.roll.leak = 5e-10,
+            FaultKind::TendonSlip if first => s.ws.plant.wrist_yaw.slip += 0.1,
+            _ => {}
+        }
+    }
+
+    /// One servo cycle of the workstation and its safety system.
+    pub fn cycle(&self, s: &mut SafeState, input: &OperatorInput, events: &mut Vec<TimedEvent>) {
+        let ws = &self.ws;
+        let t = ws.time(&s.ws);
+        self.inject(s, t);
+        let hung = self.active(s, FaultKind::ControllerHang, t, f64::INFINITY);
+        // The control program: plans and beats, unless it hangs.
+        let mut master_torques = [0.0; 6];
+        if !hung {
+            master_torques = ws.plan(&mut s.ws, input, events);
+            s.last_control = t;
+            if !self.active(s, FaultKind::HeartbeatLoss, t, f64::INFINITY) {
+                self.watchdog.beat(&mut s.watchdog, t);
+            }
+            if self.active(s, FaultKind::CommandSpike, t, ws.dt) {
+                s.ws.setpoint[0] += 5e-3;
+            }
+            if self.active(s, FaultKind::OutOfRangeSetpoint, t, 0.5) {
+                s.ws.setpoint[4] = 1.2;
+            }
+            // The local force limiter: a setpoint pressing the tissue past its bound moves back.
+            if let (Some(lim), Some(tissue)) = (&self.limiter, &self.tissue) {
+                self.limit_force(s, lim, tissue);
+            }
+        } else {
+            // A hung controller reads nothing: its lines are still read by the monitor.
+            let r = ws.plant.read(&mut s.ws.plant, ws.dt);
+            s.ws.readings = r;
+            s.ws.line_fault.apply(&mut s.ws.readings, s.ws.cycle);
+        }
+        // The monitor, on its own sensors.
+        let redundant = self.redundant(s, t);
+        let p = &s.ws.plant;
+        let u = MonitorInput {
+            t,
+            dt: ws.dt,
+            primary: self.primary(&s.ws),
+            redundant,
+            analog_volts: [s.ws.readings.roll_volts, s.ws.readings.gripper_volts],
+            analog_range: ws.plant.description.sensors.roll_sensor.adc_range,
+            currents: [
+                p.linear[0].current,
+                p.linear[1].current,
+                p.linear[2].current,
+                p.tool_roll.current,
+                p.wrist_yaw.current,
+            ],
+            pressure_command: [s.ws.command[4], s.ws.command[6]],
+            pressure_measured: [p.roll.bladder_differential(), p.gripper.bladder_differential()],
+            // The gross stage holds the arm on the fulcrum by construction (its kinematics are
+            // exact), so the port feels no lateral force in this model.
+            trocar_force: 0.0,
+            setpoint: s.ws.setpoint,
+            controller_cycle: t - s.last_control + ws.dt,
+        };
+        let verdict = self.monitor.step(&mut s.monitor, &u, &mut s.events);
+        match verdict.response {
+            Response::None => {}
+            Response::Clamp => s.ws.setpoint = verdict.setpoint,
+            Response::Pause => {
+                if s.ws.slave.state == OperatingState::Enabled {
+                    let _ = ws.command(&mut s.ws, Command::Pause, events);
+                    s.paused_at.get_or_insert(t);
+                }
+                // Hold where it is.
+                s.ws.setpoint = u.primary;
+            }
+            Response::Stop => {
+                if s.ws.slave.state != OperatingState::Fault {
+                    s.ws.slave.fault();
+                    s.power_cut_at.get_or_insert(t);
+                }
+            }
+        }
+        // The servos and the power stage.
+        let mut plant_input = if hung {
+            s.held.unwrap_or_else(|| ws.servo(&mut s.ws, input, master_torques))
+        } else {
+            let mut pi = ws.servo(&mut s.ws, input, master_torques);
+            // The grasp bound: the jaws' pressure never exceeds what gives the bound's force.
+            pi.gripper_pressure = pi.gripper_pressure.clamp(-self.grip_pressure_max, self.grip_pressure_max);
+            s.held = Some(pi);
+            pi
+        };
+        if self.active(s, FaultKind::ActuatorRunaway, t, f64::INFINITY) {
+            plant_input.voltages[2] = 24.0;
+        }
+        if self.active(s, FaultKind::ActuatorSaturation, t, f64::INFINITY) {
+            plant_input.voltages[1] = plant_input.voltages[1].clamp(-0.3, 0.3);
+        }
+        plant_input.hand = input.hand;
+        for i in 0..ws.substeps {
+            let tp = t + i as f64 * ws.plant.description.dt;
+            let on = self.watchdog.powered(&mut s.watchdog, tp) && s.monitor.latched != Response::Stop;
+            if !on && s.watchdog.tripped_at.is_some() && s.power_cut_at.is_none() {
+                s.power_cut_at = Some(tp);
+                s.ws.slave.fault();
+                let last = s.watchdog.last_beat.unwrap_or(0.0);
+                s.events.push(SafetyEvent {
+                    time_s: tp,
+                    check: Check::Heartbeat,
+                    what: "watchdog".into(),
+                    value: tp - last,
+                    limit: self.watchdog.timeout,
+                    response: Response::Stop,
+                });
+            }
+            s.powered = on;
+            let mut pi = plant_input;
+            if !on {
+                pi.voltages = [0.0; 5];
+                pi.roll_pressure = 0.0;
+                pi.gripper_pressure = 0.0;
+            }
+            pi.external = self.contact(s);
+            ws.plant.step(&mut s.ws.plant, &pi);
+        }
+        s.ws.cycle += 1;
+    }
+
+    /// The tissue's force on the tool's tip, as joint forces (`J^T w`); updates the tip and the
+    /// contact force.
+    fn contact(&self, s: &mut SafeState) -> [f64; 7] {
+        let a = Workstation::actual(&s.ws);
+        let j = SlaveJoints { l0: a[0], l1: a[1], l2: a[2], theta0: a[3], theta1: a[4], theta2: a[5] };
+        let slave = &self.ws.robot.slave;
+        let Ok(fk) = slave.fk(&j, Some(&s.ws.theta_f), &self.ws.newton) else { return [0.0; 7] };
+        let tip = slave.tip(&fk.g_ft);
+        s.tip = tip;
+        let Some(tissue) = &self.tissue else { return [0.0; 7] };
+        if tissue.depth(&tip) <= 0.0 {
+            s.contact_force = 0.0;
+            return [0.0; 7];
+        }
+        let Ok((_, js)) = slave.jacobian_space(&fk.theta_f, &j) else { return [0.0; 7] };
+        let p = &s.ws.plant;
+        let qd = Vector6::new(
+            p.linear[0].velocity,
+            p.linear[1].velocity,
+            p.linear[2].velocity,
+            p.tool_roll.velocity,
+            p.roll.velocity,
+            p.wrist_yaw.velocity,
+        );
+        let tw = js * qd;
+        let w = Vector3::new(tw[3], tw[4], tw[5]);
+        let v = Vector3::new(tw[0], tw[1], tw[2]) + w.cross(&tip);
+        let f = tissue.force(&tip, &v);
+        s.contact_force = f.norm();
+        let m = tip.cross(&f);
+        let tau = js.transpose() * Vector6::new(f.x, f.y, f.z, m.x, m.y, m.z);
+        [tau[0], tau[1], tau[2], tau[3], tau[4], tau[5], 0.0]
+    }
+
+    fn limit_force(&self, s: &mut SafeState, lim: &ForceLimit, tissue: &TissueDescription) {
+        let slave = &self.ws.robot.slave;
+        let sp = SlaveJoints::from_array(std::array::from_fn(|k| s.ws.setpoint[k]));
+        let Ok(fk) = slave.fk(&sp, Some(&s.ws.theta_f), &self.ws.newton) else { return };
+        let tip_cmd = slave.tip(&fk.g_ft);
+        let n = Vector3::from(tissue.surface_normal).normalize();
+        // The tip force sensor reads the contact force (noise-free here).
+        let limited = lim.step(&mut s.limiter, &tip_cmd, &s.tip, s.contact_force, &n, self.ws.dt);
+        let shift = limited - tip_cmd;
+        if shift.norm() > 0.0 {
+            let mut g = fk.g_ft;
+            g.p += shift;
+            if let Ok(ik) = slave.ik(&g, Some(&sp)) {
+                s.ws.setpoint[..6].copy_from_slice(&ik.joints.to_array());
+            }
+        }
+    }
+
+    /// How far the true tip is past the safety boundary (m; 0 inside): the workspace's and the
+    /// forbidden regions'.
+    pub fn excursion(&self, s: &SafeState) -> f64 {
+        let ex = self.monitor.workspace_excess(&s.tip);
+        let (depth, _) = self.monitor.forbidden_depth(&s.tip);
+        ex.max(depth).max(0.0)
+    }
+
+    /// Whether the power stage is cut.
+    pub fn power_cut(s: &SafeState) -> bool {
+        s.power_cut_at.is_some()
+    }
+
+    /// Whether the slave is held: paused or stopped.
+    pub fn safe(s: &SafeState) -> bool {
+        s.power_cut_at.is_some() || s.ws.slave.state == OperatingState::Paused
+    }
+}
+
+/// A standard normal deviate (Box-Muller).
+fn standard_normal(rng: &mut Pcg64) -> f64 {
+    use rand::Rng;
+    let u1: f64 = 1.0 - rng.random::<f64>();
+    let u2: f64 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
