@@ -33,6 +33,7 @@ struct BenchReport {
     slave_fk_cold_iterations: f64,
     plant_step_ns: f64,
     control_cycle_ns: f64,
+    safety_cycle_ns: f64,
     sim_realtime_factor_logged: f64,
     sim_realtime_factor_unlogged: f64,
     allocations_per_call: f64,
@@ -161,6 +162,7 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
     });
     black_box(&ps);
     let control_cycle_ns = control_cycle(robot, &mut timer, n)?;
+    let safety_cycle_ns = safety_cycle(robot, &mut timer, n, &joints)?;
     let (sim_realtime_factor_logged, sim_realtime_factor_unlogged) = realtime_factors(robot, args.quick)?;
     let report = BenchReport {
         master_fk_ns,
@@ -172,6 +174,7 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
         slave_fk_cold_iterations: cold_it as f64 / count as f64,
         plant_step_ns,
         control_cycle_ns,
+        safety_cycle_ns,
         sim_realtime_factor_logged,
         sim_realtime_factor_unlogged,
         allocations_per_call: timer.allocations as f64 / timer.calls as f64,
@@ -190,6 +193,7 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
         ("slave FK, cold", report.slave_fk_cold_ns, None),
         ("plant step (10 kHz)", report.plant_step_ns, Some(1000.0)),
         ("control cycle (1 kHz)", report.control_cycle_ns, Some(3000.0)),
+        ("safety monitor cycle (1 kHz)", report.safety_cycle_ns, None),
     ] {
         let t = target.map_or("-".to_string(), |t: f64| format!("<= {t:.0}"));
         println!("{name:<34} {v:>12.1} {t:>12}");
@@ -257,4 +261,59 @@ fn realtime_factors(robot: &Robot, quick: bool) -> Result<(f64, f64), String> {
     black_box(rec.finish().map_err(|e| e.to_string())?);
     let unlogged = fulcrum_sim::run(&ws, &sc, &opts, &mut NoRecord, |_, _| {}).map_err(|e| e.to_string())?;
     Ok((logged.summary.realtime_factor, unlogged.summary.realtime_factor))
+}
+
+/// The safety monitor's cycle (its sensors' checks, its own forward kinematics of the measured
+/// joints and of the setpoint) along the bench path, nothing tripping.
+fn safety_cycle(robot: &Robot, timer: &mut Timer, n: usize, joints: &[SlaveJoints]) -> Result<f64, String> {
+    use fulcrum_safety::monitor::{MonitorInput, MonitorState, SafetyMonitor};
+    let mut d =
+        fulcrum_safety::SafetyDescription::from_table(robot.description.safety.as_ref()).map_err(|e| e.to_string())?;
+    // The bench path is not a physical motion (it wraps around, its samples are far apart): the
+    // motion bounds are widened so that nothing trips. Every check still runs, at the same cost.
+    d.velocity_max = [1e9; 7];
+    d.acceleration_max = [1e12; 7];
+    d.setpoint_step_max = [1e9; 7];
+    d.tracking_error_max = [1e9; 7];
+    d.tip_distance = [0.0, 1e9];
+    d.cone_half_angle_deg = 180.0;
+    d.forbidden.clear();
+    let m = SafetyMonitor::new(d, robot.slave.clone());
+    let dt = 1e-3;
+    let inputs: Vec<MonitorInput> = joints
+        .iter()
+        .enumerate()
+        .map(|(k, j)| {
+            let a = j.to_array();
+            let q = [a[0], a[1], a[2], a[3], a[4], a[5], 1e-3];
+            MonitorInput {
+                t: k as f64 * dt,
+                dt,
+                primary: q,
+                redundant: [q[0], q[1], q[2], q[3], f64::NAN, q[5], f64::NAN],
+                analog_volts: [2.5, 1.0],
+                analog_range: [0.0, 5.0],
+                currents: [0.5; 5],
+                pressure_command: [1e5, 1e5],
+                pressure_measured: [1e5, 1e5],
+                trocar_force: 0.0,
+                setpoint: q,
+                controller_cycle: dt,
+            }
+        })
+        .collect();
+    let mut s = MonitorState::default();
+    let mut events = Vec::with_capacity(64);
+    let count = inputs.len();
+    let mut t = 0.0;
+    let ns = timer.time(n, |i| {
+        let mut u = inputs[i % count];
+        t += dt;
+        u.t = t;
+        black_box(m.step(&mut s, black_box(&u), &mut events));
+    });
+    if !events.is_empty() {
+        return Err(format!("bench: the safety monitor tripped on the bench path: {:?}", events[0]));
+    }
+    Ok(ns)
 }

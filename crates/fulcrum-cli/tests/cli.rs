@@ -156,6 +156,7 @@ fn bench_json_reports_every_kernel_with_zero_allocations() {
         "slave_fk_cold_ns",
         "plant_step_ns",
         "control_cycle_ns",
+        "safety_cycle_ns",
         "sim_realtime_factor_logged",
         "sim_realtime_factor_unlogged",
     ] {
@@ -282,5 +283,51 @@ fn the_step_response_experiment_reports_every_joint() {
         assert!(v["joints"][j]["overshoot_percent"].is_number(), "{j}");
     }
     assert!(dir.join("step-response.svg").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_fault_campaign_detects_every_fault_without_false_alarms() {
+    let dir = std::env::temp_dir().join(format!("fulcrum-campaign-test-{}", std::process::id()));
+    let out =
+        fulcrum(&["safety", "campaign", "--faults", "15", "--seed", "2", "--json", "--out", dir.to_str().unwrap()], "");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    for k in [
+        "injected",
+        "detected",
+        "missed",
+        "false_alarms",
+        "worst_detection_ms",
+        "worst_time_to_safe_ms",
+        "worst_excursion_mm",
+        "worst_contact_force_n",
+        "by_class",
+    ] {
+        assert!(!v[k].is_null(), "{k}");
+    }
+    assert_eq!(v["injected"], 15);
+    assert_eq!(v["missed"], 0, "{}", serde_json::to_string_pretty(&v["results"]).unwrap());
+    assert_eq!(v["false_alarms"], 0);
+    assert_eq!(v["by_class"].as_object().unwrap().len(), 15, "one of each class");
+    assert!(v["worst_cut_after_timeout_ms"].as_f64().unwrap() <= 2.0);
+    assert!(v["worst_excursion_mm"].as_f64().unwrap() <= 2.0);
+    assert!(v["worst_contact_force_n"].as_f64().unwrap() <= 1.1 * v["contact_force_bound_n"].as_f64().unwrap());
+    for f in ["campaign.json", "campaign.md", "campaign.png", "campaign.svg"] {
+        assert!(dir.join(f).exists(), "{f}");
+    }
+    let out = fulcrum(&["safety", "force-limit", "--json", "--out", dir.to_str().unwrap()], "");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let bound = v["bound_n"].as_f64().unwrap();
+    for r in v["runs"].as_array().unwrap() {
+        let peak = r["peak_force_n"].as_f64().unwrap();
+        if r["limited"] == true {
+            assert!(peak <= 1.1 * bound, "{r}");
+        } else {
+            assert!(peak > bound, "{r}");
+        }
+    }
+    assert!(dir.join("force-limit.svg").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -1,0 +1,489 @@
+//! Every check of the safety monitor with a fault that must trip it and a near miss that must not,
+//! and the heartbeat watchdog (on simulated time, and on its own thread with a hung controller).
+
+use std::time::{Duration, Instant};
+
+use fulcrum_kinematics::Robot;
+use fulcrum_kinematics::se3::Se3;
+use fulcrum_safety::description::ForbiddenSphere;
+use fulcrum_safety::monitor::{MonitorInput, MonitorState, Response, SafetyEvent, SafetyMonitor};
+use fulcrum_safety::{Check, RealtimeWatchdog, SafetyDescription, Watchdog, WatchdogState};
+use nalgebra::Vector3;
+
+const DT: f64 = 1e-3;
+
+fn robot() -> Robot {
+    Robot::berkeley_ucsf_1999()
+}
+
+fn description() -> SafetyDescription {
+    SafetyDescription::from_table(robot().description.safety.as_ref()).expect("the built-in [safety] is valid")
+}
+
+/// The home joints with the wrist flexed 20 deg, as the workstation holds them.
+fn home() -> [f64; 7] {
+    let r = robot();
+    let mut j = r.slave.ik(&r.slave.home_pose(), None).unwrap().joints;
+    j.theta2 = 20f64.to_radians();
+    let a = j.to_array();
+    [a[0], a[1], a[2], a[3], a[4], a[5], 0.0]
+}
+
+fn joints_at_depth(dz: f64) -> [f64; 7] {
+    let r = robot();
+    let h = home();
+    let hj = fulcrum_kinematics::SlaveJoints::from_array([h[0], h[1], h[2], h[3], h[4], h[5]]);
+    let g = r.slave.fk(&hj, None, &Default::default()).unwrap().g_ft;
+    let g2 = Se3::new(g.r, g.p + g.r * Vector3::z() * dz);
+    let j = r.slave.ik(&g2, Some(&hj)).unwrap().joints.to_array();
+    [j[0], j[1], j[2], j[3], j[4], j[5], 0.0]
+}
+
+fn nominal(t: f64) -> MonitorInput {
+    let h = home();
+    MonitorInput {
+        t,
+        dt: DT,
+        primary: h,
+        redundant: [h[0], h[1], h[2], h[3], f64::NAN, h[5], f64::NAN],
+        analog_volts: [2.5, 0.5],
+        analog_range: [0.0, 5.0],
+        currents: [0.0; 5],
+        pressure_command: [0.0; 2],
+        pressure_measured: [0.0; 2],
+        trocar_force: 0.0,
+        setpoint: h,
+        controller_cycle: DT,
+    }
+}
+
+/// Runs `n` cycles with the input `f(i, nominal)`; returns every event and the last verdict.
+fn run(m: &SafetyMonitor, n: usize, f: impl Fn(usize, &mut MonitorInput)) -> (Vec<SafetyEvent>, Response, [f64; 7]) {
+    let mut s = MonitorState::default();
+    let mut events = Vec::new();
+    let mut last = (Response::None, [0.0; 7]);
+    for i in 0..n {
+        let mut u = nominal(i as f64 * DT);
+        // A real encoder's reading is never exactly still under noise; keep the readings alive
+        // so that a constant reading is not mistaken for a stuck sensor.
+        u.primary[0] += if i % 2 == 0 { 1e-7 } else { -1e-7 };
+        f(i, &mut u);
+        let v = m.step(&mut s, &u, &mut events);
+        last = (v.response, v.setpoint);
+    }
+    (events, last.0, last.1)
+}
+
+fn monitor() -> SafetyMonitor {
+    SafetyMonitor::new(description(), robot().slave)
+}
+
+fn has(events: &[SafetyEvent], c: Check) -> bool {
+    events.iter().any(|e| e.check == c)
+}
+
+#[test]
+fn the_nominal_input_trips_nothing() {
+    let (events, response, _) = run(&monitor(), 500, |_, _| {});
+    assert!(events.is_empty(), "{events:?}");
+    assert_eq!(response, Response::None);
+}
+
+#[test]
+fn a_setpoint_beyond_a_limit_is_clamped_to_it() {
+    let m = monitor();
+    // The roll's setpoint walks (no spike) towards 0.83 rad, past the monitor's 0.82; the joint
+    // follows what is passed on.
+    let walk = |to: f64| {
+        move |i: usize, u: &mut MonitorInput| {
+            u.setpoint[4] = (0.004 * i as f64).min(to);
+            u.primary[4] = u.setpoint[4].min(0.82);
+        }
+    };
+    let (e, r, sp) = run(&m, 300, walk(0.83));
+    assert!(has(&e, Check::SetpointRange) && r == Response::Clamp, "{e:?}");
+    assert!((sp[4] - 0.82).abs() < 1e-12, "clamped to the limit: {}", sp[4]);
+    let (e, _, _) = run(&m, 300, walk(0.81));
+    assert!(!has(&e, Check::SetpointRange), "{e:?}");
+}
+
+#[test]
+fn a_setpoint_spike_is_rate_limited() {
+    let m = monitor();
+    let step = m.d.setpoint_step_max[0];
+    let (e, r, sp) = run(&m, 200, |i, u| {
+        if i == 150 {
+            u.setpoint[0] += 2.0 * step;
+        }
+    });
+    let _ = sp;
+    assert!(has(&e, Check::SetpointSpike), "{e:?}");
+    assert!(r <= Response::Clamp);
+    let (e, _, _) = run(&m, 200, |i, u| {
+        if i == 150 {
+            u.setpoint[0] += 0.9 * step;
+        }
+    });
+    assert!(!has(&e, Check::SetpointSpike), "{e:?}");
+}
+
+#[test]
+fn the_workspace_boundary_clamps_setpoints_and_pauses_on_the_measured_tip() {
+    let mut m = monitor();
+    let h = home();
+    let (tip, _) = m.tip(&h, None).unwrap();
+    let d0 = tip.norm();
+    // Boundary 2 mm beyond the home tip: a setpoint 5 mm deeper is clamped, 1 mm deeper is not.
+    m.d.tip_distance[1] = d0 + 2e-3;
+    let deep = joints_at_depth(5e-3);
+    let near = joints_at_depth(1e-3);
+    // The setpoint walks to the target over a second; the joints follow what the monitor passes.
+    let walk = |target: [f64; 7]| {
+        let mut st = MonitorState::default();
+        let mut events = Vec::new();
+        let mut passed = h;
+        let mut last = Response::None;
+        for i in 0..1200 {
+            let mut u = nominal(i as f64 * DT);
+            let a = ((i as f64 - 100.0) / 1000.0).clamp(0.0, 1.0);
+            for k in 0..7 {
+                u.setpoint[k] = h[k] + a * (target[k] - h[k]);
+                u.primary[k] = passed[k] + if i % 2 == 0 { 1e-7 } else { -1e-7 };
+                if !u.redundant[k].is_nan() {
+                    u.redundant[k] = u.primary[k];
+                }
+            }
+            let v = m.step(&mut st, &u, &mut events);
+            passed = v.setpoint;
+            last = v.response;
+        }
+        (events, last, passed)
+    };
+    let (e, r, sp) = walk(deep);
+    assert!(has(&e, Check::SetpointWorkspace) && r == Response::Clamp, "{e:?}");
+    assert!(!has(&e, Check::Workspace), "the tip never left: {e:?}");
+    let (stip, _) = m.tip(&sp, None).unwrap();
+    assert!(stip.norm() <= d0 + 2e-3 + 1e-9, "the passed setpoint stays inside");
+    let (e, _, _) = walk(near);
+    assert!(e.is_empty(), "{e:?}");
+    // The measured tip past the boundary pauses; just inside does not.
+    m.d.tip_distance[1] = d0 - 1e-3;
+    let (e, r, _) = run(&m, 50, |_, _| {});
+    assert!(has(&e, Check::Workspace) && r >= Response::Pause, "{e:?}");
+    m.d.tip_distance[1] = d0 + 1e-3;
+    let (e, _, _) = run(&m, 50, |_, _| {});
+    assert!(!has(&e, Check::Workspace));
+}
+
+#[test]
+fn a_forbidden_region_clamps_setpoints_into_it_and_pauses_when_the_tip_is_in_it() {
+    let mut m = monitor();
+    let h = home();
+    let (tip, _) = m.tip(&h, None).unwrap();
+    let deep = joints_at_depth(5e-3);
+    let (deep_tip, _) = m.tip(&deep, None).unwrap();
+    m.d.forbidden = vec![ForbiddenSphere { name: "artery".into(), centre: deep_tip.into(), radius: 2e-3 }];
+    let ramp = move |i: usize, u: &mut MonitorInput| {
+        let a = ((i as f64 - 100.0) / 200.0).clamp(0.0, 1.0);
+        for k in 0..7 {
+            u.setpoint[k] = h[k] + a * (deep[k] - h[k]);
+        }
+    };
+    let (e, _, _) = run(&m, 400, ramp);
+    let ev = e.iter().find(|e| e.check == Check::SetpointForbidden).expect("clamped");
+    assert_eq!(ev.what, "artery");
+    // A region 3 mm beside the path, 2 mm in radius, is not touched.
+    let side = deep_tip + Vector3::new(3e-3 + 2e-3, 0.0, 0.0);
+    m.d.forbidden = vec![ForbiddenSphere { name: "nerve".into(), centre: side.into(), radius: 2e-3 }];
+    let (e, _, _) = run(&m, 400, ramp);
+    assert!(!has(&e, Check::SetpointForbidden), "{e:?}");
+    // The measured tip inside a region pauses.
+    m.d.forbidden = vec![ForbiddenSphere { name: "artery".into(), centre: tip.into(), radius: 1e-3 }];
+    let (e, r, _) = run(&m, 20, |_, _| {});
+    assert!(has(&e, Check::Forbidden) && r >= Response::Pause);
+    m.d.forbidden = vec![ForbiddenSphere {
+        name: "artery".into(),
+        centre: (tip + Vector3::new(2e-3, 0.0, 0.0)).into(),
+        radius: 1e-3,
+    }];
+    let (e, _, _) = run(&m, 20, |_, _| {});
+    assert!(!has(&e, Check::Forbidden));
+}
+
+#[test]
+fn a_sustained_tracking_error_pauses() {
+    let m = monitor();
+    let bound = m.d.tracking_error_max[0];
+    let lag = |e: f64, hold: usize| {
+        move |i: usize, u: &mut MonitorInput| {
+            // The setpoint walks away slowly (no spike) while the joint stays, then holds.
+            let ramp = (i as f64 * 5e-5).min(e);
+            if i < 2000 + hold {
+                u.setpoint[0] = u.primary[0] + ramp;
+            }
+            // The joint creeps a little, as a joint under load does: not a stuck sensor.
+            u.primary[0] += 1e-6 * (i % 7) as f64;
+        }
+    };
+    let (e, r, _) = run(&m, 2000, lag(1.05 * bound, 0));
+    assert!(has(&e, Check::TrackingError) && r >= Response::Pause, "{e:?}");
+    let (e, _, _) = run(&m, 2000, lag(0.95 * bound, 0));
+    assert!(!has(&e, Check::TrackingError), "{e:?}");
+}
+
+#[test]
+fn the_trocar_force_bound_pauses() {
+    let m = monitor();
+    let b = m.d.trocar_force_max;
+    let (e, r, _) = run(&m, 10, |i, u| u.trocar_force = if i > 5 { 1.05 * b } else { 0.0 });
+    assert!(has(&e, Check::TrocarForce) && r == Response::Pause);
+    let (e, _, _) = run(&m, 10, |_, u| u.trocar_force = 0.95 * b);
+    assert!(!has(&e, Check::TrocarForce));
+}
+
+#[test]
+fn a_joint_beyond_its_range_stops() {
+    let m = monitor();
+    let hi = m.d.joint_limits[5][1];
+    let at = |x: f64| {
+        move |_: usize, u: &mut MonitorInput| {
+            u.primary[5] = x;
+            u.redundant[5] = x;
+            u.setpoint[5] = x.min(hi);
+        }
+    };
+    let (e, r, _) = run(&m, 5, at(hi + 0.01));
+    assert!(has(&e, Check::JointPosition) && r == Response::Stop, "{e:?}");
+    let (e, _, _) = run(&m, 5, at(hi - 0.01));
+    assert!(!has(&e, Check::JointPosition), "{e:?}");
+}
+
+/// A joint that accelerates at `a` from rest up to speed `v`, then holds its speed.
+fn moving(k: usize, a: f64, v: f64) -> impl Fn(usize, &mut MonitorInput) {
+    move |i, u| {
+        let t = i as f64 * DT;
+        let ta = v / a;
+        let x = if t < ta { 0.5 * a * t * t } else { 0.5 * a * ta * ta + v * (t - ta) };
+        u.primary[k] += x;
+        u.redundant[k] = u.primary[k];
+        u.setpoint[k] = u.primary[k];
+    }
+}
+
+#[test]
+fn a_joint_too_fast_stops() {
+    let m = monitor();
+    let vmax = m.d.velocity_max[0];
+    let (e, r, _) = run(&m, 200, moving(0, 5.0, 1.1 * vmax));
+    assert!(has(&e, Check::Velocity) && r == Response::Stop, "{e:?}");
+    let (e, _, _) = run(&m, 200, moving(0, 5.0, 0.9 * vmax));
+    assert!(!has(&e, Check::Velocity), "{e:?}");
+}
+
+#[test]
+fn a_joint_accelerating_too_hard_stops() {
+    let m = monitor();
+    let amax = m.d.acceleration_max[3];
+    let (e, _, _) = run(&m, 100, moving(3, 1.5 * amax, 0.025 * amax));
+    assert!(has(&e, Check::Acceleration), "{e:?}");
+    let (e, _, _) = run(&m, 100, moving(3, 0.5 * amax, 0.005 * amax));
+    assert!(!has(&e, Check::Acceleration), "{e:?}");
+}
+
+#[test]
+fn a_sustained_over_current_stops_and_a_brief_one_does_not() {
+    let m = monitor();
+    let (imax, span) = (m.d.current_max, m.d.current_time);
+    let n = |s: f64| (s / DT) as usize;
+    let (e, r, _) = run(&m, n(span) + 20, |i, u| u.currents[2] = if i >= 10 { 1.02 * imax } else { 0.0 });
+    assert!(has(&e, Check::Current) && r == Response::Stop);
+    let (e, _, _) =
+        run(&m, n(span) + 20, |i, u| u.currents[2] = if (10..n(span)).contains(&i) { 1.02 * imax } else { 0.0 });
+    assert!(!has(&e, Check::Current), "{e:?}");
+    let (e, _, _) = run(&m, n(span) + 20, |_, u| u.currents[2] = 0.98 * imax);
+    assert!(!has(&e, Check::Current));
+}
+
+#[test]
+fn line_pressure_beyond_its_bound_or_lost_stops() {
+    let m = monitor();
+    let pmax = m.d.pressure_max;
+    let (e, r, _) = run(&m, 10, |_, u| {
+        u.pressure_command[0] = pmax;
+        u.pressure_measured[0] = 1.02 * pmax;
+    });
+    assert!(has(&e, Check::Pressure) && r == Response::Stop);
+    let (e, _, _) = run(&m, 10, |_, u| {
+        u.pressure_command[0] = pmax;
+        u.pressure_measured[0] = 0.98 * pmax;
+    });
+    assert!(!has(&e, Check::Pressure));
+    // A leak: the bladder far below its command for longer than the line's lag.
+    let (dev, span) = (m.d.pressure_deviation_max, m.d.pressure_time);
+    let n = (span / DT) as usize;
+    let (e, r, _) = run(&m, n + 20, |_, u| u.pressure_command[1] = 1.05 * dev);
+    assert!(has(&e, Check::PressureDeviation) && r == Response::Stop);
+    let (e, _, _) = run(&m, n + 20, |i, u| u.pressure_command[1] = if i < n - 10 { 1.05 * dev } else { 0.0 });
+    assert!(!has(&e, Check::PressureDeviation));
+}
+
+#[test]
+fn bad_sensor_readings_stop() {
+    let m = monitor();
+    let (e, r, _) = run(&m, 5, |i, u| {
+        if i == 3 {
+            u.primary[2] = f64::NAN;
+        }
+    });
+    assert!(has(&e, Check::SensorNan) && r == Response::Stop);
+    let (e, _, _) = run(&m, 5, |i, u| {
+        if i == 3 {
+            u.analog_volts[1] = f64::NAN;
+        }
+    });
+    assert!(has(&e, Check::SensorNan));
+    // An analog line at its rail (dropout) is out of range; near the rail is not.
+    let (e, r, _) = run(&m, 5, |_, u| u.analog_volts[0] = 0.0);
+    assert!(has(&e, Check::SensorRange) && r == Response::Stop);
+    let (e, _, _) = run(&m, 5, |_, u| u.analog_volts[0] = 0.02);
+    assert!(!has(&e, Check::SensorRange));
+}
+
+#[test]
+fn a_stuck_sensor_stops_once_its_joint_is_driven() {
+    let m = monitor();
+    let stuck = |follows: bool| {
+        move |i: usize, u: &mut MonitorInput| {
+            let x = (i as f64 - 100.0).max(0.0) * 2e-5; // the setpoint moves at 20 mm/s
+            u.setpoint[1] += x;
+            u.redundant[1] += x;
+            if follows {
+                u.primary[1] += x;
+            }
+        }
+    };
+    let (e, r, _) = run(&m, 300, stuck(false));
+    assert!(has(&e, Check::SensorStuck) && r == Response::Stop, "{e:?}");
+    let (e, _, _) = run(&m, 300, stuck(true));
+    assert!(!has(&e, Check::SensorStuck), "{e:?}");
+}
+
+#[test]
+fn two_sensors_disagreeing_beyond_a_distance_for_a_time_stop() {
+    let m = monitor();
+    let (d, span) = (m.d.disagreement_max[0], m.d.disagreement_time);
+    let n = (span / DT) as usize;
+    let (e, r, _) = run(&m, 10 + n + 5, |i, u| {
+        if i >= 10 {
+            u.redundant[0] += 1.2 * d;
+        }
+    });
+    assert!(has(&e, Check::SensorDisagreement) && r == Response::Stop);
+    let (e, _, _) = run(&m, 10 + n + 5, |i, u| {
+        if i >= 10 {
+            u.redundant[0] += 0.8 * d;
+        }
+    });
+    assert!(!has(&e, Check::SensorDisagreement));
+    let (e, _, _) = run(&m, 10 + n + 5, |i, u| {
+        if (10..10 + n - 3).contains(&i) {
+            u.redundant[0] += 1.2 * d;
+        }
+    });
+    assert!(!has(&e, Check::SensorDisagreement), "too brief to count");
+}
+
+#[test]
+fn a_controller_overrun_stops_and_a_stop_latches() {
+    let m = monitor();
+    let f = m.d.overrun_factor;
+    let (e, r, _) = run(&m, 20, |i, u| {
+        if i == 10 {
+            u.controller_cycle = 1.1 * f * DT;
+        }
+    });
+    assert!(has(&e, Check::Overrun));
+    assert_eq!(r, Response::Stop, "a stop latches");
+    let (e, r, _) = run(&m, 20, |_, u| u.controller_cycle = 0.9 * f * DT);
+    assert!(!has(&e, Check::Overrun) && r == Response::None);
+}
+
+#[test]
+fn the_watchdog_cuts_power_after_the_timeout_and_latches() {
+    let w = Watchdog { timeout: 3e-3 };
+    let mut s = WatchdogState::default();
+    assert!(!w.powered(&mut s, 0.0), "no power before the first beat");
+    let step = 1e-4;
+    let mut t = 0.0;
+    let mut cut = None;
+    for i in 0..200 {
+        t = i as f64 * step;
+        if t < 0.01 && i % 10 == 0 {
+            w.beat(&mut s, t);
+        }
+        if !w.powered(&mut s, t) && cut.is_none() && t > 0.0 {
+            cut = Some(t);
+        }
+    }
+    let cut = cut.expect("power cut");
+    let last = s.last_beat.unwrap();
+    assert!(cut - last > 3e-3 && cut - last <= 3e-3 + step + 1e-12, "cut {} s after the last beat", cut - last);
+    // A beat after the trip does not restore power: an operator must reset.
+    w.beat(&mut s, t);
+    assert!(!w.powered(&mut s, t));
+    w.reset(&mut s);
+    w.beat(&mut s, t);
+    assert!(w.powered(&mut s, t));
+    // A beat every period inside the timeout never trips.
+    let mut s = WatchdogState::default();
+    for i in 0..1000 {
+        let t = i as f64 * 1e-3;
+        w.beat(&mut s, t);
+        assert!(w.powered(&mut s, t + 0.9e-3));
+    }
+}
+
+#[test]
+fn the_realtime_watchdog_cuts_power_when_its_controller_hangs() {
+    let timeout = Duration::from_millis(20);
+    let (w, beat) = RealtimeWatchdog::spawn(timeout, Duration::from_millis(1));
+    // The controller beats every millisecond for a while on its own thread, then hangs.
+    let controller = std::thread::spawn(move || {
+        let start = Instant::now();
+        while start.elapsed() < Duration::from_millis(150) {
+            beat.beat();
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        Instant::now()
+    });
+    std::thread::sleep(Duration::from_millis(100));
+    assert!(w.powered(), "power stays on while beats arrive");
+    let hung_at = controller.join().unwrap();
+    let deadline = hung_at + Duration::from_secs(2);
+    while w.powered() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert!(!w.powered(), "power cut after the controller hung");
+    assert!(w.tripped_after_us() >= 20_000, "not before the timeout: {} us", w.tripped_after_us());
+    // Latched until reset.
+    std::thread::sleep(Duration::from_millis(30));
+    assert!(!w.powered());
+    w.reset();
+    let deadline = Instant::now() + Duration::from_secs(2);
+    while !w.powered() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert!(w.powered(), "reset restores power");
+}
+
+#[test]
+fn a_bad_safety_section_is_refused_naming_the_key() {
+    let mut t = robot().description.safety.clone().unwrap();
+    t.insert("heartbeat_timeout".into(), toml::Value::Float(-1.0));
+    let e = SafetyDescription::from_table(Some(&t)).unwrap_err();
+    assert!(e.to_string().contains("safety.heartbeat_timeout") && e.to_string().contains("-1"), "{e}");
+    let mut t = robot().description.safety.clone().unwrap();
+    t.insert("heartbeat".into(), toml::Value::Float(1.0));
+    assert!(SafetyDescription::from_table(Some(&t)).is_err());
+    assert!(SafetyDescription::from_table(None).unwrap_err().to_string().contains("[safety]"));
+}

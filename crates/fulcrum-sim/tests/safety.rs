@@ -1,0 +1,101 @@
+//! The workstation with its safety system: the force limiter against each tissue model, faults
+//! in closed loop, and fault-free runs without alarms.
+
+use fulcrum_kinematics::Robot;
+use fulcrum_plant::tissue::ContactModel;
+use fulcrum_safety::{Check, Response};
+use fulcrum_sim::Scenario;
+use fulcrum_sim::campaign::{fault_free, judge, press, tissue_below};
+use fulcrum_sim::safety::{Fault, FaultKind, SafeWorkstation};
+
+fn sw() -> SafeWorkstation {
+    SafeWorkstation::new(Robot::berkeley_ucsf_1999(), None)
+        .expect("the built-in robot assembles with its safety system")
+}
+
+#[test]
+fn the_force_limiter_holds_each_tissue_model_under_its_bound() {
+    let sw = sw();
+    let bound = sw.ws.control.force_limit.tissue_bound;
+    let hc = sw.ws.plant.description.environment.tissue.contact;
+    for model in [ContactModel::KelvinVoigt { stiffness: 300.0, damping: 2.0 }, hc] {
+        let free = press(&sw, model, false);
+        let limited = press(&sw, model, true);
+        assert!(free.peak_force > 1.5 * bound, "{model:?}: the unlimited press reaches {} N", free.peak_force);
+        assert!(limited.peak_force <= 1.1 * bound, "{model:?}: limited to {} N (bound {bound} N)", limited.peak_force);
+        assert!(
+            limited.peak_force > 0.9 * bound,
+            "{model:?}: regulates at the bound, not below: {} N",
+            limited.peak_force
+        );
+        // Back to position control: the force follows the command down as it withdraws.
+        let end = limited.force.len() - 1;
+        assert!(limited.force[end] < 0.05 && limited.commanded_force[end] < 0.05);
+        assert!(limited.events.is_empty(), "{:?}", limited.events);
+    }
+}
+
+#[test]
+fn a_lost_heartbeat_cuts_power_within_two_servo_periods_of_the_timeout() {
+    let sw = sw();
+    let sc = Scenario::built_in("suturing").unwrap();
+    for kind in [FaultKind::HeartbeatLoss, FaultKind::ControllerHang] {
+        let r = judge(&sw, &sc, Fault { kind, at: 3.0 }, 1);
+        assert!(r.detected, "{kind:?} not detected");
+        assert_eq!(r.response, Some(Response::Stop));
+        if kind == FaultKind::HeartbeatLoss {
+            let after = r.cut_after_timeout_ms.expect("the watchdog tripped");
+            assert!((0.0..=2.0).contains(&after), "cut {after} ms after the timeout");
+            assert_eq!(r.first_event.as_ref().unwrap().check, Check::Heartbeat);
+        }
+        assert!(r.excursion_mm <= 2.0);
+    }
+}
+
+#[test]
+fn sensor_and_actuator_faults_stop_the_slave_and_command_faults_are_clamped() {
+    let mut sw = sw();
+    let sc = Scenario::built_in("knot-tying").unwrap();
+    sw.tissue = Some(tissue_below(&sw, &sc, 3e-3));
+    for (kind, response) in [
+        (FaultKind::EncoderJump, Response::Stop),
+        (FaultKind::ActuatorRunaway, Response::Stop),
+        (FaultKind::TendonSlip, Response::Stop),
+        (FaultKind::SensorDropout, Response::Stop),
+        (FaultKind::CommandSpike, Response::Clamp),
+        (FaultKind::OutOfRangeSetpoint, Response::Clamp),
+    ] {
+        let r = judge(&sw, &sc, Fault { kind, at: 5.0 }, 2);
+        assert!(r.detected, "{kind:?} not detected");
+        assert_eq!(r.response, Some(response), "{kind:?}: {:?}", r.first_event);
+        assert!(r.detection_ms.unwrap() < 200.0, "{kind:?} detected after {:?} ms", r.detection_ms);
+        assert!(r.excursion_mm <= 2.0, "{kind:?}: {} mm past the boundary", r.excursion_mm);
+        assert!(r.contact_force_n <= 1.1 * sw.ws.control.force_limit.tissue_bound, "{kind:?}: {} N", r.contact_force_n);
+    }
+}
+
+#[test]
+fn the_built_in_scenarios_raise_no_alarm() {
+    let sw = sw();
+    for (name, _) in fulcrum_sim::scenario::BUILT_IN {
+        let sc = Scenario::built_in(name).unwrap();
+        let run = fault_free(&sw, &sc, 1);
+        assert!(run.alarms.is_empty(), "{name}: {:?}", run.alarms);
+        assert!(run.duration_s > 15.0);
+    }
+}
+
+#[test]
+fn the_recorded_trials_raise_no_alarm_when_present() {
+    let sw = sw();
+    for trial in ["Suturing_D005.txt", "Knot_Tying_D004.txt"] {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/jigsaws").join(trial);
+        if !path.exists() {
+            eprintln!("skipped: {} is not here", path.display());
+            continue;
+        }
+        let sc = Scenario::from_file(&path, fulcrum_sim::jigsaws::Hand::Right, None, &sw.ws.robot.master).unwrap();
+        let run = fault_free(&sw, &sc, 1);
+        assert!(run.alarms.is_empty(), "{trial}: {:?}", run.alarms);
+    }
+}
