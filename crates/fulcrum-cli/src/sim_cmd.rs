@@ -50,6 +50,16 @@ pub struct SimArgs {
     /// Do not write the MCAP log.
     #[arg(long)]
     no_log: bool,
+    /// Run with the safety system (heartbeat watchdog, safety monitor, force limiter); its events
+    /// go to the log (`/safety/events`) and the summary.
+    #[arg(long)]
+    safety: bool,
+    /// Inject a fault at a time of the run (s), e.g. `encoder_jump@6.5` (implies --safety). Kinds:
+    /// heartbeat_loss, controller_hang, sensor_dropout, stuck_sensor, noise_burst, nan_reading,
+    /// drift, redundant_disagreement, encoder_jump, actuator_runaway, actuator_saturation,
+    /// hydraulic_leak, tendon_slip, command_spike, out_of_range_setpoint.
+    #[arg(long, value_name = "KIND@SECONDS")]
+    fault: Option<String>,
     /// Replay: which hand of the recording.
     #[arg(long, value_enum, default_value = "right")]
     hand: HandArg,
@@ -110,7 +120,16 @@ pub fn run(robot: &Robot, a: &SimArgs) -> Result<(), String> {
     {
         return Err(format!("--duration {d}: must be finite and positive"));
     }
-    let ws = Workstation::new(robot.clone()).map_err(|e| e.to_string())?;
+    let fault = a.fault.as_deref().map(parse_fault).transpose()?;
+    let safe = if a.safety || fault.is_some() {
+        Some(fulcrum_sim::safety::SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?)
+    } else {
+        None
+    };
+    let ws = match &safe {
+        Some(sw) => sw.ws.clone(),
+        None => Workstation::new(robot.clone()).map_err(|e| e.to_string())?,
+    };
     let sc = scenario_for(robot, a)?;
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     let opts = RunOptions { duration: a.duration, seed: a.seed };
@@ -126,7 +145,11 @@ pub fn run(robot: &Robot, a: &SimArgs) -> Result<(), String> {
     let log_path = a.out.join("run.mcap");
     let start = Instant::now();
     let out = if a.no_log {
-        fulcrum_sim::run(&ws, &sc, &opts, &mut NoRecord, progress).map_err(|e| e.to_string())?
+        match &safe {
+            Some(sw) => fulcrum_sim::run::run_safe(sw, &sc, &opts, fault, &mut NoRecord, progress),
+            None => fulcrum_sim::run(&ws, &sc, &opts, &mut NoRecord, progress),
+        }
+        .map_err(|e| e.to_string())?
     } else {
         let file = File::create(&log_path).map_err(|e| format!("{}: {e}", log_path.display()))?;
         let meta = BTreeMap::from([
@@ -135,7 +158,11 @@ pub fn run(robot: &Robot, a: &SimArgs) -> Result<(), String> {
             ("seed".to_string(), a.seed.to_string()),
         ]);
         let mut rec = McapRecorder::new(BufWriter::new(file), &meta).map_err(|e| e.to_string())?;
-        let out = fulcrum_sim::run(&ws, &sc, &opts, &mut rec, progress).map_err(|e| e.to_string())?;
+        let out = match &safe {
+            Some(sw) => fulcrum_sim::run::run_safe(sw, &sc, &opts, fault, &mut rec, progress),
+            None => fulcrum_sim::run(&ws, &sc, &opts, &mut rec, progress),
+        }
+        .map_err(|e| e.to_string())?;
         rec.finish().map_err(|e| e.to_string())?;
         out
     };
@@ -165,10 +192,33 @@ pub fn run(robot: &Robot, a: &SimArgs) -> Result<(), String> {
         summary.events.len()
     );
     println!("wrote {}/summary.json, report.md, {}, {}", a.out.display(), plots[0].display(), plots[1].display());
+    if let Some(se) = &summary.safety_events {
+        println!(
+            "safety: {} events{}",
+            se.len(),
+            se.first().map_or(String::new(), |e| format!(
+                ", first: {:?} on {} at {:.3} s -> {:?}",
+                e.check, e.what, e.time_s, e.response
+            ))
+        );
+    }
     if !a.no_log {
         println!("log: {} (fulcrum plot {} redraws the plots)", log_path.display(), log_path.display());
     }
     Ok(())
+}
+
+/// `KIND@SECONDS`.
+fn parse_fault(text: &str) -> Result<fulcrum_sim::safety::Fault, String> {
+    let (kind, at) = text.split_once('@').ok_or_else(|| format!("--fault {text}: expected KIND@SECONDS"))?;
+    let kind: fulcrum_sim::safety::FaultKind =
+        serde_json::from_value(serde_json::Value::String(kind.replace('-', "_")))
+            .map_err(|_| format!("--fault {text}: unknown kind `{kind}` (see fulcrum sim --help)"))?;
+    let at: f64 = at.parse().map_err(|_| format!("--fault {text}: `{at}` is not a time in seconds"))?;
+    if !(at.is_finite() && at >= 0.0) {
+        return Err(format!("--fault {text}: the time must be finite and not negative"));
+    }
+    Ok(fulcrum_sim::safety::Fault { kind, at })
 }
 
 /// The eq. (44) table for a person.
@@ -235,6 +285,19 @@ fn report(s: &Summary, sc: &Scenario, log: Option<&Path>) -> String {
             r += &format!("| {t:.2} | {d:.2} | {n} | {w} |\n");
         }
         r += "\n(times from the start of the motion, after enabling and homing)\n\n";
+    }
+    if let Some(se) = &s.safety_events {
+        r += &format!(
+            "## Safety\n\nFault injected: {}.\n\n| time (s) | check | what | value | bound | response |\n|---|---|---|---|---|---|\n",
+            s.fault.map_or("none".to_string(), |f| format!("{:?} at {} s", f.kind, f.at))
+        );
+        for e in se {
+            r += &format!(
+                "| {:.4} | {:?} | {} | {:.4e} | {:.4e} | {:?} |\n",
+                e.time_s, e.check, e.what, e.value, e.limit, e.response
+            );
+        }
+        r += "\n";
     }
     r += "## Events\n\n| time (s) | event |\n|---|---|\n";
     for e in &s.events {

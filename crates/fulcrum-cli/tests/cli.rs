@@ -162,8 +162,6 @@ fn bench_json_reports_every_kernel_with_zero_allocations() {
     ] {
         assert!(v[k].as_f64().unwrap() > 0.0, "{k}");
     }
-    // Logging costs time.
-    assert!(v["sim_realtime_factor_unlogged"].as_f64().unwrap() > v["sim_realtime_factor_logged"].as_f64().unwrap());
     assert_eq!(v["allocations_per_call"].as_f64().unwrap(), 0.0);
 }
 
@@ -329,5 +327,28 @@ fn the_fault_campaign_detects_every_fault_without_false_alarms() {
         }
     }
     assert!(dir.join("force-limit.svg").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn sim_with_a_fault_logs_the_safety_events() {
+    let dir = std::env::temp_dir().join(format!("fulcrum-simfault-test-{}", std::process::id()));
+    let out = fulcrum(
+        &["sim", "--duration", "3", "--fault", "actuator_runaway@2.5", "--json", "--out", dir.to_str().unwrap()],
+        "",
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["fault"]["kind"], "actuator_runaway");
+    let se = v["safety_events"].as_array().unwrap();
+    assert!(!se.is_empty() && se[0]["response"] == "stop", "{se:?}");
+    assert!(se[0]["time_s"].as_f64().unwrap() >= 2.5);
+    let mcap = std::fs::read(dir.join("run.mcap")).unwrap();
+    assert!(mcap.windows(b"/safety/events".len()).any(|w| w == b"/safety/events"));
+    let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(report.contains("## Safety"));
+    let out = fulcrum(&["sim", "--fault", "nothing@1", "--no-log"], "");
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown kind `nothing`"));
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -13,11 +13,11 @@ pub struct SafetyDescription {
     pub joint_limits: [[f64; 2]; 7],
     /// Largest joint speed (m/s, rad/s).
     pub velocity_max: [f64; 7],
-    /// Largest joint acceleration (m/s^2, rad/s^2), of the speed filtered over
-    /// `acceleration_window`.
+    /// Largest joint acceleration (m/s^2, rad/s^2): the change of the filtered speed over two
+    /// cycles.
     pub acceleration_max: [f64; 7],
-    /// Window of the acceleration's difference (s): long enough that encoder counts do not read
-    /// as accelerations.
+    /// Time constant of the speed's low-pass (s): long enough that encoder counts and sensor
+    /// noise do not read as speeds.
     pub acceleration_window: f64,
     /// Largest change of a setpoint in one servo cycle: a larger one is a spike, clamped.
     pub setpoint_step_max: [f64; 7],

@@ -32,6 +32,12 @@ use crate::description::SafetyDescription;
 /// The joints, in the monitor's order.
 pub const JOINTS: [&str; 7] = ["l0", "l1", "l2", "theta0", "theta1", "theta2", "gripper"];
 
+/// Cycles of speed history kept for the acceleration.
+pub const RING: usize = 4;
+
+/// Cycles between the two filtered speeds whose difference is the acceleration.
+pub const ACCEL_LAG: usize = 2;
+
 /// Number of checks.
 pub const CHECKS: usize = 20;
 
@@ -205,8 +211,10 @@ pub struct MonitorState {
     pub forbidden_hit: usize,
     /// The joint speeds, low-passed over the acceleration window.
     pub speed: [f64; 7],
-    /// Speed estimates and their time, for the acceleration.
-    pub speeds: [(f64, [f64; 7]); 2],
+    /// The last filtered speeds, one per cycle, for the acceleration.
+    pub ring: [[f64; 7]; RING],
+    /// Speeds stored in the ring so far.
+    pub ring_len: usize,
     /// Since when each persistent condition holds: tracking (7), current (5), pressure (2),
     /// disagreement (7), stuck (7).
     pub since: Since,
@@ -242,7 +250,8 @@ impl Default for MonitorState {
             active: [false; CHECKS],
             forbidden_hit: 0,
             speed: [0.0; 7],
-            speeds: [(f64::NAN, [0.0; 7]); 2],
+            ring: [[0.0; 7]; RING],
+            ring_len: 0,
             since: Since::default(),
             theta_f: None,
             tip: Vector3::zeros(),
@@ -313,6 +322,10 @@ impl SafetyMonitor {
     // Each loop walks several per-joint arrays (readings, limits, onsets) by joint index.
     #[allow(clippy::needless_range_loop)]
     pub fn step(&self, s: &mut MonitorState, u: &MonitorInput, events: &mut Vec<SafetyEvent>) -> Verdict {
+        // Stopped: the power is cut and stays cut until an operator resets; nothing more to judge.
+        if s.latched == Response::Stop {
+            return Verdict { response: Response::Stop, setpoint: s.safe_setpoint.unwrap_or(u.primary) };
+        }
         let d = &self.d;
         let t = u.t;
         // This cycle's trips; events are logged on a check's rising edge only.
@@ -389,20 +402,21 @@ impl SafetyMonitor {
                     trip(Check::Velocity, JOINTS[k], speed[k], d.velocity_max[k], events);
                 }
             }
-            // Acceleration from speeds `acceleration_window` apart.
-            let (t_old, v_old) = s.speeds[0];
-            if t_old.is_finite() && t - t_old >= d.acceleration_window {
+            // Acceleration: the filtered speed now against its value ACCEL_LAG cycles ago (a short
+            // lag sees more of a sudden change through the filter than a long one).
+            let lag = ACCEL_LAG;
+            let slot = s.ring_len % RING;
+            s.ring[slot] = speed;
+            if s.ring_len >= lag {
+                let old = s.ring[(s.ring_len - lag) % RING];
                 for k in 0..7 {
-                    let a = (speed[k] - v_old[k]) / (t - t_old);
+                    let a = (speed[k] - old[k]) / (lag as f64 * u.dt);
                     if a.abs() > d.acceleration_max[k] {
                         trip(Check::Acceleration, JOINTS[k], a, d.acceleration_max[k], events);
                     }
                 }
-                s.speeds[0] = s.speeds[1];
-                s.speeds[1] = (t, speed);
-            } else if !t_old.is_finite() {
-                s.speeds = [(t, speed), (t, speed)];
             }
+            s.ring_len += 1;
             if let Some((tip, tf)) = self.tip(&u.primary, s.theta_f.as_ref()) {
                 s.theta_f = Some(tf);
                 s.tip = tip;

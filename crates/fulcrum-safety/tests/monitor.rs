@@ -74,6 +74,28 @@ fn run(m: &SafetyMonitor, n: usize, f: impl Fn(usize, &mut MonitorInput)) -> (Ve
     (events, last.0, last.1)
 }
 
+/// The setpoint walks from home to `target` over a second; the joints follow what the monitor
+/// passes on. Returns the events.
+fn walk_to(m: &SafetyMonitor, target: [f64; 7]) -> Vec<SafetyEvent> {
+    let h = home();
+    let mut st = MonitorState::default();
+    let mut events = Vec::new();
+    let mut passed = h;
+    for i in 0..1200 {
+        let mut u = nominal(i as f64 * DT);
+        let a = ((i as f64 - 100.0) / 1000.0).clamp(0.0, 1.0);
+        for k in 0..7 {
+            u.setpoint[k] = h[k] + a * (target[k] - h[k]);
+            u.primary[k] = passed[k] + if i % 2 == 0 { 1e-7 } else { -1e-7 };
+            if !u.redundant[k].is_nan() {
+                u.redundant[k] = u.primary[k];
+            }
+        }
+        passed = m.step(&mut st, &u, &mut events).setpoint;
+    }
+    events
+}
+
 fn monitor() -> SafetyMonitor {
     SafetyMonitor::new(description(), robot().slave)
 }
@@ -183,20 +205,15 @@ fn a_forbidden_region_clamps_setpoints_into_it_and_pauses_when_the_tip_is_in_it(
     let deep = joints_at_depth(5e-3);
     let (deep_tip, _) = m.tip(&deep, None).unwrap();
     m.d.forbidden = vec![ForbiddenSphere { name: "artery".into(), centre: deep_tip.into(), radius: 2e-3 }];
-    let ramp = move |i: usize, u: &mut MonitorInput| {
-        let a = ((i as f64 - 100.0) / 200.0).clamp(0.0, 1.0);
-        for k in 0..7 {
-            u.setpoint[k] = h[k] + a * (deep[k] - h[k]);
-        }
-    };
-    let (e, _, _) = run(&m, 400, ramp);
+    let e = walk_to(&m, deep);
     let ev = e.iter().find(|e| e.check == Check::SetpointForbidden).expect("clamped");
     assert_eq!(ev.what, "artery");
+    assert!(!has(&e, Check::Forbidden), "the tip never entered: {e:?}");
     // A region 3 mm beside the path, 2 mm in radius, is not touched.
     let side = deep_tip + Vector3::new(3e-3 + 2e-3, 0.0, 0.0);
     m.d.forbidden = vec![ForbiddenSphere { name: "nerve".into(), centre: side.into(), radius: 2e-3 }];
-    let (e, _, _) = run(&m, 400, ramp);
-    assert!(!has(&e, Check::SetpointForbidden), "{e:?}");
+    let e = walk_to(&m, deep);
+    assert!(e.is_empty(), "{e:?}");
     // The measured tip inside a region pauses.
     m.d.forbidden = vec![ForbiddenSphere { name: "artery".into(), centre: tip.into(), radius: 1e-3 }];
     let (e, r, _) = run(&m, 20, |_, _| {});
@@ -282,11 +299,15 @@ fn a_joint_too_fast_stops() {
 
 #[test]
 fn a_joint_accelerating_too_hard_stops() {
+    // The bound must lie below what the speed's low-pass lets through from a speed under its own
+    // bound, over the two cycles of the difference.
     let m = monitor();
-    let amax = m.d.acceleration_max[3];
-    let (e, _, _) = run(&m, 100, moving(3, 1.5 * amax, 0.025 * amax));
-    assert!(has(&e, Check::Acceleration), "{e:?}");
-    let (e, _, _) = run(&m, 100, moving(3, 0.5 * amax, 0.005 * amax));
+    let (amax, vmax) = (m.d.acceleration_max[0], m.d.velocity_max[0]);
+    let lag = 2.0 * DT;
+    assert!(amax < vmax * (1.0 - (-lag / (m.d.acceleration_window + DT)).exp()) / lag);
+    let (e, _, _) = run(&m, 100, moving(0, 3.0 * amax, 0.95 * vmax));
+    assert!(has(&e, Check::Acceleration) && !has(&e, Check::Velocity), "{e:?}");
+    let (e, _, _) = run(&m, 100, moving(0, 0.5 * amax, 0.3 * vmax));
     assert!(!has(&e, Check::Acceleration), "{e:?}");
 }
 
@@ -351,20 +372,21 @@ fn bad_sensor_readings_stop() {
 
 #[test]
 fn a_stuck_sensor_stops_once_its_joint_is_driven() {
+    // The roll has no twin sensor: only its own reading, unchanged while its setpoint moves away,
+    // betrays it.
     let m = monitor();
     let stuck = |follows: bool| {
         move |i: usize, u: &mut MonitorInput| {
-            let x = (i as f64 - 100.0).max(0.0) * 2e-5; // the setpoint moves at 20 mm/s
-            u.setpoint[1] += x;
-            u.redundant[1] += x;
+            let x = (i as f64 - 100.0).max(0.0) * 5e-4; // the setpoint moves at 0.5 rad/s
+            u.setpoint[4] += x;
             if follows {
-                u.primary[1] += x;
+                u.primary[4] += x;
             }
         }
     };
-    let (e, r, _) = run(&m, 300, stuck(false));
+    let (e, r, _) = run(&m, 400, stuck(false));
     assert!(has(&e, Check::SensorStuck) && r == Response::Stop, "{e:?}");
-    let (e, _, _) = run(&m, 300, stuck(true));
+    let (e, _, _) = run(&m, 400, stuck(true));
     assert!(!has(&e, Check::SensorStuck), "{e:?}");
 }
 

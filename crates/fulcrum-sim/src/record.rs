@@ -5,7 +5,8 @@
 //! Topics follow CRTK's names: `/master/measured_js`, `/master/measured_cp`, `/slave/setpoint_js`,
 //! `/slave/setpoint_cp`, `/slave/measured_js` (the compensated sensors), `/slave/measured_cp`,
 //! `/slave/servo_jf` (the actuator commands: V or Pa), `/slave/operating_state`, and
-//! `/slave/actual_js`, the simulation's true joints, which a real robot does not have. Poses use
+//! `/slave/actual_js`, the simulation's true joints, which a real robot does not have, and
+//! `/safety/events` when the safety system runs. Poses use
 //! the well-known `foxglove.PoseInFrame` schema, events `foxglove.Log`; joint states mirror the
 //! fields of ROS `sensor_msgs/JointState`.
 //!
@@ -169,6 +170,11 @@ fn pose(g: &Se3) -> Pose {
 pub trait Recorder {
     /// Records one servo cycle (after it ran) and the events it raised.
     fn record(&mut self, ws: &Workstation, s: &WorkstationState, events: &[TimedEvent]) -> Result<(), RecordError>;
+
+    /// Records the safety system's events of the cycle.
+    fn record_safety(&mut self, _events: &[fulcrum_safety::SafetyEvent]) -> Result<(), RecordError> {
+        Ok(())
+    }
 }
 
 /// Records nothing.
@@ -195,6 +201,7 @@ struct Channels {
     servo_jf: u16,
     state: u16,
     events: u16,
+    safety: u16,
 }
 
 /// The previous cycle's positions, for the velocities: cycle, actual, measured, master joints.
@@ -236,6 +243,7 @@ impl<W: Write + Seek> McapRecorder<W> {
             servo_jf: add(js_id, "/slave/servo_jf")?,
             state: add(st_id, "/slave/operating_state")?,
             events: add(log_id, "/events")?,
+            safety: add(log_id, "/safety/events")?,
         };
         writer.write_metadata(&mcap::records::Metadata { name: "fulcrum.run".into(), metadata: metadata.clone() })?;
         Ok(Self { writer, ch, buf: Vec::with_capacity(1024), sequence: 0, previous: None })
@@ -270,6 +278,28 @@ fn joint_state<'a>(
 }
 
 impl<W: Write + Seek> Recorder for McapRecorder<W> {
+    fn record_safety(&mut self, events: &[fulcrum_safety::SafetyEvent]) -> Result<(), RecordError> {
+        for e in events {
+            let ns = (e.time_s * 1e9).round() as u64;
+            let message = serde_json::to_string(e)?;
+            let level = match e.response {
+                fulcrum_safety::Response::Stop => 5,
+                fulcrum_safety::Response::Pause => 4,
+                _ => 3,
+            };
+            let log = LogMsg {
+                timestamp: Time::from_nanos(ns),
+                level,
+                message: &message,
+                name: "safety monitor",
+                file: "",
+                line: 0,
+            };
+            self.put(self.ch.safety, ns, &log)?;
+        }
+        Ok(())
+    }
+
     fn record(&mut self, ws: &Workstation, s: &WorkstationState, events: &[TimedEvent]) -> Result<(), RecordError> {
         // Stamped at the end of the cycle's sample instant: cycle k's readings are at k dt.
         let cycle = s.cycle.saturating_sub(1);

@@ -111,6 +111,12 @@ pub struct Summary {
     pub clamped_setpoints: u64,
     /// What happened.
     pub events: Vec<TimedEvent>,
+    /// The safety system's events, when it ran (`fulcrum sim --safety`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub safety_events: Option<Vec<fulcrum_safety::SafetyEvent>>,
+    /// The fault injected, if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fault: Option<crate::safety::Fault>,
 }
 
 /// Everything a run produces.
@@ -237,6 +243,53 @@ pub fn run<R: Recorder>(
     Ok(RunOutput { summary, trace, state: s })
 }
 
+/// Runs a scenario on the workstation with its safety system (watchdog, monitor, force limiter),
+/// with `fault` injected if given; the safety events go to the recorder and the summary.
+pub fn run_safe<R: Recorder>(
+    sw: &crate::safety::SafeWorkstation,
+    scenario: &Scenario,
+    opts: &RunOptions,
+    fault: Option<crate::safety::Fault>,
+    recorder: &mut R,
+    mut progress: impl FnMut(u64, u64),
+) -> Result<RunOutput, RecordError> {
+    let ws = &sw.ws;
+    let total = total_cycles(ws, scenario, opts);
+    let mut s = sw.initial_state(opts.seed, fault);
+    let mut events: Vec<TimedEvent> = Vec::with_capacity(64);
+    let mut trace = Trace::default();
+    let _ = ws.command(&mut s.ws, Command::Enable, &mut events);
+    let _ = ws.command(&mut s.ws, Command::Home, &mut events);
+    let (mut mark, mut safety_mark, mut clamped) = (0, 0, 0);
+    let start = std::time::Instant::now();
+    for _ in 0..total {
+        let t = ws.time(&s.ws);
+        let h = hand_at(ws, scenario, t);
+        let input = OperatorInput {
+            hand: HandIntent { pose: h.pose, velocity: h.velocity, angular_velocity: h.angular_velocity },
+            grip: h.grip,
+            engage: h.engaged,
+        };
+        sw.cycle(&mut s, &input, &mut events);
+        recorder.record(ws, &s.ws, &events[mark..])?;
+        recorder.record_safety(&s.events[safety_mark..])?;
+        mark = events.len();
+        safety_mark = s.events.len();
+        clamped += u64::from(s.ws.clamped && s.ws.slave.teleop_engaged);
+        trace.push(t, s.ws.setpoint, s.ws.actual, s.ws.slave.teleop_engaged);
+        if s.ws.cycle.is_multiple_of(1000) {
+            progress(s.ws.cycle, total);
+        }
+    }
+    let wall = start.elapsed().as_secs_f64();
+    progress(total, total);
+    let mut summary = summarise(ws, scenario, opts, &s.ws, &trace, clamped, events);
+    summary.realtime_factor = summary.duration_s / wall.max(1e-9);
+    summary.safety_events = Some(s.events.clone());
+    summary.fault = fault;
+    Ok(RunOutput { summary, trace, state: s.ws })
+}
+
 /// The summary of a finished run (the real-time factor left at 0: [`run`] times its loop).
 pub fn summarise(
     ws: &Workstation,
@@ -287,5 +340,7 @@ pub fn summarise(
         gripper: (trace.engaged_cycles() > 0).then(|| entry(6, None)),
         clamped_setpoints: clamped,
         events,
+        safety_events: None,
+        fault: None,
     }
 }

@@ -24,7 +24,7 @@ use serde::Serialize;
 use crate::workstation::{OperatorInput, TimedEvent, Workstation, WorkstationError, WorkstationState};
 
 /// A fault a campaign injects.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum FaultKind {
     /// The control program stops beating (it runs on).
@@ -79,7 +79,7 @@ pub const FAULTS: [FaultKind; 15] = [
 ];
 
 /// A fault and when it starts (s).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, serde::Deserialize)]
 pub struct Fault {
     /// What.
     pub kind: FaultKind,
