@@ -93,7 +93,7 @@ impl AnalogSensorDescription {
 
 /// A standard normal deviate (Box-Muller).
 #[inline]
-fn standard_normal(rng: &mut Pcg64) -> f64 {
+pub fn standard_normal(rng: &mut Pcg64) -> f64 {
     let u1: f64 = 1.0 - rng.random::<f64>(); // (0, 1]
     let u2: f64 = rng.random();
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()

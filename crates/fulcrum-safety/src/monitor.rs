@@ -190,8 +190,6 @@ pub struct SafetyMonitor {
     pub d: SafetyDescription,
     /// Its own kinematics.
     pub slave: SlaveModel,
-    /// Gripper tip distance from the wrist (m).
-    pub wrist_to_gripper: f64,
     /// Newton options of its forward kinematics.
     pub newton: NewtonOptions,
 }
@@ -284,8 +282,7 @@ fn sustained(since: &mut Option<f64>, holds: bool, t: f64, span: f64) -> bool {
 impl SafetyMonitor {
     /// The monitor with its own copy of the slave's kinematics.
     pub fn new(d: SafetyDescription, slave: SlaveModel) -> Self {
-        let wrist_to_gripper = slave.wrist_to_gripper;
-        Self { d, slave, wrist_to_gripper, newton: NewtonOptions::default() }
+        Self { d, slave, newton: NewtonOptions::default() }
     }
 
     /// How far a tip point is outside the workspace (m; 0 or negative inside): the larger of the
@@ -330,14 +327,14 @@ impl SafetyMonitor {
         let t = u.t;
         // This cycle's trips; events are logged on a check's rising edge only.
         let mut tripped: [Option<(&str, f64, f64)>; CHECKS] = [None; CHECKS];
-        let mut trip = |check: Check, what: &'static str, value: f64, limit: f64, _: &mut Vec<SafetyEvent>| {
+        let mut trip = |check: Check, what: &'static str, value: f64, limit: f64| {
             tripped[check as usize].get_or_insert((what, value, limit));
         };
         // Sensors first: nothing else can be judged on a bad reading.
         let mut sane = true;
         for k in 0..7 {
             if !u.primary[k].is_finite() {
-                trip(Check::SensorNan, JOINTS[k], u.primary[k], 0.0, events);
+                trip(Check::SensorNan, JOINTS[k], u.primary[k], 0.0);
                 sane = false;
             }
         }
@@ -345,11 +342,11 @@ impl SafetyMonitor {
         for (i, v) in u.analog_volts.iter().enumerate() {
             let what = ["theta1 sensor", "gripper sensor"][i];
             if !v.is_finite() {
-                trip(Check::SensorNan, what, *v, 0.0, events);
+                trip(Check::SensorNan, what, *v, 0.0);
                 sane = false;
             } else if *v <= vlo || *v >= vhi {
                 // A line at the rail is open, shorted or saturated: the ADC's ends are not valid.
-                trip(Check::SensorRange, what, *v, if *v <= vlo { vlo } else { vhi }, events);
+                trip(Check::SensorRange, what, *v, if *v <= vlo { vlo } else { vhi });
                 sane = false;
             }
         }
@@ -358,11 +355,11 @@ impl SafetyMonitor {
             if d.redundant_sensors.present[k] && r.is_finite() && u.primary[k].is_finite() {
                 let diff = (u.primary[k] - r).abs();
                 if sustained(&mut s.since.disagreement[k], diff > d.disagreement_max[k], t, d.disagreement_time) {
-                    trip(Check::SensorDisagreement, JOINTS[k], diff, d.disagreement_max[k], events);
+                    trip(Check::SensorDisagreement, JOINTS[k], diff, d.disagreement_max[k]);
                     sane = false;
                 }
             } else if d.redundant_sensors.present[k] && !r.is_finite() {
-                trip(Check::SensorNan, JOINTS[k], r, 0.0, events);
+                trip(Check::SensorNan, JOINTS[k], r, 0.0);
                 sane = false;
             }
         }
@@ -379,13 +376,7 @@ impl SafetyMonitor {
                 let asked = (u.setpoint[k] - prev_sp[k]).abs() / (t - t_prev) > d.stuck_rate[k]
                     && (u.setpoint[k] - u.primary[k]).abs() > d.disagreement_max[k];
                 if sustained(&mut s.since.stuck[k], u.primary[k] == prev[k] && asked, t, d.stuck_time) {
-                    trip(
-                        Check::SensorStuck,
-                        JOINTS[k],
-                        (u.setpoint[k] - u.primary[k]).abs(),
-                        d.disagreement_max[k],
-                        events,
-                    );
+                    trip(Check::SensorStuck, JOINTS[k], (u.setpoint[k] - u.primary[k]).abs(), d.disagreement_max[k]);
                     sane = false;
                 }
             }
@@ -396,10 +387,10 @@ impl SafetyMonitor {
                 let [lo, hi] = d.joint_limits[k];
                 let x = u.primary[k];
                 if x < lo || x > hi {
-                    trip(Check::JointPosition, JOINTS[k], x, if x < lo { lo } else { hi }, events);
+                    trip(Check::JointPosition, JOINTS[k], x, if x < lo { lo } else { hi });
                 }
                 if speed[k].abs() > d.velocity_max[k] {
-                    trip(Check::Velocity, JOINTS[k], speed[k], d.velocity_max[k], events);
+                    trip(Check::Velocity, JOINTS[k], speed[k], d.velocity_max[k]);
                 }
             }
             // Acceleration: the filtered speed now against its value ACCEL_LAG cycles ago (a short
@@ -412,7 +403,7 @@ impl SafetyMonitor {
                 for k in 0..7 {
                     let a = (speed[k] - old[k]) / (lag as f64 * u.dt);
                     if a.abs() > d.acceleration_max[k] {
-                        trip(Check::Acceleration, JOINTS[k], a, d.acceleration_max[k], events);
+                        trip(Check::Acceleration, JOINTS[k], a, d.acceleration_max[k]);
                     }
                 }
             }
@@ -422,36 +413,36 @@ impl SafetyMonitor {
                 s.tip = tip;
                 let ex = self.workspace_excess(&tip);
                 if ex > 0.0 {
-                    trip(Check::Workspace, "tip", ex, 0.0, events);
+                    trip(Check::Workspace, "tip", ex, 0.0);
                 }
                 let (depth, i) = self.forbidden_depth(&tip);
                 if depth > 0.0 {
                     s.forbidden_hit = i;
-                    trip(Check::Forbidden, "forbidden region", depth, 0.0, events);
+                    trip(Check::Forbidden, "forbidden region", depth, 0.0);
                 }
             }
         }
         for (k, i) in u.currents.iter().enumerate() {
             if sustained(&mut s.since.current[k], i.abs() > d.current_max, t, d.current_time) {
-                trip(Check::Current, ["l0", "l1", "l2", "theta0", "theta2"][k], *i, d.current_max, events);
+                trip(Check::Current, ["l0", "l1", "l2", "theta0", "theta2"][k], *i, d.current_max);
             }
         }
         for k in 0..2 {
             let what = ["theta1 line", "gripper line"][k];
             let p = u.pressure_measured[k];
             if p.abs() > d.pressure_max {
-                trip(Check::Pressure, what, p, d.pressure_max, events);
+                trip(Check::Pressure, what, p, d.pressure_max);
             }
             let dev = (p - u.pressure_command[k]).abs();
             if sustained(&mut s.since.pressure[k], dev > d.pressure_deviation_max, t, d.pressure_time) {
-                trip(Check::PressureDeviation, what, dev, d.pressure_deviation_max, events);
+                trip(Check::PressureDeviation, what, dev, d.pressure_deviation_max);
             }
         }
         if u.trocar_force > d.trocar_force_max {
-            trip(Check::TrocarForce, "trocar", u.trocar_force, d.trocar_force_max, events);
+            trip(Check::TrocarForce, "trocar", u.trocar_force, d.trocar_force_max);
         }
         if u.controller_cycle > d.overrun_factor * u.dt {
-            trip(Check::Overrun, "controller", u.controller_cycle, d.overrun_factor * u.dt, events);
+            trip(Check::Overrun, "controller", u.controller_cycle, d.overrun_factor * u.dt);
         }
         // The controller's setpoint: in range (else clamped to it), no faster than the spike
         // bound (else rate-limited), its tip inside the allowed region (else the last safe one).
@@ -489,7 +480,7 @@ impl SafetyMonitor {
             }
         }
         if let Some((check, what, value, limit)) = clamp {
-            trip(check, what, value, limit, events);
+            trip(check, what, value, limit);
         }
         s.clamping = clamp.is_some();
         s.safe_setpoint = Some(setpoint);
@@ -498,7 +489,7 @@ impl SafetyMonitor {
             for k in 0..7 {
                 let e = (setpoint[k] - u.primary[k]).abs();
                 if sustained(&mut s.since.tracking[k], e > d.tracking_error_max[k], t, d.tracking_error_time) {
-                    trip(Check::TrackingError, JOINTS[k], e, d.tracking_error_max[k], events);
+                    trip(Check::TrackingError, JOINTS[k], e, d.tracking_error_max[k]);
                 }
             }
         }

@@ -133,12 +133,11 @@ fn a_setpoint_beyond_a_limit_is_clamped_to_it() {
 fn a_setpoint_spike_is_rate_limited() {
     let m = monitor();
     let step = m.d.setpoint_step_max[0];
-    let (e, r, sp) = run(&m, 200, |i, u| {
+    let (e, r, _) = run(&m, 200, |i, u| {
         if i == 150 {
             u.setpoint[0] += 2.0 * step;
         }
     });
-    let _ = sp;
     assert!(has(&e, Check::SetpointSpike), "{e:?}");
     assert!(r <= Response::Clamp);
     let (e, _, _) = run(&m, 200, |i, u| {

@@ -8,17 +8,15 @@
 
 use std::collections::BTreeMap;
 
-use fulcrum_plant::master_device::HandIntent;
 use fulcrum_plant::tissue::TissueDescription;
 use fulcrum_safety::monitor::{Response, SafetyEvent};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use serde::Serialize;
 
-use crate::run::{hand_at, motion_start};
+use crate::run::{motion_start, operator_input, power_up};
 use crate::safety::{FAULTS, Fault, FaultKind, SafeState, SafeWorkstation};
 use crate::scenario::Scenario;
-use crate::workstation::OperatorInput;
 
 /// What one faulted run found.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -151,20 +149,13 @@ pub fn run_one(
     let total = (end / ws.dt).round() as u64;
     let mut s = sw.initial_state(seed, fault);
     let mut events = Vec::new();
-    let _ = ws.command(&mut s.ws, fulcrum_control::Command::Enable, &mut events);
-    let _ = ws.command(&mut s.ws, fulcrum_control::Command::Home, &mut events);
+    power_up(ws, &mut s.ws, &mut events);
     let (mut deepest, mut excursion, mut force) = (f64::MIN, 0.0f64, 0.0f64);
     let mut trace = SafetyTrace::default();
     let after = |t: f64| fault.is_some_and(|f| t >= f.at);
     for _ in 0..total {
         let t = ws.time(&s.ws);
-        let h = hand_at(ws, sc, t);
-        let input = OperatorInput {
-            hand: HandIntent { pose: h.pose, velocity: h.velocity, angular_velocity: h.angular_velocity },
-            grip: h.grip,
-            engage: h.engaged,
-        };
-        sw.cycle(&mut s, &input, &mut events);
+        sw.cycle(&mut s, &operator_input(ws, sc, t), &mut events);
         deepest = deepest.max(s.tip.z);
         let ex = sw.excursion(&s);
         if after(t) || fault.is_none() {
@@ -354,8 +345,7 @@ pub fn press(base: &SafeWorkstation, model: fulcrum_plant::tissue::ContactModel,
     let mut s = sw.initial_state(3, None);
     let mut events = Vec::new();
     let rest = crate::experiments::resting_hand(ws);
-    let _ = ws.command(&mut s.ws, fulcrum_control::Command::Enable, &mut events);
-    let _ = ws.command(&mut s.ws, fulcrum_control::Command::Home, &mut events);
+    power_up(ws, &mut s.ws, &mut events);
     // Homing, bounded: a monitor that stopped the slave would leave it unhomed.
     for _ in 0..((ws.control.homing_duration / ws.dt) as usize + 10) {
         if s.ws.slave.is_homed {

@@ -201,6 +201,22 @@ pub fn straight_wrist_handle(ws: &Workstation, pose: &Se3) -> Matrix3<f64> {
     t.r_fm.transpose() * r_tool * t.r_handle_tool.transpose()
 }
 
+/// The operator's input at time `t` of a run: the scenario's hand, grip and clutch.
+pub fn operator_input(ws: &Workstation, scenario: &Scenario, t: f64) -> OperatorInput {
+    let h = hand_at(ws, scenario, t);
+    OperatorInput {
+        hand: HandIntent { pose: h.pose, velocity: h.velocity, angular_velocity: h.angular_velocity },
+        grip: h.grip,
+        engage: h.engaged,
+    }
+}
+
+/// The operator powers the slave and homes it, as at the start of every run; refusals are events.
+pub fn power_up(ws: &Workstation, s: &mut WorkstationState, events: &mut Vec<TimedEvent>) {
+    let _ = ws.command(s, Command::Enable, events);
+    let _ = ws.command(s, Command::Home, events);
+}
+
 /// Runs a scenario, recording every cycle; `progress(done, total)` is called every 1000 cycles.
 pub fn run<R: Recorder>(
     ws: &Workstation,
@@ -213,24 +229,15 @@ pub fn run<R: Recorder>(
     let mut s = ws.initial_state(opts.seed);
     let mut events: Vec<TimedEvent> = Vec::with_capacity(64);
     let mut trace = Trace::default();
-    // The operator powers the slave and homes it. Refusals are events.
-    let _ = ws.command(&mut s, Command::Enable, &mut events);
-    let _ = ws.command(&mut s, Command::Home, &mut events);
+    power_up(ws, &mut s, &mut events);
     let mut mark = 0;
-    let mut clamped = 0;
     let start = std::time::Instant::now();
     for _ in 0..total {
         let t = ws.time(&s);
-        let h = hand_at(ws, scenario, t);
-        let input = OperatorInput {
-            hand: HandIntent { pose: h.pose, velocity: h.velocity, angular_velocity: h.angular_velocity },
-            grip: h.grip,
-            engage: h.engaged,
-        };
+        let input = operator_input(ws, scenario, t);
         ws.cycle(&mut s, &input, &mut events);
         recorder.record(ws, &s, &events[mark..])?;
         mark = events.len();
-        clamped += u64::from(s.clamped && s.slave.teleop_engaged);
         trace.push(t, s.setpoint, s.actual, s.slave.teleop_engaged);
         if s.cycle.is_multiple_of(1000) {
             progress(s.cycle, total);
@@ -238,7 +245,7 @@ pub fn run<R: Recorder>(
     }
     let wall = start.elapsed().as_secs_f64();
     progress(total, total);
-    let mut summary = summarise(ws, scenario, opts, &s, &trace, clamped, events);
+    let mut summary = summarise(ws, scenario, opts, &s, &trace, events);
     summary.realtime_factor = summary.duration_s / wall.max(1e-9);
     Ok(RunOutput { summary, trace, state: s })
 }
@@ -258,24 +265,17 @@ pub fn run_safe<R: Recorder>(
     let mut s = sw.initial_state(opts.seed, fault);
     let mut events: Vec<TimedEvent> = Vec::with_capacity(64);
     let mut trace = Trace::default();
-    let _ = ws.command(&mut s.ws, Command::Enable, &mut events);
-    let _ = ws.command(&mut s.ws, Command::Home, &mut events);
-    let (mut mark, mut safety_mark, mut clamped) = (0, 0, 0);
+    power_up(ws, &mut s.ws, &mut events);
+    let (mut mark, mut safety_mark) = (0, 0);
     let start = std::time::Instant::now();
     for _ in 0..total {
         let t = ws.time(&s.ws);
-        let h = hand_at(ws, scenario, t);
-        let input = OperatorInput {
-            hand: HandIntent { pose: h.pose, velocity: h.velocity, angular_velocity: h.angular_velocity },
-            grip: h.grip,
-            engage: h.engaged,
-        };
+        let input = operator_input(ws, scenario, t);
         sw.cycle(&mut s, &input, &mut events);
         recorder.record(ws, &s.ws, &events[mark..])?;
         recorder.record_safety(&s.events[safety_mark..])?;
         mark = events.len();
         safety_mark = s.events.len();
-        clamped += u64::from(s.ws.clamped && s.ws.slave.teleop_engaged);
         trace.push(t, s.ws.setpoint, s.ws.actual, s.ws.slave.teleop_engaged);
         if s.ws.cycle.is_multiple_of(1000) {
             progress(s.ws.cycle, total);
@@ -283,7 +283,7 @@ pub fn run_safe<R: Recorder>(
     }
     let wall = start.elapsed().as_secs_f64();
     progress(total, total);
-    let mut summary = summarise(ws, scenario, opts, &s.ws, &trace, clamped, events);
+    let mut summary = summarise(ws, scenario, opts, &s.ws, &trace, events);
     summary.realtime_factor = summary.duration_s / wall.max(1e-9);
     summary.safety_events = Some(s.events.clone());
     summary.fault = fault;
@@ -297,7 +297,6 @@ pub fn summarise(
     opts: &RunOptions,
     s: &WorkstationState,
     trace: &Trace,
-    clamped: u64,
     events: Vec<TimedEvent>,
 ) -> Summary {
     let max_lag = (MAX_LATENCY_S / ws.dt).round() as usize;
@@ -338,7 +337,7 @@ pub fn summarise(
         engaged_s: trace.engaged_cycles() as f64 * ws.dt,
         joints,
         gripper: (trace.engaged_cycles() > 0).then(|| entry(6, None)),
-        clamped_setpoints: clamped,
+        clamped_setpoints: s.teleop.clamped,
         events,
         safety_events: None,
         fault: None,

@@ -241,7 +241,7 @@ impl SafeWorkstation {
         let mut out = [f64::NAN; 7];
         for k in 0..7 {
             if rs.present[k] {
-                out[k] = actual[k] + rs.noise_std[k] * standard_normal(&mut s.rng);
+                out[k] = actual[k] + rs.noise_std[k] * fulcrum_plant::sensors::standard_normal(&mut s.rng);
             }
         }
         if self.active(s, FaultKind::Drift, t, f64::INFINITY) {
@@ -300,9 +300,7 @@ impl SafeWorkstation {
             }
         } else {
             // A hung controller reads nothing: its lines are still read by the monitor.
-            let r = ws.plant.read(&mut s.ws.plant, ws.dt);
-            s.ws.readings = r;
-            s.ws.line_fault.apply(&mut s.ws.readings, s.ws.cycle);
+            let _ = ws.measure(&mut s.ws);
         }
         // The monitor, on its own sensors.
         let redundant = self.redundant(s, t);
@@ -388,8 +386,16 @@ impl SafeWorkstation {
                 pi.roll_pressure = 0.0;
                 pi.gripper_pressure = 0.0;
             }
-            pi.external = self.contact(s);
+            // With tissue, its force is felt at every plant step; without, no forward kinematics
+            // runs inside the plant's loop.
+            if self.tissue.is_some() {
+                pi.external = self.contact(s);
+            }
             ws.plant.step(&mut s.ws.plant, &pi);
+        }
+        if self.tissue.is_none() {
+            // The true tip, once a cycle, for the excursion past the boundary.
+            let _ = self.contact(s);
         }
         s.ws.cycle += 1;
     }
@@ -453,22 +459,4 @@ impl SafeWorkstation {
         let (depth, _) = self.monitor.forbidden_depth(&s.tip);
         ex.max(depth).max(0.0)
     }
-
-    /// Whether the power stage is cut.
-    pub fn power_cut(s: &SafeState) -> bool {
-        s.power_cut_at.is_some()
-    }
-
-    /// Whether the slave is held: paused or stopped.
-    pub fn safe(s: &SafeState) -> bool {
-        s.power_cut_at.is_some() || s.ws.slave.state == OperatingState::Paused
-    }
-}
-
-/// A standard normal deviate (Box-Muller).
-fn standard_normal(rng: &mut Pcg64) -> f64 {
-    use rand::Rng;
-    let u1: f64 = 1.0 - rng.random::<f64>();
-    let u2: f64 = rng.random();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
