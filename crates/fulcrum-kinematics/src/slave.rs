@@ -318,13 +318,20 @@ impl SlaveModel {
     /// [`SlaveModel::ik`].
     pub fn parallel_ik(&self, n_f: &Vector3<f64>, d: f64) -> Result<ParallelIk, KinematicsError> {
         let (par, passive) = self.parallel_geometry(n_f, d);
+        self.check_passive_state(&passive)?;
+        Ok(par)
+    }
+
+    /// The passive joints of a parallel configuration against their limits: the universal
+    /// joints' angles about their home values, then the ball joints' swing.
+    pub fn check_passive_state(&self, passive: &PassiveState) -> Result<(), KinematicsError> {
         for (k, name) in [(0usize, "theta_p1"), (1, "theta_p2"), (3, "theta_p4"), (4, "theta_p5")] {
-            let dev = wrap_pi(par.theta_p[k] - self.home_passive.theta_p[k]);
-            if dev.abs() > self.u_joint_max {
+            let dev = wrap_pi(passive.theta_p[k] - self.home_passive.theta_p[k]);
+            if !(dev.abs() <= self.u_joint_max) {
                 let c = self.home_passive.theta_p[k];
                 return Err(KinematicsError::OutOfLimit {
                     joint: name,
-                    value: par.theta_p[k],
+                    value: passive.theta_p[k],
                     min: c - self.u_joint_max,
                     max: c + self.u_joint_max,
                 });
@@ -332,7 +339,7 @@ impl SlaveModel {
         }
         for (k, name) in [(0usize, "ball_joint_s1"), (1, "ball_joint_s2")] {
             let ang = passive.legs_w[k].dot(&self.home_passive.legs_w[k]).clamp(-1.0, 1.0).acos();
-            if ang > self.ball_joint_max {
+            if !(ang <= self.ball_joint_max) {
                 return Err(KinematicsError::OutOfLimit {
                     joint: name,
                     value: ang,
@@ -341,7 +348,23 @@ impl SlaveModel {
                 });
             }
         }
-        Ok(par)
+        Ok(())
+    }
+
+    /// The passive joints of a solved gross stage (`theta_f` from [`SlaveModel::fk`]) against the
+    /// limits [`SlaveModel::ik`] uses: the insertion `d = theta_f4`, the universal joints and the
+    /// ball joints. A configuration that the actuated limits allow can still pull the tool out of
+    /// the trocar or swing a passive joint past its stop: this says which.
+    pub fn check_passive(&self, theta_f: &[f64; 4]) -> Result<(), KinematicsError> {
+        let d = theta_f[3];
+        let [dmin, dmax] = self.insertion;
+        if !(d >= dmin && d <= dmax) {
+            return Err(KinematicsError::OutOfLimit { joint: "insertion", value: d, min: dmin, max: dmax });
+        }
+        // Eq. (10): the tool-arm direction; theta_f3 turns about it.
+        let n_f = rot_x(theta_f[0]) * rot_y(theta_f[1]) * Vector3::z();
+        let (_, passive) = self.parallel_geometry(&n_f, d);
+        self.check_passive_state(&passive)
     }
 
     /// The closed-form geometry of the parallel part, without limit checks.
@@ -526,6 +549,21 @@ impl SlaveModel {
         let start = warm.copied().unwrap_or_else(|| self.cold_start());
         let (tf, iterations, residual) = self.gross_fk(&[j.l0, j.l1, j.l2], &start, opts)?;
         Ok(SlaveFk { g_ft: Self::serial_fk(&Self::theta_s(&tf, j)), theta_f: tf, iterations, residual })
+    }
+
+    /// [`SlaveModel::fk`] warm-started from `warm`, and started cold when the warm start does not
+    /// converge (a warm start from a far configuration can lead Newton astray where the cold start
+    /// does not). The error is the cold start's.
+    pub fn fk_retrying(
+        &self,
+        j: &SlaveJoints,
+        warm: Option<&[f64; 4]>,
+        opts: &NewtonOptions,
+    ) -> Result<SlaveFk, KinematicsError> {
+        match self.fk(j, warm, opts) {
+            Err(KinematicsError::NotConverged { .. }) if warm.is_some() => self.fk(j, None, opts),
+            r => r,
+        }
     }
 
     /// Eqs. (34)-(39): the serial joints from the gross-stage coordinates and the wrist.

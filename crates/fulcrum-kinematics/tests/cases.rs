@@ -183,3 +183,33 @@ fn newton_reports_non_convergence_with_a_typed_error() {
     let e = s.fk(&ik.joints, None, &NewtonOptions { tolerance: 1e-12, max_iterations: 1 }).unwrap_err();
     assert!(matches!(e, KinematicsError::NotConverged { iterations: 1, .. }), "{e}");
 }
+
+#[test]
+fn forward_kinematics_reports_passive_joints_past_their_limits_and_retries_cold() {
+    use fulcrum_kinematics::KinematicsError;
+    let robot = Robot::berkeley_ucsf_1999();
+    let s = &robot.slave;
+    let opts = NewtonOptions::default();
+    // Inside every actuated limit, yet the tool is nearly out of the trocar.
+    let j = fulcrum_kinematics::SlaveJoints { l0: 0.36, l1: 0.36, l2: 0.36, theta0: 0.0, theta1: 0.2, theta2: 0.3 };
+    s.check_limits(&j).unwrap();
+    let fk = s.fk(&j, None, &opts).unwrap();
+    match s.check_passive(&fk.theta_f) {
+        Err(KinematicsError::OutOfLimit { joint: "insertion", value, min, .. }) => {
+            assert!(value < 0.01 && min == 0.03, "{value}");
+        }
+        other => panic!("{other:?}"),
+    }
+    // IK refuses that pose for the same reason.
+    assert!(matches!(s.ik(&fk.g_ft, None), Err(KinematicsError::OutOfLimit { joint: "insertion", .. })));
+    // The home pose passes.
+    let home = s.ik(&s.home_pose(), None).unwrap();
+    s.check_passive(&home.theta_f).unwrap();
+    // A warm start far from the answer that does not converge is retried cold.
+    // With a cap of 6 iterations: the cold start converges (in 4), the far warm start does not.
+    let capped = NewtonOptions { max_iterations: 6, ..opts };
+    let far = [1.2, -1.2, 3.0, 0.29];
+    assert!(matches!(s.fk(&home.joints, Some(&far), &capped), Err(KinematicsError::NotConverged { .. })));
+    let r = s.fk_retrying(&home.joints, Some(&far), &capped).unwrap();
+    assert!((r.g_ft.p - s.home_pose().p).norm() < 1e-9);
+}

@@ -232,6 +232,10 @@ pub fn coulomb_step(v: f64, f: f64, fc: f64, m: f64, dt: f64) -> f64 {
         v1 - dv
     } else if v1 < -dv {
         v1 + dv
+    } else if v1.is_nan() {
+        // A NaN force or speed is not friction holding the body: it stays NaN, so that the sensors
+        // and the safety monitor see it instead of a body at rest.
+        f64::NAN
     } else {
         0.0
     }

@@ -166,3 +166,12 @@ fn the_same_inputs_give_the_same_run_bit_for_bit() {
     assert_eq!(a.position.to_bits(), b.position.to_bits());
     assert_eq!(a, b);
 }
+
+#[test]
+fn a_nan_force_is_not_friction_holding_the_body() {
+    use fulcrum_plant::axis::coulomb_step;
+    assert!(coulomb_step(0.0, f64::NAN, 1.0, 1.0, 1e-4).is_nan());
+    assert!(coulomb_step(f64::NAN, 0.0, 1.0, 1.0, 1e-4).is_nan());
+    // Below the friction, a finite force is held.
+    assert_eq!(coulomb_step(0.0, 0.5, 1.0, 1.0, 1e-4), 0.0);
+}

@@ -10,20 +10,28 @@
 //! |---|---|
 //! | setpoint NaN or beyond a joint limit; setpoint spike | clamp (to the range; rate-limited) |
 //! | setpoint tip outside the workspace or in a forbidden region | clamp (the last safe setpoint) |
+//! | setpoint whose forward kinematics fails, or whose passive joints pass their limits | clamp (the last safe setpoint) |
 //! | measured tip outside the workspace or in a forbidden region | pause |
+//! | measured passive joint (insertion, universal, ball joint) beyond its limit | pause |
+//! | the monitor's own forward kinematics of the measured joints fails (warm and cold) | pause |
 //! | tracking error beyond its bound (sustained) | pause |
 //! | trocar force beyond its bound | pause |
+//! | the force limiter cannot compute its correction (raised by the workstation) | pause |
 //! | joint position beyond its limit; velocity; acceleration | stop |
 //! | amplifier current (sustained); line pressure; pressure lost or blocked (sustained) | stop |
 //! | sensor NaN, out of range, stuck, two sensors disagreeing (sustained) | stop |
 //! | controller cycle overrun | stop |
+//! | the simulated plant cannot compute a physical quantity (raised by the twin) | stop |
+//!
+//! Every bound is tested so that a non-finite value fails it (`!(x <= bound)`, never `x > bound`):
+//! a check whose input is NaN trips; no check is skipped because its input could not be computed.
 //!
 //! Pause holds position, disengages teleoperation and puts the slave in PAUSED; stop cuts the
 //! power stage and puts it in FAULT (latched). The heartbeat is the watchdog's
 //! ([`crate::watchdog`]), not the monitor's: it must work when the computer running both fails.
 
-use fulcrum_kinematics::SlaveJoints;
 use fulcrum_kinematics::slave::{NewtonOptions, SlaveModel};
+use fulcrum_kinematics::{KinematicsError, SlaveJoints};
 use nalgebra::Vector3;
 use serde::Serialize;
 
@@ -39,7 +47,7 @@ pub const RING: usize = 4;
 pub const ACCEL_LAG: usize = 2;
 
 /// Number of checks.
-pub const CHECKS: usize = 20;
+pub const CHECKS: usize = 25;
 
 /// Every check, in the order of [`Check`]'s discriminants.
 pub const ALL_CHECKS: [Check; CHECKS] = [
@@ -47,10 +55,14 @@ pub const ALL_CHECKS: [Check; CHECKS] = [
     Check::SetpointSpike,
     Check::SetpointWorkspace,
     Check::SetpointForbidden,
+    Check::SetpointKinematics,
     Check::Workspace,
     Check::Forbidden,
+    Check::PassiveJoint,
+    Check::Kinematics,
     Check::TrackingError,
     Check::TrocarForce,
+    Check::ForceLimiter,
     Check::JointPosition,
     Check::Velocity,
     Check::Acceleration,
@@ -62,6 +74,7 @@ pub const ALL_CHECKS: [Check; CHECKS] = [
     Check::SensorStuck,
     Check::SensorDisagreement,
     Check::Overrun,
+    Check::PlantModel,
     Check::Heartbeat,
 ];
 
@@ -77,14 +90,22 @@ pub enum Check {
     SetpointWorkspace,
     /// The setpoint's tip is in a forbidden region.
     SetpointForbidden,
+    /// The setpoint's forward kinematics fails, or its passive joints pass their limits.
+    SetpointKinematics,
     /// The measured tip is outside the workspace.
     Workspace,
     /// The measured tip is in a forbidden region.
     Forbidden,
+    /// A measured passive joint (insertion, universal joint, ball joint) is beyond its limit.
+    PassiveJoint,
+    /// The monitor's own forward kinematics of the measured joints failed: the tip is unknown.
+    Kinematics,
     /// Tracking error.
     TrackingError,
     /// Force on the trocar.
     TrocarForce,
+    /// The force limiter could not compute its correction (its kinematics failed).
+    ForceLimiter,
     /// A joint beyond its range.
     JointPosition,
     /// A joint too fast.
@@ -107,6 +128,8 @@ pub enum Check {
     SensorDisagreement,
     /// The controller's cycle overran.
     Overrun,
+    /// The simulated plant could not compute a physical quantity (the twin's own failure).
+    PlantModel,
     /// The heartbeat was lost (the watchdog's).
     Heartbeat,
 }
@@ -130,8 +153,12 @@ impl Check {
     pub fn response(self) -> Response {
         use Check::*;
         match self {
-            SetpointRange | SetpointSpike | SetpointWorkspace | SetpointForbidden => Response::Clamp,
-            Workspace | Forbidden | TrackingError | TrocarForce => Response::Pause,
+            SetpointRange | SetpointSpike | SetpointWorkspace | SetpointForbidden | SetpointKinematics => {
+                Response::Clamp
+            }
+            Workspace | Forbidden | PassiveJoint | Kinematics | TrackingError | TrocarForce | ForceLimiter => {
+                Response::Pause
+            }
             _ => Response::Stop,
         }
     }
@@ -181,6 +208,11 @@ pub struct MonitorInput {
     pub setpoint: [f64; 7],
     /// How long the controller's cycle took (s).
     pub controller_cycle: f64,
+    /// The force limiter could not compute its correction this cycle (its kinematics failed).
+    pub force_limiter_failed: bool,
+    /// The simulated plant could not compute a physical quantity in the last cycle (the tissue's
+    /// contact force); always false on hardware.
+    pub plant_failed: bool,
 }
 
 /// The monitor's model.
@@ -302,11 +334,13 @@ impl SafetyMonitor {
             .fold((f64::NEG_INFINITY, 0), |a, b| if b.0 > a.0 { b } else { a })
     }
 
-    /// The gripper tip of joints `j` by the monitor's own forward kinematics, warm-started.
-    pub fn tip(&self, j: &[f64; 7], warm: Option<&[f64; 4]>) -> Option<(Vector3<f64>, [f64; 4])> {
+    /// The gripper tip of joints `j` by the monitor's own forward kinematics, warm-started and,
+    /// when the warm start fails, started cold; then the passive joints against their limits.
+    pub fn tip(&self, j: &[f64; 7], warm: Option<&[f64; 4]>) -> Result<(Vector3<f64>, [f64; 4]), KinematicsError> {
         let sj = SlaveJoints { l0: j[0], l1: j[1], l2: j[2], theta0: j[3], theta1: j[4], theta2: j[5] };
-        let fk = self.slave.fk(&sj, warm, &self.newton).ok()?;
-        Some((self.slave.tip(&fk.g_ft), fk.theta_f))
+        let fk = self.slave.fk_retrying(&sj, warm, &self.newton)?;
+        self.slave.check_passive(&fk.theta_f)?;
+        Ok((self.slave.tip(&fk.g_ft), fk.theta_f))
     }
 
     /// One cycle of checks. Trips are appended to `events`; a latched stop stays.
@@ -339,7 +373,7 @@ impl SafetyMonitor {
             if !v.is_finite() {
                 trip(Check::SensorNan, what, *v, 0.0);
                 sane = false;
-            } else if *v <= vlo || *v >= vhi {
+            } else if !(*v > vlo && *v < vhi) {
                 // A line at the rail is open, shorted or saturated: the ADC's ends are not valid.
                 trip(Check::SensorRange, what, *v, if *v <= vlo { vlo } else { vhi });
                 sane = false;
@@ -349,7 +383,7 @@ impl SafetyMonitor {
             let r = u.redundant[k];
             if d.redundant_sensors.present[k] && r.is_finite() && u.primary[k].is_finite() {
                 let diff = (u.primary[k] - r).abs();
-                if sustained(&mut s.since.disagreement[k], diff > d.disagreement_max[k], t, d.disagreement_time) {
+                if sustained(&mut s.since.disagreement[k], !(diff <= d.disagreement_max[k]), t, d.disagreement_time) {
                     trip(Check::SensorDisagreement, JOINTS[k], diff, d.disagreement_max[k]);
                     sane = false;
                 }
@@ -365,7 +399,11 @@ impl SafetyMonitor {
         {
             let alpha = (t - t_prev) / (d.acceleration_window + (t - t_prev));
             for k in 0..7 {
-                s.speed[k] += alpha * ((u.primary[k] - prev[k]) / (t - t_prev) - s.speed[k]);
+                // A reading that is not finite tripped SensorNan above; it must not poison the
+                // filtered speed of the cycles after it.
+                if u.primary[k].is_finite() && prev[k].is_finite() {
+                    s.speed[k] += alpha * ((u.primary[k] - prev[k]) / (t - t_prev) - s.speed[k]);
+                }
                 speed[k] = s.speed[k];
                 // Stuck: the reading does not change while the setpoint moves and has left it.
                 let asked = (u.setpoint[k] - prev_sp[k]).abs() / (t - t_prev) > d.stuck_rate[k]
@@ -381,10 +419,10 @@ impl SafetyMonitor {
             for k in 0..7 {
                 let [lo, hi] = d.joint_limits[k];
                 let x = u.primary[k];
-                if x < lo || x > hi {
+                if !(x >= lo && x <= hi) {
                     trip(Check::JointPosition, JOINTS[k], x, if x < lo { lo } else { hi });
                 }
-                if speed[k].abs() > d.velocity_max[k] {
+                if !(speed[k].abs() <= d.velocity_max[k]) {
                     trip(Check::Velocity, JOINTS[k], speed[k], d.velocity_max[k]);
                 }
             }
@@ -397,46 +435,67 @@ impl SafetyMonitor {
                 let old = s.ring[(s.ring_len - lag) % RING];
                 for k in 0..7 {
                     let a = (speed[k] - old[k]) / (lag as f64 * u.dt);
-                    if a.abs() > d.acceleration_max[k] {
+                    if !(a.abs() <= d.acceleration_max[k]) {
                         trip(Check::Acceleration, JOINTS[k], a, d.acceleration_max[k]);
                     }
                 }
             }
             s.ring_len += 1;
-            if let Some((tip, tf)) = self.tip(&u.primary, s.theta_f.as_ref()) {
-                s.theta_f = Some(tf);
-                s.tip = tip;
-                let ex = self.workspace_excess(&tip);
-                if ex > 0.0 {
-                    trip(Check::Workspace, "tip", ex, 0.0);
+            // The measured pose: no pose, no workspace check passed.
+            match self.tip(&u.primary, s.theta_f.as_ref()) {
+                Ok((tip, tf)) => {
+                    s.theta_f = Some(tf);
+                    s.tip = tip;
+                    let ex = self.workspace_excess(&tip);
+                    if !(ex <= 0.0) {
+                        trip(Check::Workspace, "tip", ex, 0.0);
+                    }
+                    let (depth, i) = self.forbidden_depth(&tip);
+                    if !(depth <= 0.0) {
+                        trip(
+                            Check::Forbidden,
+                            d.forbidden.get(i).map_or("forbidden region", |f| f.name.as_str()),
+                            depth,
+                            0.0,
+                        );
+                    }
                 }
-                let (depth, i) = self.forbidden_depth(&tip);
-                if depth > 0.0 {
-                    trip(Check::Forbidden, d.forbidden[i].name.as_str(), depth, 0.0);
+                Err(KinematicsError::OutOfLimit { joint, value, min, max }) => {
+                    trip(Check::PassiveJoint, joint, value, if value < min { min } else { max });
+                }
+                Err(e) => {
+                    let (value, limit) = kinematics_values(&e);
+                    trip(Check::Kinematics, "measured pose", value, limit);
                 }
             }
         }
         for (k, i) in u.currents.iter().enumerate() {
-            if sustained(&mut s.since.current[k], i.abs() > d.current_max, t, d.current_time) {
+            if sustained(&mut s.since.current[k], !(i.abs() <= d.current_max), t, d.current_time) {
                 trip(Check::Current, ["l0", "l1", "l2", "theta0", "theta2"][k], *i, d.current_max);
             }
         }
         for k in 0..2 {
             let what = ["theta1 line", "gripper line"][k];
             let p = u.pressure_measured[k];
-            if p.abs() > d.pressure_max {
+            if !(p.abs() <= d.pressure_max) {
                 trip(Check::Pressure, what, p, d.pressure_max);
             }
             let dev = (p - u.pressure_command[k]).abs();
-            if sustained(&mut s.since.pressure[k], dev > d.pressure_deviation_max, t, d.pressure_time) {
+            if sustained(&mut s.since.pressure[k], !(dev <= d.pressure_deviation_max), t, d.pressure_time) {
                 trip(Check::PressureDeviation, what, dev, d.pressure_deviation_max);
             }
         }
-        if u.trocar_force > d.trocar_force_max {
+        if !(u.trocar_force <= d.trocar_force_max) {
             trip(Check::TrocarForce, "trocar", u.trocar_force, d.trocar_force_max);
         }
-        if u.controller_cycle > d.overrun_factor * u.dt {
+        if !(u.controller_cycle <= d.overrun_factor * u.dt) {
             trip(Check::Overrun, "controller", u.controller_cycle, d.overrun_factor * u.dt);
+        }
+        if u.force_limiter_failed {
+            trip(Check::ForceLimiter, "force limiter", f64::NAN, 0.0);
+        }
+        if u.plant_failed {
+            trip(Check::PlantModel, "tissue contact", f64::NAN, 0.0);
         }
         // The controller's setpoint: in range (else clamped to it), no faster than the spike
         // bound (else rate-limited), its tip inside the allowed region (else the last safe one).
@@ -449,25 +508,43 @@ impl SafetyMonitor {
             if !x.is_finite() {
                 setpoint[k] = base[k];
                 clamp.get_or_insert((Check::SetpointRange, JOINTS[k], x, hi));
-            } else if x < lo || x > hi {
+            } else if !(x >= lo && x <= hi) {
                 setpoint[k] = x.clamp(lo, hi);
                 clamp.get_or_insert((Check::SetpointRange, JOINTS[k], x, if x < lo { lo } else { hi }));
             }
             let step = setpoint[k] - base[k];
-            if step.abs() > d.setpoint_step_max[k] {
+            if !(step.abs() <= d.setpoint_step_max[k]) {
                 setpoint[k] = base[k] + step.clamp(-d.setpoint_step_max[k], d.setpoint_step_max[k]);
                 clamp.get_or_insert((Check::SetpointSpike, JOINTS[k], step.abs(), d.setpoint_step_max[k]));
             }
         }
-        if let Some((tip, _)) = self.tip(&setpoint, s.theta_f.as_ref()) {
-            let ex = self.workspace_excess(&tip);
-            let (depth, i) = self.forbidden_depth(&tip);
-            if ex > 0.0 || depth > 0.0 {
+        // The setpoint's pose: one that cannot be computed, or that puts a passive joint past its
+        // limit, is not passed on.
+        match self.tip(&setpoint, s.theta_f.as_ref()) {
+            Ok((tip, _)) => {
+                let ex = self.workspace_excess(&tip);
+                let (depth, i) = self.forbidden_depth(&tip);
+                if !(ex <= 0.0 && depth <= 0.0) {
+                    setpoint = base;
+                    let c = if !(ex <= 0.0) {
+                        (Check::SetpointWorkspace, "tip", ex, 0.0)
+                    } else {
+                        let name = d.forbidden.get(i).map_or("forbidden region", |f| f.name.as_str());
+                        (Check::SetpointForbidden, name, depth, 0.0)
+                    };
+                    clamp.get_or_insert(c);
+                }
+            }
+            Err(e) => {
                 setpoint = base;
-                let c = if ex > 0.0 {
-                    (Check::SetpointWorkspace, "tip", ex, 0.0)
-                } else {
-                    (Check::SetpointForbidden, d.forbidden[i].name.as_str(), depth, 0.0)
+                let c = match e {
+                    KinematicsError::OutOfLimit { joint, value, min, max } => {
+                        (Check::SetpointKinematics, joint, value, if value < min { min } else { max })
+                    }
+                    e => {
+                        let (value, limit) = kinematics_values(&e);
+                        (Check::SetpointKinematics, "setpoint pose", value, limit)
+                    }
                 };
                 clamp.get_or_insert(c);
             }
@@ -480,7 +557,7 @@ impl SafetyMonitor {
         if sane {
             for k in 0..7 {
                 let e = (setpoint[k] - u.primary[k]).abs();
-                if sustained(&mut s.since.tracking[k], e > d.tracking_error_max[k], t, d.tracking_error_time) {
+                if sustained(&mut s.since.tracking[k], !(e <= d.tracking_error_max[k]), t, d.tracking_error_time) {
                     trip(Check::TrackingError, JOINTS[k], e, d.tracking_error_max[k]);
                 }
             }
@@ -507,5 +584,15 @@ impl SafetyMonitor {
             s.latched = Response::Stop;
         }
         Verdict { response: if s.latched == Response::Stop { Response::Stop } else { worst }, setpoint }
+    }
+}
+
+/// The value and bound an event reports for a kinematics failure: the solver's residual and its
+/// tolerance where it did not converge, NaN and 0 otherwise.
+fn kinematics_values(e: &KinematicsError) -> (f64, f64) {
+    match e {
+        KinematicsError::NotConverged { residual, .. } => (*residual, 0.0),
+        KinematicsError::OutOfLimit { value, max, .. } => (*value, *max),
+        _ => (f64::NAN, 0.0),
     }
 }

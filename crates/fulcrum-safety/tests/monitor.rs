@@ -54,6 +54,8 @@ fn nominal(t: f64) -> MonitorInput {
         trocar_force: 0.0,
         setpoint: h,
         controller_cycle: DT,
+        force_limiter_failed: false,
+        plant_failed: false,
     }
 }
 
@@ -488,4 +490,86 @@ fn a_bad_safety_section_is_refused_naming_the_key() {
     t.insert("heartbeat".into(), toml::Value::Float(1.0));
     assert!(SafetyDescription::from_table(Some(&t)).is_err());
     assert!(SafetyDescription::from_table(None).unwrap_err().to_string().contains("[safety]"));
+}
+
+#[test]
+fn a_non_finite_current_pressure_force_or_cycle_time_trips_its_check() {
+    let m = monitor();
+    let n = (m.d.current_time.max(m.d.pressure_time) / DT) as usize + 20;
+    type Fault = dyn Fn(&mut MonitorInput);
+    let cases: [(Check, Response, &Fault); 6] = [
+        (Check::Current, Response::Stop, &|u| u.currents[1] = f64::NAN),
+        (Check::Pressure, Response::Stop, &|u| u.pressure_measured[0] = f64::NAN),
+        (Check::PressureDeviation, Response::Stop, &|u| u.pressure_command[1] = f64::INFINITY),
+        (Check::TrocarForce, Response::Pause, &|u| u.trocar_force = f64::NAN),
+        (Check::Overrun, Response::Stop, &|u| u.controller_cycle = f64::NAN),
+        (Check::SensorNan, Response::Stop, &|u| u.primary[3] = f64::NAN),
+    ];
+    for (check, response, fault) in cases {
+        let (e, r, _) = run(&m, n, |i, u| {
+            if i >= 10 {
+                fault(u)
+            }
+        });
+        assert!(has(&e, check), "{check:?}: {e:?}");
+        assert!(r >= response, "{check:?}: {r:?}");
+    }
+}
+
+#[test]
+fn the_kinematics_failures_of_the_limiter_and_the_plant_are_faults_of_their_own() {
+    let m = monitor();
+    let (e, r, _) = run(&m, 20, |i, u| u.force_limiter_failed = i >= 10);
+    assert!(e.iter().any(|e| e.check == Check::ForceLimiter && e.response == Response::Pause), "{e:?}");
+    assert_eq!(r, Response::Pause);
+    assert_eq!(e.len(), 1, "logged once, on its rising edge: {e:?}");
+    let (e, r, _) = run(&m, 20, |i, u| u.plant_failed = i >= 10);
+    assert!(has(&e, Check::PlantModel) && r == Response::Stop, "{e:?}");
+}
+
+/// Joints inside every actuated limit whose pose pulls the tool nearly out of the trocar: the
+/// insertion is about 1 mm, below the passive limit of 30 mm.
+fn out_of_the_trocar() -> [f64; 7] {
+    [0.36, 0.36, 0.36, 0.0, 0.2, 0.3, 0.0]
+}
+
+#[test]
+fn measured_passive_joints_past_their_limits_pause() {
+    let m = monitor();
+    let bad = out_of_the_trocar();
+    let r = robot();
+    let sj = fulcrum_kinematics::SlaveJoints::from_array(std::array::from_fn(|k| bad[k]));
+    r.slave.check_limits(&sj).expect("the actuated joints are within their limits");
+    let (e, resp, _) = run(&m, 20, |i, u| {
+        if i >= 10 {
+            u.primary = bad;
+            u.setpoint = bad;
+            u.redundant = [bad[0], bad[1], bad[2], bad[3], f64::NAN, bad[5], f64::NAN];
+        }
+    });
+    let ev = e.iter().find(|e| e.check == Check::PassiveJoint).unwrap_or_else(|| panic!("{e:?}"));
+    assert_eq!(ev.what, "insertion");
+    assert!(ev.value < 0.01 && ev.limit == 0.03, "{ev:?}");
+    assert!(resp >= Response::Pause);
+}
+
+#[test]
+fn a_setpoint_whose_pose_cannot_be_checked_is_not_passed_on() {
+    let m = monitor();
+    let bad = out_of_the_trocar();
+    // The setpoint asks for it from the first cycle; the rate limit moves what is passed on
+    // towards it, until the passive limit stops it there.
+    let (e, _, passed) = run(&m, 1500, |_, u| u.setpoint = bad);
+    assert!(has(&e, Check::SetpointKinematics), "{e:?}");
+    let r = robot();
+    let sj = fulcrum_kinematics::SlaveJoints::from_array(std::array::from_fn(|k| passed[k]));
+    let fk = r.slave.fk(&sj, None, &Default::default()).unwrap();
+    r.slave.check_passive(&fk.theta_f).expect("the setpoint passed on is inside the passive limits");
+    // A monitor whose own Newton cannot converge judges no pose: measured, it pauses; commanded,
+    // it holds the last safe setpoint.
+    let mut blind = monitor();
+    blind.newton.tolerance = -1.0;
+    let (e, resp, _) = run(&blind, 5, |_, _| {});
+    assert!(has(&e, Check::Kinematics) && resp >= Response::Pause, "{e:?}");
+    assert!(has(&e, Check::SetpointKinematics), "{e:?}");
 }

@@ -155,6 +155,13 @@ pub struct SafeState {
     pub contact_force: f64,
     /// The tip's true position (F, m).
     pub tip: Vector3<f64>,
+    /// The force limiter could not compute its correction this cycle.
+    pub limiter_failed: bool,
+    /// The contact model could not be computed (the true joints' forward kinematics or Jacobian
+    /// failed); it stays set, and the monitor stops the run on it.
+    pub plant_failed: bool,
+    /// The joint forces of the tissue at the last plant step that computed them.
+    pub contact_joint_forces: [f64; 7],
 }
 
 impl SafeWorkstation {
@@ -208,6 +215,9 @@ impl SafeWorkstation {
             events: Vec::new(),
             contact_force: 0.0,
             tip,
+            limiter_failed: false,
+            plant_failed: false,
+            contact_joint_forces: [0.0; 7],
         }
     }
 
@@ -295,6 +305,7 @@ impl SafeWorkstation {
                 s.ws.setpoint[4] = 1.2;
             }
             // The local force limiter: a setpoint pressing the tissue past its bound moves back.
+            s.limiter_failed = false;
             if let (Some(lim), Some(tissue)) = (&self.limiter, &self.tissue) {
                 self.limit_force(s, lim, tissue);
             }
@@ -326,6 +337,8 @@ impl SafeWorkstation {
             trocar_force: 0.0,
             setpoint: s.ws.setpoint,
             controller_cycle: t - s.last_control + ws.dt,
+            force_limiter_failed: s.limiter_failed,
+            plant_failed: s.plant_failed,
         };
         let verdict = self.monitor.step(&mut s.monitor, &u, &mut s.events);
         match verdict.response {
@@ -341,7 +354,7 @@ impl SafeWorkstation {
             }
             Response::Stop => {
                 if s.ws.slave.state != OperatingState::Fault {
-                    s.ws.slave.fault();
+                    ws.fault(&mut s.ws, events);
                     s.power_cut_at.get_or_insert(t);
                 }
             }
@@ -368,7 +381,7 @@ impl SafeWorkstation {
             let on = self.watchdog.powered(&mut s.watchdog, tp) && s.monitor.latched != Response::Stop;
             if !on && s.watchdog.tripped_at.is_some() && s.power_cut_at.is_none() {
                 s.power_cut_at = Some(tp);
-                s.ws.slave.fault();
+                ws.fault(&mut s.ws, events);
                 let last = s.watchdog.last_beat.unwrap_or(0.0);
                 s.events.push(SafetyEvent {
                     time_s: tp,
@@ -401,20 +414,29 @@ impl SafeWorkstation {
     }
 
     /// The tissue's force on the tool's tip, as joint forces (`J^T w`); updates the tip and the
-    /// contact force.
+    /// contact force. When the true joints' forward kinematics or Jacobian cannot be computed, the
+    /// last computed forces are held (never taken as zero) and `plant_failed` is set, on which the
+    /// monitor stops the run.
     fn contact(&self, s: &mut SafeState) -> [f64; 7] {
         let a = Workstation::actual(&s.ws);
         let j = SlaveJoints { l0: a[0], l1: a[1], l2: a[2], theta0: a[3], theta1: a[4], theta2: a[5] };
         let slave = &self.ws.robot.slave;
-        let Ok(fk) = slave.fk(&j, Some(&s.ws.theta_f), &self.ws.newton) else { return [0.0; 7] };
+        let Ok(fk) = slave.fk_retrying(&j, Some(&s.ws.theta_f), &self.ws.newton) else {
+            s.plant_failed = true;
+            return s.contact_joint_forces;
+        };
         let tip = slave.tip(&fk.g_ft);
         s.tip = tip;
         let Some(tissue) = &self.tissue else { return [0.0; 7] };
-        if tissue.depth(&tip) <= 0.0 {
+        if !(tissue.depth(&tip) > 0.0) {
             s.contact_force = 0.0;
+            s.contact_joint_forces = [0.0; 7];
             return [0.0; 7];
         }
-        let Ok((_, js)) = slave.jacobian_space(&fk.theta_f, &j) else { return [0.0; 7] };
+        let Ok((_, js)) = slave.jacobian_space(&fk.theta_f, &j) else {
+            s.plant_failed = true;
+            return s.contact_joint_forces;
+        };
         let p = &s.ws.plant;
         let qd = Vector6::new(
             p.linear[0].velocity,
@@ -431,13 +453,29 @@ impl SafeWorkstation {
         s.contact_force = f.norm();
         let m = tip.cross(&f);
         let tau = js.transpose() * Vector6::new(f.x, f.y, f.z, m.x, m.y, m.z);
-        [tau[0], tau[1], tau[2], tau[3], tau[4], tau[5], 0.0]
+        s.contact_joint_forces = [tau[0], tau[1], tau[2], tau[3], tau[4], tau[5], 0.0];
+        s.contact_joint_forces
     }
 
+    /// Moves a setpoint that would press the tissue past the bound back along the normal. When
+    /// its kinematics fail (the setpoint's pose, or the limited pose's joints), the setpoint is not
+    /// passed on: the last one the monitor judged safe is held and `limiter_failed` set, on which
+    /// the monitor pauses.
     fn limit_force(&self, s: &mut SafeState, lim: &ForceLimit, tissue: &TissueDescription) {
         let slave = &self.ws.robot.slave;
         let sp = SlaveJoints::from_array(std::array::from_fn(|k| s.ws.setpoint[k]));
-        let Ok(fk) = slave.fk(&sp, Some(&s.ws.theta_f), &self.ws.newton) else { return };
+        let hold = |s: &mut SafeState| {
+            s.limiter_failed = true;
+            if let Some(safe) = s.monitor.safe_setpoint {
+                s.ws.setpoint[..6].copy_from_slice(&safe[..6]);
+            } else {
+                s.ws.setpoint[..6].copy_from_slice(&s.ws.measured[..6]);
+            }
+        };
+        let Ok(fk) = slave.fk_retrying(&sp, Some(&s.ws.theta_f), &self.ws.newton) else {
+            hold(s);
+            return;
+        };
         let tip_cmd = slave.tip(&fk.g_ft);
         let n = Vector3::from(tissue.surface_normal).normalize();
         // The tip force sensor reads the contact force (noise-free here).
@@ -446,8 +484,9 @@ impl SafeWorkstation {
         if shift.norm() > 0.0 {
             let mut g = fk.g_ft;
             g.p += shift;
-            if let Ok(ik) = slave.ik(&g, Some(&sp)) {
-                s.ws.setpoint[..6].copy_from_slice(&ik.joints.to_array());
+            match slave.ik(&g, Some(&sp)) {
+                Ok(ik) => s.ws.setpoint[..6].copy_from_slice(&ik.joints.to_array()),
+                Err(_) => hold(s),
             }
         }
     }

@@ -159,6 +159,9 @@ pub enum ServoJpRefusal {
     /// Teleoperation owns the setpoints.
     #[error("servo_jp refused: teleoperation is engaged")]
     Teleoperated,
+    /// The setpoint's pose cannot be computed, or puts a passive joint past its limit.
+    #[error("servo_jp refused: {0}")]
+    Pose(KinematicsError),
     /// Beyond a joint limit, or not finite.
     #[error("servo_jp refused: {joint} = {value} is outside [{min}, {max}]")]
     Limit {
@@ -211,6 +214,8 @@ pub struct WorkstationState {
     pub actual: [f64; 7],
     /// Forward kinematics of the measurements (`measured_cp`).
     pub measured_cp: Se3,
+    /// Whether the last cycle's forward kinematics of the measurements failed.
+    pub measured_pose_failed: bool,
     /// Warm start of the gross-stage Newton.
     pub theta_f: [f64; 4],
     /// Actuator commands: V for `l0 l1 l2 theta0 theta2`, Pa for `theta1` and the gripper.
@@ -361,6 +366,7 @@ impl Workstation {
             measured: joints,
             actual: joints,
             measured_cp: self.home_pose,
+            measured_pose_failed: false,
             theta_f,
             command: [0.0; 7],
             master_cp: self.handle_home,
@@ -434,6 +440,14 @@ impl Workstation {
         Ok(())
     }
 
+    /// A fault (the safety monitor's stop, the watchdog's power cut): FAULT, teleoperation
+    /// disengaged, both logged. The one path by which the slave enters FAULT.
+    pub fn fault(&self, s: &mut WorkstationState, events: &mut Vec<TimedEvent>) {
+        let before = s.slave;
+        s.slave.fault();
+        self.after_transition(s, &before, events);
+    }
+
     fn after_transition(&self, s: &mut WorkstationState, before: &StateMachine, events: &mut Vec<TimedEvent>) {
         if before.state != s.slave.state {
             self.event(s, events, Event::State { from: before.state, to: s.slave.state });
@@ -465,6 +479,11 @@ impl Workstation {
                 });
             }
         }
+        // The actuated limits allow configurations that pull the tool out of the trocar or swing
+        // a passive joint past its stop: the setpoint's forward kinematics and passive joints too.
+        let j = SlaveJoints::from_array(std::array::from_fn(|k| setpoint[k]));
+        let fk = self.robot.slave.fk_retrying(&j, Some(&s.theta_f), &self.newton).map_err(ServoJpRefusal::Pose)?;
+        self.robot.slave.check_passive(&fk.theta_f).map_err(ServoJpRefusal::Pose)?;
         s.setpoint = *setpoint;
         Ok(())
     }
@@ -544,7 +563,13 @@ impl Workstation {
         }
         // 4. Teleoperation: setpoints.
         if !s.slave.powered() {
-            s.setpoint = s.measured;
+            // Unpowered, the setpoints follow the measurements, so that power returns without a
+            // jump; a reading that is not finite (a failed sensor) leaves its setpoint where it was.
+            for (sp, m) in s.setpoint.iter_mut().zip(s.measured) {
+                if m.is_finite() {
+                    *sp = m;
+                }
+            }
             s.clamped = false;
         } else if s.slave.teleop_engaged {
             if let Some(out) = self.teleop.step(&mut s.teleop, &self.robot.slave, &s.master_cp) {
@@ -571,12 +596,20 @@ impl Workstation {
         }
         // 5. Slave forward kinematics of the measurements.
         let mj = SlaveJoints::from_array(std::array::from_fn(|k| s.measured[k]));
-        match self.robot.slave.fk(&mj, Some(&s.theta_f), &self.newton) {
+        // Warm from the last cycle, cold when that fails; the failure is an event when it starts,
+        // not every cycle it lasts, and `measured_cp` keeps the last pose computed.
+        match self.robot.slave.fk_retrying(&mj, Some(&s.theta_f), &self.newton) {
             Ok(fk) => {
                 s.measured_cp = fk.g_ft;
                 s.theta_f = fk.theta_f;
+                s.measured_pose_failed = false;
             }
-            Err(e) => self.event(s, events, Event::MeasuredPoseFailed { reason: e.to_string() }),
+            Err(e) => {
+                if !s.measured_pose_failed {
+                    self.event(s, events, Event::MeasuredPoseFailed { reason: e.to_string() });
+                }
+                s.measured_pose_failed = true;
+            }
         }
         master_torques
     }

@@ -1,6 +1,8 @@
 //! The workstation with its safety system: the force limiter against each tissue model, faults
 //! in closed loop, and fault-free runs without alarms.
 
+mod common;
+
 use fulcrum_kinematics::Robot;
 use fulcrum_plant::tissue::ContactKind;
 use fulcrum_safety::{Check, Response};
@@ -87,14 +89,11 @@ fn the_built_in_scenarios_raise_no_alarm() {
 }
 
 #[test]
-fn the_recorded_trials_raise_no_alarm_when_present() {
+#[ignore = "needs the recorded JIGSAWS trials (FULCRUM_JIGSAWS_DIR or ../shared/data/jigsaws)"]
+fn the_recorded_trials_raise_no_alarm() {
     let sw = sw();
     for trial in ["Suturing_D005.txt", "Knot_Tying_D004.txt"] {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/jigsaws").join(trial);
-        if !path.exists() {
-            eprintln!("skipped: {} is not here", path.display());
-            continue;
-        }
+        let path = common::recorded(trial);
         let sc = Scenario::from_file(&path, fulcrum_sim::jigsaws::Hand::Right, None, &sw.ws.robot.master).unwrap();
         let run = fault_free(&sw, &sc, 1);
         assert!(run.alarms.is_empty(), "{trial}: {:?}", run.alarms);
@@ -121,4 +120,28 @@ fn every_cited_tissue_is_pressed_stably_and_held_at_the_bound() {
             assert!(r.events.is_empty(), "{} {kind:?}: {:?}", material.name, r.events);
         }
     }
+}
+
+#[test]
+fn a_nan_reading_stops_the_slave_keeps_its_setpoints_finite_and_leaves_a_readable_log() {
+    use fulcrum_sim::record::{McapRecorder, read_tracking};
+    let sw = sw();
+    let sc = Scenario::built_in("suturing").unwrap();
+    let fault = Fault { kind: FaultKind::NanReading, at: 1.0 };
+    let opts = fulcrum_sim::RunOptions { duration: Some(1.5), seed: 1 };
+    let mut rec = McapRecorder::new(std::io::Cursor::new(Vec::new()), &Default::default()).unwrap();
+    let out = fulcrum_sim::run::run_safe(&sw, &sc, &opts, Some(fault), &mut rec, |_, _| {}).unwrap();
+    let log = rec.finish().unwrap().into_inner();
+    let se = out.summary.safety_events.as_ref().unwrap();
+    assert!(se.iter().any(|e| e.check == Check::SensorNan && e.response == Response::Stop), "{se:?}");
+    // Unpowered, the setpoints follow the readings, but never a reading that is not finite.
+    assert!(out.trace.setpoint.iter().flatten().all(|x| x.is_finite()));
+    // The measured gripper is NaN in the log (written as null) and reads back as NaN.
+    assert!(out.state.measured[6].is_nan());
+    let back = read_tracking(&log).expect("a log written after a NaN fault reads back");
+    assert_eq!(back.len(), out.trace.len());
+    // A stop is logged through the one state path: FAULT, then disengaged.
+    let ev: Vec<_> = out.summary.events.iter().map(|e| serde_json::to_string(&e.event).unwrap()).collect();
+    let i = ev.iter().position(|e| e.contains("\"to\":\"FAULT\"")).unwrap_or_else(|| panic!("{ev:?}"));
+    assert!(ev[i + 1].contains("disengaged"), "{ev:?}");
 }
