@@ -71,7 +71,10 @@ impl Timer {
 
 /// A closed path through the workspace at servo-rate spacing: a 60 mm Lissajous figure at
 /// 120-200 mm depth with the wrist rolling and bending.
-fn path(robot: &Robot, n: usize) -> (Vec<Se3>, Vec<SlaveJoints>, Vec<[f64; 4]>) {
+/// The bench's path: poses, their joints and their gross-stage solutions.
+type BenchPath = (Vec<Se3>, Vec<SlaveJoints>, Vec<[f64; 4]>);
+
+fn path(robot: &Robot, n: usize) -> Result<BenchPath, String> {
     let s = &robot.slave;
     let (mut poses, mut joints, mut tfs) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
     let mut prev: Option<SlaveJoints> = None;
@@ -88,13 +91,18 @@ fn path(robot: &Robot, n: usize) -> (Vec<Se3>, Vec<SlaveJoints>, Vec<[f64; 4]>) 
             0.5 * (2.0 * t).cos(),
         ];
         let g = fulcrum_kinematics::SlaveModel::serial_fk(&theta_s);
-        let ik = s.ik(&g, prev.as_ref()).expect("bench path is inside the workspace");
+        let ik = s.ik(&g, prev.as_ref()).map_err(|e| {
+            format!(
+                "the bench's path (a 60 mm Lissajous figure at 120-200 mm insertion) leaves this robot's workspace at {:.1} mm depth: {e}",
+                p.norm() * 1e3
+            )
+        })?;
         prev = Some(ik.joints);
         poses.push(g);
         joints.push(ik.joints);
         tfs.push(ik.theta_f);
     }
-    (poses, joints, tfs)
+    Ok((poses, joints, tfs))
 }
 
 pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
@@ -102,7 +110,7 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
     let m = &robot.master;
     let s = &robot.slave;
     let count = 4096;
-    let (poses, joints, tfs) = path(robot, count);
+    let (poses, joints, tfs) = path(robot, count)?;
     let qs: Vec<[f64; 6]> = (0..count)
         .map(|k| {
             let t = k as f64 * 0.01;
@@ -299,6 +307,8 @@ fn safety_cycle(robot: &Robot, timer: &mut Timer, n: usize, joints: &[SlaveJoint
                 trocar_force: 0.0,
                 setpoint: q,
                 controller_cycle: dt,
+                force_limiter_failed: false,
+                plant_failed: false,
             }
         })
         .collect();

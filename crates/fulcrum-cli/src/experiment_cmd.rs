@@ -51,8 +51,14 @@ pub fn run(robot: &Robot, cmd: ExperimentCommand) -> Result<(), String> {
     match cmd {
         ExperimentCommand::StepResponse(c) => {
             let ws = fulcrum_sim::Workstation::new(robot.clone()).map_err(|e| e.to_string())?;
-            let rs: Vec<StepResponse> =
-                STEPS.iter().enumerate().map(|(k, st)| step_response(&ws, k, *st, 1.0)).collect();
+            let rs: Vec<StepResponse> = STEPS
+                .iter()
+                .enumerate()
+                .map(|(k, st)| {
+                    step_response(&ws, k, *st, 1.0)
+                        .map_err(|e| format!("step-response of {} by {st} from the home pose: {e}", SERVO_JOINTS[k]))
+                })
+                .collect::<Result<_, _>>()?;
             let joints: serde_json::Map<String, serde_json::Value> = rs
                 .iter()
                 .map(|r| {

@@ -16,7 +16,8 @@ pub enum KinCommand {
         #[arg(long)]
         json: bool,
     },
-    /// Master forward kinematics, eq. (42): `{"q": [6 numbers]}` -> `{"g": 4x4}` per line.
+    /// Master forward kinematics, eq. (42): `{"q": [6 numbers]}` -> `{"g": 4x4}` per line; joints
+    /// outside the master's limits are refused with the joint, its value and its limits.
     MasterFk,
     /// Slave inverse kinematics (Lemmas 1-2): `{"g_ft": 4x4}` -> `{"joints": {...}, "branch": ...}`.
     ///
@@ -30,7 +31,8 @@ pub enum KinCommand {
     },
     /// Slave forward kinematics (eqs. (27)-(39)): `{"joints": {...}}` -> `{"g_ft", "iterations", "residual"}`.
     ///
-    /// Newton is warm-started from the previous line's solution unless `--cold` is given.
+    /// Newton is warm-started from the previous line's solution (and started cold when that does
+    /// not converge) unless `--cold` is given.
     SlaveFk {
         /// Start every line from the nominal pose.
         #[arg(long)]
@@ -101,21 +103,38 @@ fn describe(robot: &Robot, json: bool) -> Result<(), String> {
     Ok(())
 }
 
-/// Reads stdin line by line, answers each on its own line; a line that cannot be answered
-/// gets `{"error": ...}` and the batch goes on. Blank lines are skipped.
-fn batch(mut f: impl FnMut(&str) -> Result<Value, String>) -> Result<(), String> {
-    let stdin = std::io::stdin();
+/// Reads stdin line by line, answers each on its own line; a line that cannot be answered (bad
+/// JSON, bad values, invalid UTF-8) gets `{"error": ...}` and the batch goes on. Blank lines are
+/// skipped.
+fn batch(f: impl FnMut(&str) -> Result<Value, String>) -> Result<(), String> {
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
-    for (n, line) in stdin.lock().lines().enumerate() {
-        let line = line.map_err(|e| format!("reading stdin line {}: {e}", n + 1))?;
-        if line.trim().is_empty() {
-            continue;
+    batch_io(std::io::stdin().lock(), &mut out, f)?;
+    out.flush().map_err(|e| e.to_string())
+}
+
+/// [`batch`] on any reader and writer.
+pub fn batch_io(
+    mut input: impl BufRead,
+    out: &mut impl Write,
+    mut f: impl FnMut(&str) -> Result<Value, String>,
+) -> Result<(), String> {
+    let mut buf = Vec::new();
+    for n in 1.. {
+        buf.clear();
+        let read = input.read_until(b'\n', &mut buf).map_err(|e| format!("reading stdin line {n}: {e}"))?;
+        if read == 0 {
+            break;
         }
-        let v = f(&line).unwrap_or_else(|e| json!({ "error": format!("line {}: {e}", n + 1) }));
+        let v = match std::str::from_utf8(&buf) {
+            Ok(line) if line.trim().is_empty() => continue,
+            Ok(line) => f(line.trim_end_matches(['\n', '\r'])),
+            Err(e) => Err(format!("not UTF-8 text: {e}")),
+        }
+        .unwrap_or_else(|e| json!({ "error": format!("line {n}: {e}") }));
         writeln!(out, "{v}").map_err(|e| e.to_string())?;
     }
-    out.flush().map_err(|e| e.to_string())
+    Ok(())
 }
 
 fn parse<T: for<'de> Deserialize<'de>>(line: &str) -> Result<T, String> {
@@ -133,6 +152,7 @@ fn master_fk(robot: &Robot, line: &str) -> Result<Value, String> {
     if let Some(i) = input.q.iter().position(|x| !x.is_finite()) {
         return Err(format!("q[{i}] is not finite"));
     }
+    robot.master.check_limits(&input.q).map_err(|e| e.to_string())?;
     Ok(json!({ "g": robot.master.fk(&input.q).to_rows() }))
 }
 
@@ -165,7 +185,7 @@ struct SlaveFkIn {
 
 fn slave_fk(robot: &Robot, line: &str, warm: Option<&[f64; 4]>) -> Result<(Value, [f64; 4]), String> {
     let input: SlaveFkIn = parse(line)?;
-    let fk = robot.slave.fk(&input.joints, warm, &NewtonOptions::default()).map_err(|e| e.to_string())?;
+    let fk = robot.slave.fk_retrying(&input.joints, warm, &NewtonOptions::default()).map_err(|e| e.to_string())?;
     let tip = robot.slave.tip(&fk.g_ft);
     Ok((
         json!({ "g_ft": fk.g_ft.to_rows(), "tip": [tip.x, tip.y, tip.z], "iterations": fk.iterations, "residual": fk.residual }),

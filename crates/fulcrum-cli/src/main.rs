@@ -67,7 +67,7 @@ fn load_robot(path: Option<&PathBuf>) -> Result<Robot, String> {
     // A [plant] section, when there is one, is checked at load too: a bad physical parameter or an
     // unstable step is reported before any command runs.
     if desc.plant.is_some() {
-        fulcrum_plant::SlaveAxes::new(&desc).map_err(|e| e.to_string())?;
+        fulcrum_plant::Plant::new(&desc).map_err(|e| e.to_string())?;
     }
     if desc.safety.is_some() {
         fulcrum_safety::SafetyDescription::from_table(desc.safety.as_ref()).map_err(|e| e.to_string())?;

@@ -200,18 +200,17 @@ impl PlantDescription {
     }
 
     fn validate(&self) -> Result<(), PlantDescriptionError> {
-        positive("plant.dt", self.dt)?;
-        if self.dt > 1e-4 {
-            return Err(bad("plant.dt", self.dt, "the plant integrates at 10 kHz or faster: dt <= 1e-4 s"));
-        }
+        // 10 kHz or faster, and no finer than 100 kHz: the hydraulic lines' segments grow as 1/dt.
+        within("plant.dt", self.dt, 1e-5, 1e-4)?;
         for (name, a) in
             [("linear_joint", &self.linear_joint), ("tool_roll", &self.tool_roll), ("wrist_yaw", &self.wrist_yaw)]
         {
             a.validate(&format!("plant.{name}"))?;
         }
         let h = &self.hydraulic;
-        positive("plant.hydraulic.bulk_modulus", h.bulk_modulus)?;
-        positive("plant.hydraulic.density", h.density)?;
+        // Liquids: from oils to mercury-free brines; a gas-laden liquid to a rigid one.
+        within("plant.hydraulic.bulk_modulus", h.bulk_modulus, 1e7, 1e11)?;
+        within("plant.hydraulic.density", h.density, 500.0, 2000.0)?;
         if h.sections.is_empty() {
             return Err(PlantDescriptionError::Value {
                 key: "plant.hydraulic.sections".into(),
@@ -220,40 +219,43 @@ impl PlantDescription {
             });
         }
         for (i, s) in h.sections.iter().enumerate() {
-            positive(&format!("plant.hydraulic.sections[{i}].d_over_t"), s.d_over_t)?;
-            positive(&format!("plant.hydraulic.sections[{i}].youngs_modulus"), s.youngs_modulus)?;
-            positive(&format!("plant.hydraulic.sections[{i}].length"), s.length)?;
-            positive(&format!("plant.hydraulic.sections[{i}].inner_diameter"), s.inner_diameter)?;
-            non_negative(&format!("plant.hydraulic.sections[{i}].wall_retardation_time"), s.wall_retardation_time)?;
+            let key = |k: &str| format!("plant.hydraulic.sections[{i}].{k}");
+            within(&key("d_over_t"), s.d_over_t, 1.0, 100.0)?;
+            // From soft elastomers to steel.
+            within(&key("youngs_modulus"), s.youngs_modulus, 1e5, 3e11)?;
+            within(&key("length"), s.length, 1e-3, 10.0)?;
+            within(&key("inner_diameter"), s.inner_diameter, 1e-4, 0.05)?;
+            within(&key("wall_retardation_time"), s.wall_retardation_time, 0.0, 1.0)?;
         }
-        positive("plant.hydraulic.viscosity", h.viscosity)?;
+        within("plant.hydraulic.viscosity", h.viscosity, 1e-5, 1.0)?;
         for (name, b) in [("roll", &self.roll), ("gripper", &self.gripper)] {
             b.validate(&format!("plant.{name}"))?;
         }
         let md = &self.master;
         for i in 0..6 {
-            positive(&format!("plant.master.inertia[{i}]"), md.inertia[i])?;
-            non_negative(&format!("plant.master.viscous_friction[{i}]"), md.viscous_friction[i])?;
-            non_negative(&format!("plant.master.coulomb_friction[{i}]"), md.coulomb_friction[i])?;
-            non_negative(&format!("plant.master.motor_limit[{i}]"), md.motor_limit[i])?;
-            non_negative(&format!("plant.master.end_stop_stiffness[{i}]"), md.end_stop_stiffness[i])?;
-            non_negative(&format!("plant.master.end_stop_damping[{i}]"), md.end_stop_damping[i])?;
+            let key = |k: &str| format!("plant.master.{k}[{i}]");
+            // kg m^2 for the revolute joints, kg for the insertion.
+            within(&key("inertia"), md.inertia[i], 1e-7, 10.0)?;
+            within(&key("viscous_friction"), md.viscous_friction[i], 0.0, 100.0)?;
+            within(&key("coulomb_friction"), md.coulomb_friction[i], 0.0, 100.0)?;
+            within(&key("motor_limit"), md.motor_limit[i], 0.0, 1000.0)?;
+            within(&key("end_stop_stiffness"), md.end_stop_stiffness[i], 0.0, 1e7)?;
+            within(&key("end_stop_damping"), md.end_stop_damping[i], 0.0, 1e4)?;
         }
-        non_negative("plant.master.handle_mass", md.handle_mass)?;
+        within("plant.master.handle_mass", md.handle_mass, 0.0, 10.0)?;
         for (k, g) in md.gravity.iter().enumerate() {
-            if !g.is_finite() {
-                return Err(bad(&format!("plant.master.gravity[{k}]"), *g, "must be a finite number"));
-            }
+            within(&format!("plant.master.gravity[{k}]"), *g, -20.0, 20.0)?;
         }
         let hd = &self.hand;
-        for (k, v) in [
-            ("mass", hd.mass),
-            ("stiffness", hd.stiffness),
-            ("damping", hd.damping),
-            ("rotational_stiffness", hd.rotational_stiffness),
-            ("rotational_damping", hd.rotational_damping),
+        // A human hand and arm: masses of a few kilograms, stiffnesses to a few kN/m.
+        for (k, v, hi) in [
+            ("mass", hd.mass, 10.0),
+            ("stiffness", hd.stiffness, 1e4),
+            ("damping", hd.damping, 1e3),
+            ("rotational_stiffness", hd.rotational_stiffness, 100.0),
+            ("rotational_damping", hd.rotational_damping, 10.0),
         ] {
-            non_negative(&format!("plant.hand.{k}"), v)?;
+            within(&format!("plant.hand.{k}"), v, 0.0, hi)?;
         }
         let env = &self.environment;
         let t = &env.tissue;
@@ -267,37 +269,45 @@ impl PlantDescription {
         }
         // The contact law, the inclusion's stiffness and the needle's coefficients were checked
         // as they were read (a cited set or the coefficients, each positive where it must be).
-        positive("plant.environment.tissue.inclusion_radius", t.inclusion_radius)?;
-        non_negative("plant.environment.trocar.stiffness", env.trocar.stiffness)?;
-        non_negative("plant.environment.trocar.damping", env.trocar.damping)?;
+        within("plant.environment.tissue.inclusion_radius", t.inclusion_radius, 1e-7, 0.1)?;
+        for (k, v) in t.surface_point.iter().chain(&t.inclusion_centre).enumerate() {
+            let name = if k < 3 { format!("surface_point[{k}]") } else { format!("inclusion_centre[{}]", k - 3) };
+            within(&format!("plant.environment.tissue.{name}"), *v, -2.0, 2.0)?;
+        }
+        within("plant.environment.trocar.stiffness", env.trocar.stiffness, 0.0, 1e7)?;
+        within("plant.environment.trocar.damping", env.trocar.damping, 0.0, 1e5)?;
         let se = &self.sensors;
         for (name, e) in [
             ("linear_encoder", se.linear_encoder),
             ("tool_roll_encoder", se.tool_roll_encoder),
             ("wrist_yaw_encoder", se.wrist_yaw_encoder),
         ] {
-            if e.counts_per_rev == 0 {
-                return Err(bad(&format!("plant.sensors.{name}.counts_per_rev"), 0.0, "must be positive"));
+            if !(1..=1 << 24).contains(&e.counts_per_rev) {
+                return Err(bad(
+                    &format!("plant.sensors.{name}.counts_per_rev"),
+                    e.counts_per_rev as f64,
+                    "between 1 and 16777216",
+                ));
             }
         }
         for (name, a) in [("roll_sensor", &se.roll_sensor), ("gripper_sensor", &se.gripper_sensor)] {
             let key = |k: &str| format!("plant.sensors.{name}.{k}");
-            for (k, v) in [("offset", a.offset), ("c2", a.c2), ("c3", a.c3)] {
-                if !v.is_finite() {
-                    return Err(bad(&key(k), v, "must be a finite number"));
-                }
+            // Volts, and the polynomial's coefficients in V per joint unit squared and cubed (a
+            // millimetre-scale gripper has large ones).
+            for (k, v, m) in [("offset", a.offset, 100.0), ("c2", a.c2, 1e9), ("c3", a.c3, 1e12)] {
+                within(&key(k), v, -m, m)?;
             }
-            positive(&key("gain"), a.gain.abs())?;
-            non_negative(&key("noise_std"), a.noise_std)?;
-            non_negative(&key("drift_per_sqrt_s"), a.drift_per_sqrt_s)?;
+            within(&key("gain"), a.gain.abs(), 1e-3, 1e3)?;
+            within(&key("noise_std"), a.noise_std, 0.0, 10.0)?;
+            within(&key("drift_per_sqrt_s"), a.drift_per_sqrt_s, 0.0, 1.0)?;
             if !(1..=24).contains(&a.adc_bits) {
                 return Err(bad(&key("adc_bits"), a.adc_bits as f64, "between 1 and 24"));
             }
-            if !(a.adc_range[0].is_finite() && a.adc_range[1].is_finite() && a.adc_range[0] < a.adc_range[1]) {
+            if !(a.adc_range[0] >= -100.0 && a.adc_range[1] <= 100.0 && a.adc_range[0] < a.adc_range[1]) {
                 return Err(PlantDescriptionError::Value {
                     key: key("adc_range"),
                     value: format!("{:?}", a.adc_range),
-                    reason: "finite, min below max".into(),
+                    reason: "within [-100, 100] V, min below max".into(),
                 });
             }
         }
@@ -308,28 +318,27 @@ impl PlantDescription {
 impl AxisDescription {
     fn validate(&self, key: &str) -> Result<(), PlantDescriptionError> {
         let m = &self.motor;
-        for (k, v) in [
-            ("resistance", m.resistance),
-            ("inductance", m.inductance),
-            ("torque_constant", m.torque_constant),
-            ("back_emf_constant", m.back_emf_constant),
-            ("rotor_inertia", m.rotor_inertia),
-            ("current_limit", m.current_limit),
-            ("voltage_limit", m.voltage_limit),
+        // Small DC servo motors, from a few watts to a few kilowatts.
+        for (k, v, lo, hi) in [
+            ("resistance", m.resistance, 1e-3, 1e3),
+            ("inductance", m.inductance, 1e-7, 1.0),
+            ("torque_constant", m.torque_constant, 1e-4, 10.0),
+            ("back_emf_constant", m.back_emf_constant, 1e-4, 10.0),
+            ("rotor_inertia", m.rotor_inertia, 1e-10, 1.0),
+            ("current_limit", m.current_limit, 1e-3, 1e3),
+            ("voltage_limit", m.voltage_limit, 0.1, 1e3),
+            ("viscous_friction", m.viscous_friction, 0.0, 10.0),
+            ("coulomb_friction", m.coulomb_friction, 0.0, 10.0),
         ] {
-            positive(&format!("{key}.motor.{k}"), v)?;
-        }
-        for (k, v) in [("viscous_friction", m.viscous_friction), ("coulomb_friction", m.coulomb_friction)] {
-            non_negative(&format!("{key}.motor.{k}"), v)?;
+            within(&format!("{key}.motor.{k}"), v, lo, hi)?;
         }
         let t = &self.transmission;
-        positive(&format!("{key}.transmission.ratio"), t.ratio)?;
-        positive(&format!("{key}.transmission.efficiency"), t.efficiency)?;
-        if t.efficiency > 1.0 {
-            return Err(bad(&format!("{key}.transmission.efficiency"), t.efficiency, "an efficiency is at most 1"));
-        }
-        for (k, v) in [("stiffness", t.stiffness), ("damping", t.damping), ("backlash", t.backlash)] {
-            non_negative(&format!("{key}.transmission.{k}"), v)?;
+        within(&format!("{key}.transmission.ratio"), t.ratio, 1e-7, 10.0)?;
+        within(&format!("{key}.transmission.efficiency"), t.efficiency, 1e-2, 1.0)?;
+        for (k, v, hi) in
+            [("stiffness", t.stiffness, 1e11), ("damping", t.damping, 1e6), ("backlash", t.backlash, 0.05)]
+        {
+            within(&format!("{key}.transmission.{k}"), v, 0.0, hi)?;
         }
         if t.backlash > 0.0 && t.stiffness == 0.0 {
             return Err(bad(
@@ -339,14 +348,14 @@ impl AxisDescription {
             ));
         }
         let l = &self.load;
-        positive(&format!("{key}.load.inertia"), l.inertia)?;
-        for (k, v) in [
-            ("viscous_friction", l.viscous_friction),
-            ("coulomb_friction", l.coulomb_friction),
-            ("end_stop_stiffness", l.end_stop_stiffness),
-            ("end_stop_damping", l.end_stop_damping),
+        within(&format!("{key}.load.inertia"), l.inertia, 1e-8, 100.0)?;
+        for (k, v, hi) in [
+            ("viscous_friction", l.viscous_friction, 1e4),
+            ("coulomb_friction", l.coulomb_friction, 1e3),
+            ("end_stop_stiffness", l.end_stop_stiffness, 1e11),
+            ("end_stop_damping", l.end_stop_damping, 1e6),
         ] {
-            non_negative(&format!("{key}.load.{k}"), v)?;
+            within(&format!("{key}.load.{k}"), v, 0.0, hi)?;
         }
         Ok(())
     }
@@ -354,26 +363,23 @@ impl AxisDescription {
 
 impl BladderJointDescription {
     fn validate(&self, key: &str) -> Result<(), PlantDescriptionError> {
-        for (k, v) in [
-            ("supply_pressure", self.supply_pressure),
-            ("source_resistance", self.source_resistance),
-            ("bladder_compliance", self.bladder_compliance),
-            ("bladder_area", self.bladder_area),
-            ("arm", self.arm),
-            ("inertia", self.inertia),
+        for (k, v, lo, hi) in [
+            ("supply_pressure", self.supply_pressure, 1e3, 1e8),
+            ("source_resistance", self.source_resistance, 1e3, 1e16),
+            ("bladder_compliance", self.bladder_compliance, 1e-18, 1e-6),
+            ("bladder_area", self.bladder_area, 1e-8, 1e-2),
+            // m for the roll; 1 (dimensionless) for the gripper, whose jaws move with the bladder.
+            ("arm", self.arm, 1e-5, 1.0),
+            ("inertia", self.inertia, 1e-12, 1.0),
+            ("viscous_friction", self.viscous_friction, 0.0, 100.0),
+            ("stiffness", self.stiffness, 0.0, 1e6),
+            ("end_stop_stiffness", self.end_stop_stiffness, 0.0, 1e8),
+            ("end_stop_damping", self.end_stop_damping, 0.0, 1e4),
         ] {
-            positive(&format!("{key}.{k}"), v)?;
+            within(&format!("{key}.{k}"), v, lo, hi)?;
         }
-        for (k, v) in [
-            ("viscous_friction", self.viscous_friction),
-            ("stiffness", self.stiffness),
-            ("end_stop_stiffness", self.end_stop_stiffness),
-            ("end_stop_damping", self.end_stop_damping),
-        ] {
-            non_negative(&format!("{key}.{k}"), v)?;
-        }
-        non_negative(&format!("{key}.range[0]"), self.range[0].abs())?;
-        non_negative(&format!("{key}.range[1]"), self.range[1].abs())?;
+        within(&format!("{key}.range[0]"), self.range[0], -10.0, 10.0)?;
+        within(&format!("{key}.range[1]"), self.range[1], -10.0, 10.0)?;
         if self.range[0] >= self.range[1] {
             return Err(PlantDescriptionError::Value {
                 key: format!("{key}.range"),
@@ -386,17 +392,18 @@ impl BladderJointDescription {
 }
 
 fn bad(key: &str, v: f64, reason: &str) -> PlantDescriptionError {
-    PlantDescriptionError::Value { key: key.to_string(), value: v.to_string(), reason: reason.to_string() }
+    // Very large and very small values in scientific notation (1e308, not 309 digits).
+    let value =
+        if v != 0.0 && v.is_finite() && !(1e-3..1e6).contains(&v.abs()) { format!("{v:e}") } else { v.to_string() };
+    PlantDescriptionError::Value { key: key.to_string(), value, reason: reason.to_string() }
 }
 
-fn non_negative(key: &str, v: f64) -> Result<(), PlantDescriptionError> {
-    if !v.is_finite() {
-        return Err(bad(key, v, "must be a finite number"));
+/// `v` within `[lo, hi]`: a physical parameter in its plausible range (NaN and infinities fail).
+/// The ranges are wide (orders of magnitude around what a laparoscopic robot has) and exist so that
+/// a typing slip cannot make a model diverge or a run take hours.
+pub fn within(key: &str, v: f64, lo: f64, hi: f64) -> Result<(), PlantDescriptionError> {
+    if v >= lo && v <= hi {
+        return Ok(());
     }
-    if v < 0.0 { Err(bad(key, v, "must not be negative")) } else { Ok(()) }
-}
-
-fn positive(key: &str, v: f64) -> Result<(), PlantDescriptionError> {
-    non_negative(key, v)?;
-    if v > 0.0 { Ok(()) } else { Err(bad(key, v, "must be positive")) }
+    Err(bad(key, v, &format!("must be within [{lo:e}, {hi:e}] (SI units)")))
 }

@@ -82,12 +82,12 @@ impl Plant {
             hand: description.hand,
             dt: description.dt,
         };
-        let (joint, w) = master.stiffest_mode();
-        if w > axis::MAX_OMEGA_DT {
+        let (key, what, w) = master.stiffest_mode();
+        if !(w <= axis::MAX_OMEGA_DT) {
             return Err(PlantError::Step(StepTooLarge {
-                axis: format!("theta_m{joint} (master)"),
-                what: "the end stop and the hand",
-                key: format!("plant.master.end_stop_stiffness[{joint}]"),
+                axis: "the master with the hand on it".into(),
+                what,
+                key: key.into(),
                 dt: description.dt,
                 omega_dt: w,
                 max: axis::MAX_OMEGA_DT,

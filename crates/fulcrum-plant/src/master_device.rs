@@ -12,7 +12,7 @@
 
 use fulcrum_kinematics::MasterModel;
 use fulcrum_kinematics::se3::{Se3, log3};
-use nalgebra::{Matrix6, Vector3, Vector6};
+use nalgebra::{Matrix3x6, Matrix6, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 
 /// The master's dynamics.
@@ -91,20 +91,79 @@ pub struct HandIntent {
 }
 
 impl MasterDevice {
-    /// The largest `omega dt` of the stiffest joint mode, for the load-time stability check.
-    pub fn stiffest_mode(&self) -> (usize, f64) {
-        (0..6)
-            .map(|i| {
-                let k = self.d.end_stop_stiffness[i]
-                    + if i == 2 { self.hand.stiffness } else { self.hand.rotational_stiffness };
-                (i, (k / self.d.inertia[i]).sqrt() * self.dt)
-            })
-            .fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a })
+    /// The handle point's and the handle's angular Jacobians (`v_p = J_p qd`, `w = J_w qd`) and
+    /// the handle pose at `q`.
+    #[inline]
+    fn hand_jacobians(&self, q: &[f64; 6]) -> (Se3, Matrix6<f64>, Matrix3x6<f64>, Matrix3x6<f64>) {
+        let (g, js) = self.kin.fk_jacobian_space(q);
+        let mut jp = Matrix3x6::zeros();
+        let mut jw = Matrix3x6::zeros();
+        for i in 0..6 {
+            let wi = Vector3::new(js[(3, i)], js[(4, i)], js[(5, i)]);
+            let vi = Vector3::new(js[(0, i)], js[(1, i)], js[(2, i)]) + wi.cross(&g.p);
+            jp.set_column(i, &vi);
+            jw.set_column(i, &wi);
+        }
+        (g, js, jp, jw)
+    }
+
+    /// The fastest mode of the device with the hand on it, for the load-time stability check:
+    /// over the zero configuration and every corner of the joint limits, the largest `omega dt` of
+    /// `M^-1 K` and the largest `c dt / m` of `M^-1 C`, with `M` the joints' inertia plus the
+    /// hand's mass through the handle point's Jacobian, `K` the end stops plus the hand's
+    /// stiffness through the Jacobians (`k J_p^T J_p + k_r J_w^T J_w`) and `C` the same for the
+    /// joints' friction, the end stops' and the hand's damping. Returns the term that alone comes
+    /// closest to the bound (its robot-file key), what it is, and the value of the whole.
+    pub fn stiffest_mode(&self) -> (&'static str, &'static str, f64) {
+        let mut worst: (&'static str, &'static str, f64) = ("plant.master.inertia", "the device", 0.0);
+        let limits = self.kin.limits;
+        let configs = std::iter::once([0.0; 6]).chain(
+            (0..64u32).map(|c| std::array::from_fn(|i| if c >> i & 1 == 1 { limits[i][1] } else { limits[i][0] })),
+        );
+        let h = &self.hand;
+        for q in configs {
+            let (_, _, jp, jw) = self.hand_jacobians(&q);
+            let (pp, ww) = (jp.transpose() * jp, jw.transpose() * jw);
+            let mass = Matrix6::from_diagonal(&Vector6::from_column_slice(&self.d.inertia)) + pp * h.mass;
+            let Some(chol) = mass.cholesky() else { return ("plant.master.inertia", "the mass matrix", f64::INFINITY) };
+            let l_inv = chol.l().try_inverse().unwrap_or_else(Matrix6::zeros);
+            // Largest eigenvalue of M^-1 X: of L^-1 X L^-T, symmetric.
+            let rate = |x: &Matrix6<f64>| {
+                let a = l_inv * x * l_inv.transpose();
+                let a = (a + a.transpose()) * 0.5;
+                a.symmetric_eigenvalues().max().max(0.0)
+            };
+            let diag = |v: &[f64; 6]| Matrix6::from_diagonal(&Vector6::from_column_slice(v));
+            let stiff = [
+                ("plant.master.end_stop_stiffness", "the end stops", diag(&self.d.end_stop_stiffness)),
+                ("plant.hand.stiffness", "the hand's stiffness", pp * h.stiffness),
+                ("plant.hand.rotational_stiffness", "the hand's rotational stiffness", ww * h.rotational_stiffness),
+            ];
+            let damp = [
+                ("plant.master.end_stop_damping", "the end-stop damping", diag(&self.d.end_stop_damping)),
+                ("plant.master.viscous_friction", "the joints' friction", diag(&self.d.viscous_friction)),
+                ("plant.hand.damping", "the hand's damping", pp * h.damping),
+                ("plant.hand.rotational_damping", "the hand's rotational damping", ww * h.rotational_damping),
+            ];
+            for (terms, omega) in [(&stiff[..], true), (&damp[..], false)] {
+                let total: Matrix6<f64> = terms.iter().map(|t| t.2).sum();
+                let value = |x: &Matrix6<f64>| if omega { rate(x).sqrt() * self.dt } else { rate(x) * self.dt };
+                let w = value(&total);
+                if !(w <= worst.2) {
+                    let dominant = terms
+                        .iter()
+                        .map(|t| (t.0, t.1, value(&t.2)))
+                        .fold((terms[0].0, terms[0].1, f64::NEG_INFINITY), |a, b| if b.2 > a.2 { b } else { a });
+                    worst = (dominant.0, dominant.1, w);
+                }
+            }
+        }
+        worst
     }
 
     /// One step.
     pub fn step(&self, s: &mut MasterState, motor: &[f64; 6], intent: &HandIntent) {
-        let (g, js) = self.kin.fk_jacobian_space(&s.q);
+        let (g, js, jp, _) = self.hand_jacobians(&s.q);
         let qd = Vector6::from_column_slice(&s.qd);
         let twist = js * qd;
         let w = Vector3::new(twist[3], twist[4], twist[5]);
@@ -123,13 +182,7 @@ impl MasterDevice {
         let ms = m + g.p.cross(&ft);
         let wrench = Vector6::new(ft.x, ft.y, ft.z, ms.x, ms.y, ms.z);
         let tau_ext = js.transpose() * wrench;
-        // Handle point Jacobian, for the hand's mass.
-        let mut jp = nalgebra::Matrix3x6::zeros();
-        for i in 0..6 {
-            let wi = Vector3::new(js[(3, i)], js[(4, i)], js[(5, i)]);
-            let vi = Vector3::new(js[(0, i)], js[(1, i)], js[(2, i)]) + wi.cross(&g.p);
-            jp.set_column(i, &vi);
-        }
+        // The handle point's Jacobian carries the hand's mass.
         let mass =
             Matrix6::from_diagonal(&Vector6::from_column_slice(&self.d.inertia)) + (jp.transpose() * jp) * h.mass;
         let mut tau = Vector6::zeros();

@@ -148,12 +148,19 @@ fn need(v: Option<f64>, key: &str, why: &str) -> Result<f64, String> {
     v.ok_or_else(|| format!("`{key}` is missing: {why}"))
 }
 
+/// The largest magnitude a contact or needle coefficient may have (SI units): far above any
+/// tissue's (a stiffness of 1e9 N/m is steel on steel), low enough that no typing slip makes the
+/// contact diverge.
+const COEFFICIENT_MAX: f64 = 1e9;
+
+/// `v` positive (or non-negative) and at most [`COEFFICIENT_MAX`].
 fn checked(v: f64, key: &str, positive: bool) -> Result<f64, String> {
-    let ok = v.is_finite() && if positive { v > 0.0 } else { v >= 0.0 };
+    let ok = v <= COEFFICIENT_MAX && if positive { v > 0.0 } else { v >= 0.0 };
     if ok {
         Ok(v)
     } else {
-        Err(format!("`{key}` = {v}: must be {}", if positive { "positive" } else { "non-negative" }))
+        let sign = if positive { "positive" } else { "non-negative" };
+        Err(format!("`{key}` = {v}: must be {sign} and at most {COEFFICIENT_MAX:e}"))
     }
 }
 

@@ -51,7 +51,15 @@ fn unknown_and_missing_keys_are_refused() {
     let e = plant_error(&with("dt = 1.0e-4 # s: 10 kHz", ""));
     assert!(e.contains("missing field `dt`"), "{e}");
     let e = plant_error(&with("dt = 1.0e-4", "dt = 1.0e-3"));
-    assert!(e.contains("plant.dt") && e.contains("10 kHz"), "{e}");
+    assert!(e.contains("plant.dt") && e.contains("0.001") && e.contains("[1e-5, 1e-4]"), "{e}");
+    // Finer than 100 kHz is refused too: the hydraulic lines' segments grow as 1/dt.
+    let e = plant_error(&with("dt = 1.0e-4", "dt = 1.0e-7"));
+    assert!(e.contains("plant.dt") && e.contains("1e-7"), "{e}");
+    // Every physical parameter has a plausible range, named with its key and value.
+    let e = plant_error(&with("density = 998.0", "density = 1e308"));
+    assert!(e.contains("plant.hydraulic.density") && e.contains("1e308") && e.contains("[5e2, 2e3]"), "{e}");
+    let e = plant_error(&with("rotational_damping = 0.01", "rotational_damping = 0.5"));
+    assert!(e.contains("plant.hand.rotational_damping") && e.contains("dt"), "{e}");
 }
 
 #[test]

@@ -53,8 +53,14 @@ pub fn enabled_and_homed(ws: &Workstation, seed: u64) -> WorkstationState {
 }
 
 /// Steps joint `k`'s setpoint by `step` from the home pose (by `servo_jp`) and records `duration`
-/// seconds of its true position.
-pub fn step_response(ws: &Workstation, k: usize, step: f64, duration: f64) -> StepResponse {
+/// seconds of its true position. A robot whose limits leave no room for the step from its home
+/// pose refuses it, with `servo_jp`'s reason.
+pub fn step_response(
+    ws: &Workstation,
+    k: usize,
+    step: f64,
+    duration: f64,
+) -> Result<StepResponse, crate::workstation::ServoJpRefusal> {
     let mut s = enabled_and_homed(ws, 7);
     let mut events = Vec::new();
     let input = resting_hand(ws);
@@ -64,7 +70,7 @@ pub fn step_response(ws: &Workstation, k: usize, step: f64, duration: f64) -> St
     let x0 = Workstation::actual(&s)[k];
     let mut sp = s.setpoint;
     sp[k] = x0 + step;
-    ws.servo_jp(&mut s, &sp).expect("a step within the limits from the home pose");
+    ws.servo_jp(&mut s, &sp)?;
     let target = sp[k];
     let n = (duration / ws.dt).round() as usize;
     let mut samples = Vec::with_capacity(n);
@@ -81,7 +87,7 @@ pub fn step_response(ws: &Workstation, k: usize, step: f64, duration: f64) -> St
         .rposition(|(_, x)| (frac(*x) - 1.0).abs() > 0.05)
         .map_or(Some(0.0), |i| (i + 1 < samples.len()).then(|| samples[i + 1].0));
     let final_error = target - samples.last().map_or(x0, |p| p.1);
-    StepResponse {
+    Ok(StepResponse {
         joint: k,
         step,
         start: x0,
@@ -90,5 +96,5 @@ pub fn step_response(ws: &Workstation, k: usize, step: f64, duration: f64) -> St
         settling_time,
         final_error,
         samples,
-    }
+    })
 }

@@ -109,8 +109,16 @@ struct JointStateMsg<'a> {
 pub struct JointStateRead {
     /// Joint names.
     pub name: Vec<String>,
-    /// Positions.
+    /// Positions; a value the log holds as `null` (JSON has no NaN: a failed sensor's reading is
+    /// written so) reads as NaN.
+    #[serde(deserialize_with = "nullable_f64s")]
     pub position: Vec<f64>,
+}
+
+/// Numbers of which some may be `null`: `null` is NaN.
+fn nullable_f64s<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+    let v: Vec<Option<f64>> = Deserialize::deserialize(d)?;
+    Ok(v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
 }
 
 #[derive(Serialize)]

@@ -111,7 +111,10 @@ pub struct Summary {
     pub clamped_setpoints: u64,
     /// What happened.
     pub events: Vec<TimedEvent>,
-    /// The safety system's events, when it ran (`fulcrum sim --safety`).
+    /// Whether the safety system (watchdog, monitor, force limiter) ran: the default of
+    /// `fulcrum sim`; `--no-safety` runs the paper's Fig. 12 as built.
+    pub safety: bool,
+    /// The safety system's events, when it ran.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub safety_events: Option<Vec<fulcrum_safety::SafetyEvent>>,
     /// The fault injected, if any.
@@ -128,6 +131,25 @@ pub struct RunOutput {
     pub trace: Trace,
     /// The final state.
     pub state: WorkstationState,
+}
+
+/// The longest motion a run takes (s): an hour of surgery. A run keeps its tracking trace in
+/// memory, about 120 bytes a servo cycle (430 MB for an hour at 1 kHz).
+pub const MAX_MOTION_S: f64 = 3600.0;
+
+/// The motion's length (s), refused when it is longer than [`MAX_MOTION_S`] or not positive; says
+/// where the length came from (`--duration` or the scenario).
+pub fn motion_duration(scenario: &Scenario, opts: &RunOptions) -> Result<f64, String> {
+    let (d, from) = match opts.duration {
+        Some(d) => (d, format!("--duration {d}")),
+        None => (scenario.duration(), format!("scenario `{}` lasts {} s", scenario.name, scenario.duration())),
+    };
+    if !(d > 0.0 && d <= MAX_MOTION_S) {
+        return Err(format!(
+            "{from}: a run's motion must be longer than 0 and at most {MAX_MOTION_S} s (its trace is kept in memory, about 120 bytes a servo cycle)"
+        ));
+    }
+    Ok(d)
 }
 
 /// Number of servo cycles of a run.
@@ -253,6 +275,7 @@ pub fn run_safe<R: Recorder>(
         drive(ws, scenario, opts, &mut s, events, |s| (&s.ws, &s.events), cycle, recorder, progress)?;
     let mut summary = summarise(ws, scenario, opts, &s.ws, &trace, events);
     summary.realtime_factor = summary.duration_s / wall.max(1e-9);
+    summary.safety = true;
     summary.safety_events = Some(s.events);
     summary.fault = fault;
     Ok(RunOutput { summary, trace, state: s.ws })
@@ -346,6 +369,7 @@ pub fn summarise(
         gripper: (trace.engaged_cycles() > 0).then(|| entry(6, None)),
         clamped_setpoints: s.teleop.clamped,
         events,
+        safety: false,
         safety_events: None,
         fault: None,
     }

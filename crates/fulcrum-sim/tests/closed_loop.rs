@@ -2,6 +2,8 @@
 //! loop, the clutch, the operating states, clamping of unreachable commands, determinism of the
 //! run and of its log, and the paper's pattern on the default scenario.
 
+mod common;
+
 use std::io::Cursor;
 
 use fulcrum_control::{Command, OperatingState};
@@ -40,7 +42,7 @@ fn every_joint_follows_a_setpoint_step() {
         (6, 2e-3, 0.15, 0.10, 1.0, 1e-4),
     ];
     for (k, step, rise, overshoot, settle, err) in cases {
-        let r = step_response(&ws, k, step, 1.2);
+        let r = step_response(&ws, k, step, 1.2).expect("a step within the limits");
         let name = fulcrum_control::SERVO_JOINTS[k];
         let rt = r.rise_time.unwrap_or_else(|| panic!("{name} never reached 90 % of its step"));
         assert!(rt <= rise, "{name}: rise {rt} s > {rise} s");
@@ -57,12 +59,12 @@ fn the_integral_is_held_while_the_actuator_saturates() {
     // clamped (anti-windup) it arrives with little overshoot; with the clamp lifted, the wound-up
     // integral carries it far past.
     let ws = ws();
-    let clamped = step_response(&ws, 0, 0.04, 1.5);
+    let clamped = step_response(&ws, 0, 0.04, 1.5).expect("a step within the limits");
     let mut unclamped_ws = ws.clone();
     for k in 0..3 {
         unclamped_ws.servos.gains[k].integral_limit = 1e9;
     }
-    let wound = step_response(&unclamped_ws, 0, 0.04, 1.5);
+    let wound = step_response(&unclamped_ws, 0, 0.04, 1.5).expect("a step within the limits");
     assert!(clamped.overshoot < 0.05, "with anti-windup: overshoot {}", clamped.overshoot);
     assert!(wound.overshoot > 2.0 * clamped.overshoot + 0.02, "without: {} vs {}", wound.overshoot, clamped.overshoot);
 }
@@ -320,12 +322,9 @@ fn a_generated_recording_replays_in_closed_loop() {
 }
 
 #[test]
-fn the_recorded_suturing_trial_runs_in_closed_loop_when_present() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/jigsaws/Suturing_D005.txt");
-    if !path.exists() {
-        eprintln!("skipped: {} is not here", path.display());
-        return;
-    }
+#[ignore = "needs the recorded JIGSAWS trials (FULCRUM_JIGSAWS_DIR or ../shared/data/jigsaws)"]
+fn the_recorded_suturing_trial_runs_in_closed_loop() {
+    let path = common::recorded("Suturing_D005.txt");
     let ws = ws();
     let sc = Scenario::from_file(&path, fulcrum_sim::jigsaws::Hand::Right, None, &ws.robot.master).unwrap();
     let out =

@@ -2,7 +2,7 @@
 
 use fulcrum_kinematics::RobotDescription;
 use fulcrum_kinematics::description::BERKELEY_UCSF_1999;
-use fulcrum_plant::SlaveAxes;
+use fulcrum_plant::Plant;
 
 /// The built-in 1999 description with the first `old` replaced by `new`.
 pub fn with(old: &str, new: &str) -> String {
@@ -13,7 +13,7 @@ pub fn with(old: &str, new: &str) -> String {
 /// The message a description's plant is refused with; panics if it is accepted.
 pub fn plant_error(text: &str) -> String {
     let robot = RobotDescription::from_toml_str(text, "test.toml").expect("kinematic part is valid");
-    match SlaveAxes::new(&robot) {
+    match Plant::new(&robot) {
         Ok(_) => panic!("accepted"),
         Err(e) => e.to_string(),
     }
