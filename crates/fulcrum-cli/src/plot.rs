@@ -1,5 +1,6 @@
-//! Plots (PNG and SVG) with plotters. Text needs a TrueType font: the first of `FULCRUM_FONT`
-//! and the usual system locations of DejaVu Sans / Liberation Sans is registered once.
+//! Plots (PNG and SVG) with plotters. Text needs a TrueType font: `FULCRUM_FONT` when it names a
+//! readable font, else DejaVu Sans, which the binary carries (the `dejavu` crate), so plots never
+//! depend on what fonts a machine has.
 
 use std::path::Path;
 use std::sync::OnceLock;
@@ -7,28 +8,25 @@ use std::sync::OnceLock;
 use plotters::coord::{CoordTranslate, Shift};
 use plotters::prelude::*;
 
-const FONT_PATHS: [&str; 5] = [
-    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-    "/usr/share/fonts/TTF/DejaVuSans.ttf",
-    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
-    "/Library/Fonts/Arial.ttf",
-];
-
-/// Registers the font for plot text; an error says how to get one.
+/// Registers the font for plot text once: `FULCRUM_FONT` if it is set and loads, else the
+/// embedded DejaVu Sans. A `FULCRUM_FONT` that cannot be used is said once on stderr.
 pub fn ensure_font() -> Result<(), String> {
     static FONT: OnceLock<Result<(), String>> = OnceLock::new();
     FONT.get_or_init(|| {
-        let candidates: Vec<String> = std::env::var("FULCRUM_FONT").into_iter().chain(FONT_PATHS.iter().map(|s| s.to_string())).collect();
-        for path in &candidates {
-            if let Ok(bytes) = std::fs::read(path) {
-                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-                if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
-                    return Ok(());
+        if let Ok(path) = std::env::var("FULCRUM_FONT") {
+            match std::fs::read(&path) {
+                Ok(bytes) => {
+                    let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                    if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
+                        return Ok(());
+                    }
+                    eprintln!("FULCRUM_FONT={path} is not a TrueType font; plots use the embedded DejaVu Sans");
                 }
+                Err(e) => eprintln!("FULCRUM_FONT={path}: {e}; plots use the embedded DejaVu Sans"),
             }
         }
-        Err(format!("no TrueType font for plot text; install one (Debian: apt-get install fonts-dejavu-core) or set FULCRUM_FONT to a .ttf file (tried {})", candidates.join(", ")))
+        plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
+            .map_err(|_| "the embedded DejaVu Sans could not be registered for plot text".to_string())
     })
     .clone()
 }
@@ -84,6 +82,12 @@ where
         .label(label)
         .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour.stroke_width(width)));
     Ok(())
+}
+
+/// The runs of consecutive points whose `y` is finite: a line drawn run by run leaves a gap where
+/// a value is NaN or infinite.
+pub fn finite_runs(points: &[(f64, f64)]) -> impl Iterator<Item = &[(f64, f64)]> {
+    points.split(|p| !(p.0.is_finite() && p.1.is_finite())).filter(|r| !r.is_empty())
 }
 
 /// Draws the legend of a chart's labelled series: a framed, nearly opaque box at `position`,

@@ -50,11 +50,12 @@ pub struct SimArgs {
     /// Do not write the MCAP log.
     #[arg(long)]
     no_log: bool,
-    /// Run with the safety system (heartbeat watchdog, safety monitor, force limiter); its events
-    /// go to the log (`/safety/events`) and the summary.
-    #[arg(long)]
-    safety: bool,
-    /// Inject a fault at a time of the run (s), e.g. `encoder_jump@6.5` (implies --safety). Kinds:
+    /// Run without the safety system (heartbeat watchdog, safety monitor, force limiter), as the
+    /// paper's Fig. 12 was built. By default it runs, and its events go to the log
+    /// (`/safety/events`) and the summary.
+    #[arg(long, conflicts_with = "fault")]
+    no_safety: bool,
+    /// Inject a fault at a time of the run (s), e.g. `encoder_jump@6.5`. Kinds:
     /// heartbeat_loss, controller_hang, sensor_dropout, stuck_sensor, noise_burst, nan_reading,
     /// drift, redundant_disagreement, encoder_jump, actuator_runaway, actuator_saturation,
     /// hydraulic_leak, tendon_slip, command_spike, out_of_range_setpoint.
@@ -115,13 +116,8 @@ fn scenario_for(robot: &Robot, a: &SimArgs) -> Result<Scenario, String> {
 }
 
 pub fn run(robot: &Robot, a: &SimArgs) -> Result<(), String> {
-    if let Some(d) = a.duration
-        && !(d.is_finite() && d > 0.0)
-    {
-        return Err(format!("--duration {d}: must be finite and positive"));
-    }
     let fault = a.fault.as_deref().map(parse_fault).transpose()?;
-    let safe = if a.safety || fault.is_some() {
+    let safe = if !a.no_safety {
         Some(fulcrum_sim::safety::SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?)
     } else {
         None
@@ -133,6 +129,7 @@ pub fn run(robot: &Robot, a: &SimArgs) -> Result<(), String> {
     let sc = scenario_for(robot, a)?;
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     let opts = RunOptions { duration: a.duration, seed: a.seed };
+    fulcrum_sim::run::motion_duration(&sc, &opts)?;
     let total = fulcrum_sim::run::total_cycles(&ws, &sc, &opts);
     let bar = ProgressBar::new(total);
     bar.set_style(
@@ -171,13 +168,16 @@ pub fn run(robot: &Robot, a: &SimArgs) -> Result<(), String> {
     let summary = out.summary;
     let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
     std::fs::write(a.out.join("summary.json"), format!("{json}\n")).map_err(|e| e.to_string())?;
+    let report = report(&summary, &sc, if a.no_log { None } else { Some(&log_path) });
+    std::fs::write(a.out.join("report.md"), report).map_err(|e| e.to_string())?;
+    // The summary, the report and the log are written before the plots: a plot that cannot be
+    // drawn costs only itself.
     let plots = plot::png_and_svg(
         &a.out.join("tracking"),
         (1400, 1400),
         &TrackingFigure { trace: &out.trace, title: &sc.name },
-    )?;
-    let report = report(&summary, &sc, if a.no_log { None } else { Some(&log_path) });
-    std::fs::write(a.out.join("report.md"), report).map_err(|e| e.to_string())?;
+    )
+    .map_err(|e| format!("{e} (summary.json, report.md and the log were written to {})", a.out.display()))?;
     if a.json {
         println!("{json}");
         return Ok(());
@@ -286,9 +286,12 @@ fn report(s: &Summary, sc: &Scenario, log: Option<&Path>) -> String {
         }
         r += "\n(times from the start of the motion, after enabling and homing)\n\n";
     }
+    if !s.safety {
+        r += "## Safety\n\nThe safety system did not run (`--no-safety`: the paper's Fig. 12 as built, no watchdog, monitor or force limiter).\n\n";
+    }
     if let Some(se) = &s.safety_events {
         r += &format!(
-            "## Safety\n\nFault injected: {}.\n\n| time (s) | check | what | value | bound | response |\n|---|---|---|---|---|---|\n",
+            "## Safety\n\nThe safety system ran (heartbeat watchdog, safety monitor, force limiter). Fault injected: {}.\n\n| time (s) | check | what | value | bound | response |\n|---|---|---|---|---|---|\n",
             s.fault.map_or("none".to_string(), |f| format!("{:?} at {} s", f.kind, f.at))
         );
         for e in se {
@@ -331,6 +334,8 @@ impl plot::Figure for TrackingFigure<'_> {
             let sp: Vec<(f64, f64)> = idx.iter().map(|&i| (tr.time[i], tr.setpoint[i][k] * f)).collect();
             let ac: Vec<(f64, f64)> = idx.iter().map(|&i| (tr.time[i], tr.actual[i][k] * f)).collect();
             let (lo, hi) = sp.iter().chain(&ac).fold((f64::MAX, f64::MIN), |(l, h), p| (l.min(p.1), h.max(p.1)));
+            // No finite value at all (a sensor failed from the start): an empty panel.
+            let (lo, hi) = if lo <= hi { (lo, hi) } else { (-1.0, 1.0) };
             let pad = ((hi - lo) * 0.08).max(1e-3);
             let (t0, t1) = (tr.time.first().copied().unwrap_or(0.0), tr.time.last().copied().unwrap_or(1.0).max(1e-3));
             let mut chart = ChartBuilder::on(area)
@@ -341,8 +346,15 @@ impl plot::Figure for TrackingFigure<'_> {
                 .build_cartesian_2d(t0..t1, (lo - pad)..(hi + pad))
                 .map_err(plot::err)?;
             chart.configure_mesh().x_desc("t (s)").light_line_style(WHITE.mix(0.0)).draw().map_err(plot::err)?;
-            chart.draw_series(LineSeries::new(ac, BLUE.stroke_width(2))).map_err(plot::err)?;
-            chart.draw_series(DashedLineSeries::new(sp, 6, 4, RED.stroke_width(2))).map_err(plot::err)?;
+            // Values that are not finite are gaps in the lines.
+            for run in plot::finite_runs(&ac) {
+                chart.draw_series(LineSeries::new(run.iter().copied(), BLUE.stroke_width(2))).map_err(plot::err)?;
+            }
+            for run in plot::finite_runs(&sp) {
+                chart
+                    .draw_series(DashedLineSeries::new(run.iter().copied(), 6, 4, RED.stroke_width(2)))
+                    .map_err(plot::err)?;
+            }
         }
         Ok(())
     }
@@ -366,5 +378,12 @@ pub fn plot_log(a: &PlotArgs) -> Result<(), String> {
     let files =
         plot::png_and_svg(&dir.join("tracking"), (1400, 1400), &TrackingFigure { trace: &trace, title: &name })?;
     println!("{} cycles read; wrote {} and {}", trace.len(), files[0].display(), files[1].display());
+    let bad = trace.setpoint.iter().chain(&trace.actual).flatten().filter(|x| !x.is_finite()).count();
+    if bad > 0 {
+        eprintln!(
+            "{}: {bad} joint values are not finite (logged as null: a failed sensor or an injected fault); drawn as gaps",
+            a.log.display()
+        );
+    }
     Ok(())
 }

@@ -368,3 +368,131 @@ fn sim_with_a_fault_logs_the_safety_events() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown kind `nothing`"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A copy of the built-in 1999 robot with `from` replaced by `to` (once), in a file of its own.
+fn robot_with(name: &str, from: &str, to: &str) -> (std::path::PathBuf, std::path::PathBuf) {
+    let dir = std::env::temp_dir().join(format!("fulcrum-cli-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let text = fulcrum_kinematics::description::BERKELEY_UCSF_1999;
+    assert!(text.contains(from), "the built-in robot has no `{from}`");
+    let path = dir.join("robot.toml");
+    std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
+    (dir, path)
+}
+
+#[test]
+fn robot_files_that_would_diverge_are_refused_at_load_by_every_command() {
+    for (from, to, key) in [
+        // The hand's rotational damping on the stylus's 1e-5 kg m^2: c dt / I = 5.
+        ("rotational_damping = 0.01", "rotational_damping = 0.5", "plant.hand.rotational_damping"),
+        ("density = 998.0", "density = 1e308", "plant.hydraulic.density"),
+        ("dt = 1.0e-4", "dt = 1.0e-7", "plant.dt"),
+        // The roll's end stops too stiff for the step: refused by `kin describe` too, not only by `sim`.
+        ("end_stop_stiffness = 20.0", "end_stop_stiffness = 2.0e7", "plant.roll.end_stop_stiffness"),
+    ] {
+        let (dir, path) = robot_with("diverge", from, to);
+        for cmd in [&["kin", "describe"][..], &["sim", "--duration", "0.1", "--no-log"], &["bench", "--quick"]] {
+            let mut args = vec!["--robot", path.to_str().unwrap()];
+            args.extend_from_slice(cmd);
+            let out = fulcrum(&args, "");
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{to} {cmd:?}: {err}");
+            assert!(err.contains(key), "{to} {cmd:?}: {err}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
+
+#[test]
+fn robot_files_that_cannot_support_a_command_are_refused_with_the_reason_not_a_panic() {
+    let (dir, path) = robot_with("short-insertion", "insertion = [0.03, 0.30]", "insertion = [0.03, 0.15]");
+    let out = fulcrum(&["--robot", path.to_str().unwrap(), "bench", "--quick"], "");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("bench's path") && err.contains("insertion"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+    let (dir, path) = robot_with("short-l0", "l0 = [0.350, 0.565]", "l0 = [0.350, 0.4735]");
+    let out = fulcrum(&["--robot", path.to_str().unwrap(), "experiment", "step-response", "--json"], "");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("step-response of l0") && err.contains("servo_jp refused"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn master_fk_refuses_joints_outside_the_masters_limits() {
+    let out = fulcrum(&["kin", "master-fk"], "{\"q\": [0, 0, 5, 0, 0, 0]}\n{\"q\": [0, 0, 0, 0, 0, 0]}\n");
+    let v = lines(&out);
+    let e = v[0]["error"].as_str().unwrap();
+    assert!(e.contains("line 1") && e.contains("theta_m2") && e.contains("5.0"), "{e}");
+    assert!(v[1]["g"].is_array());
+}
+
+#[test]
+fn a_line_of_invalid_utf8_gets_its_own_error_and_the_batch_goes_on() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args(["kin", "master-fk"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(b"{\"q\": [0,0,0,0,0,0]}\n\xff\xfe\n{\"q\": [0,0,0,0,0,0]}\n").unwrap();
+    let out = child.wait_with_output().unwrap();
+    let v = lines(&out);
+    assert_eq!(v.len(), 3);
+    assert!(v[0]["g"].is_array() && v[2]["g"].is_array());
+    let e = v[1]["error"].as_str().unwrap();
+    assert!(e.contains("line 2") && e.contains("UTF-8"), "{e}");
+}
+
+#[test]
+fn sim_runs_the_safety_system_by_default_and_without_it_on_request() {
+    let dir = std::env::temp_dir().join(format!("fulcrum-cli-safety-default-{}", std::process::id()));
+    let d = dir.to_str().unwrap();
+    let on: Value =
+        serde_json::from_slice(&fulcrum(&["sim", "--duration", "1", "--no-log", "--json", "--out", d], "").stdout)
+            .unwrap();
+    assert_eq!(on["safety"], true);
+    assert_eq!(on["safety_events"].as_array().map(Vec::len), Some(0), "no false alarm: {on}");
+    let out = fulcrum(&["sim", "--duration", "1", "--no-log", "--no-safety", "--json", "--out", d], "");
+    let off: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(off["safety"], false);
+    assert!(off.get("safety_events").is_none());
+    let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(report.contains("did not run (`--no-safety`"), "{report}");
+    // Faults need the safety system.
+    let out = fulcrum(&["sim", "--no-safety", "--fault", "encoder_jump@1", "--no-log"], "");
+    assert!(!out.status.success());
+    let out = fulcrum(&["sim", "--duration", "1e9", "--no-log"], "");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("--duration 1000000000") && err.contains("3600"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_stop_is_logged_as_fault_and_disengage_and_a_nan_fault_leaves_a_readable_log() {
+    let dir = std::env::temp_dir().join(format!("fulcrum-cli-stop-path-{}", std::process::id()));
+    let d = dir.to_str().unwrap();
+    let out =
+        fulcrum(&["sim", "--duration", "3", "--fault", "actuator_runaway@2.5", "--no-log", "--json", "--out", d], "");
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let events: Vec<String> = v["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| format!("{}{}", e["event"].as_str().unwrap(), e["to"].as_str().unwrap_or("")))
+        .collect();
+    let fault = events.iter().position(|e| e == "stateFAULT").expect("the stop is logged as FAULT");
+    assert_eq!(events.get(fault + 1).map(String::as_str), Some("disengaged"), "{events:?}");
+    // The gripper's sensor reads NaN: the log stays readable (its measured_js holds nulls, its
+    // setpoints stay finite), and `plot` redraws the run.
+    let out = fulcrum(&["sim", "--duration", "3", "--fault", "nan_reading@1.0", "--out", d], "");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let log = dir.join("run.mcap");
+    let out = fulcrum(&["plot", log.to_str().unwrap(), "--out", d], "");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(text.contains("3700 cycles read"), "{text}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -1,6 +1,8 @@
 //! The JIGSAWS reader, on a small generated recording, on malformed ones, and on the real trials
 //! when they are present beside the repository.
 
+mod common;
+
 use fulcrum_sim::jigsaws::{self, ArmSample, Frame, JigsawsError};
 use nalgebra::{Matrix3, Vector3};
 
@@ -73,14 +75,10 @@ fn orthonormalize_gives_the_nearest_rotation() {
 }
 
 #[test]
-fn the_recorded_trials_parse_when_present() {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/jigsaws");
+#[ignore = "needs the recorded JIGSAWS trials (FULCRUM_JIGSAWS_DIR or ../shared/data/jigsaws)"]
+fn the_recorded_trials_parse() {
     for (file, rows) in [("Suturing_D005.txt", 1779), ("Knot_Tying_D004.txt", 1049)] {
-        let path = dir.join(file);
-        let Ok(text) = std::fs::read_to_string(&path) else {
-            eprintln!("{} not present; skipped", path.display());
-            continue;
-        };
+        let text = std::fs::read_to_string(common::recorded(file)).unwrap();
         let frames = jigsaws::parse(&text, file).unwrap();
         assert_eq!(frames.len(), rows);
         // Master positions span roughly 0.1-0.3 m (the data's README).
@@ -110,12 +108,9 @@ fn a_fitted_replay_follows_the_recorded_hand_on_this_master() {
 }
 
 #[test]
-fn the_recorded_suturing_trial_replays_on_this_master_when_present() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/jigsaws/Suturing_D005.txt");
-    let Ok(text) = std::fs::read_to_string(&path) else {
-        eprintln!("{} not present; skipped", path.display());
-        return;
-    };
+#[ignore = "needs the recorded JIGSAWS trials (FULCRUM_JIGSAWS_DIR or ../shared/data/jigsaws)"]
+fn the_recorded_suturing_trial_replays_on_this_master() {
+    let text = std::fs::read_to_string(common::recorded("Suturing_D005.txt")).unwrap();
     let frames = jigsaws::parse(&text, "Suturing_D005.txt").unwrap();
     let robot = fulcrum_kinematics::Robot::berkeley_ucsf_1999();
     let map = jigsaws::ReplayMapping::fit(&frames, jigsaws::Hand::Right, &robot.master, 0.05);
