@@ -32,6 +32,11 @@ pub struct CampaignArgs {
     /// Seed of the fault times and the noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Fault classes to inject (repeatable; default: the fifteen of `fulcrum sim --help`).
+    /// `roll_sensor_drift` is a fault the monitor cannot see (the roll has no redundant sensor):
+    /// the campaign reports it missed.
+    #[arg(long = "class", value_name = "KIND")]
+    classes: Vec<FaultKind>,
     /// JIGSAWS recordings to run fault-free (false alarms on real surgeon motion).
     #[arg(long, value_name = "FILE")]
     recording: Vec<PathBuf>,
@@ -77,7 +82,7 @@ fn run_campaign(robot: &Robot, a: &CampaignArgs) -> Result<(), String> {
         ProgressStyle::with_template("fault campaign [{bar:40}] {pos}/{len} runs, eta {eta}")
             .map_err(|e| e.to_string())?,
     );
-    let summary = campaign::campaign(&sw, &scenarios, &recordings, a.faults, a.seed, |d, t| {
+    let summary = campaign::campaign(&sw, &scenarios, &recordings, &a.classes, a.faults, a.seed, |d, t| {
         bar.set_length(t as u64);
         bar.set_position(d as u64);
     });

@@ -211,9 +211,7 @@ pub fn run(robot: &Robot, a: &SimArgs) -> Result<(), String> {
 /// `KIND@SECONDS`.
 fn parse_fault(text: &str) -> Result<fulcrum_sim::safety::Fault, String> {
     let (kind, at) = text.split_once('@').ok_or_else(|| format!("--fault {text}: expected KIND@SECONDS"))?;
-    let kind: fulcrum_sim::safety::FaultKind =
-        serde_json::from_value(serde_json::Value::String(kind.replace('-', "_")))
-            .map_err(|_| format!("--fault {text}: unknown kind `{kind}` (see fulcrum sim --help)"))?;
+    let kind: fulcrum_sim::safety::FaultKind = kind.parse().map_err(|e| format!("--fault {text}: {e}"))?;
     let at: f64 = at.parse().map_err(|_| format!("--fault {text}: `{at}` is not a time in seconds"))?;
     if !(at.is_finite() && at >= 0.0) {
         return Err(format!("--fault {text}: the time must be finite and not negative"));

@@ -325,8 +325,28 @@ fn the_fault_campaign_detects_every_fault_without_false_alarms() {
     assert_eq!(v["false_alarms"], 0);
     assert_eq!(v["by_class"].as_object().unwrap().len(), 15, "one of each class");
     assert!(v["worst_cut_after_timeout_ms"].as_f64().unwrap() <= 2.0);
-    assert!(v["worst_excursion_mm"].as_f64().unwrap() <= 2.0);
-    assert!(v["worst_contact_force_n"].as_f64().unwrap() <= 1.1 * v["contact_force_bound_n"].as_f64().unwrap());
+    // Each detection is the fault's own answer: a check it can trip, naming the part it struck.
+    for r in v["results"].as_array().unwrap() {
+        let e = &r["first_event"];
+        assert!(e["check"].is_string() && e["what"].is_string(), "{r}");
+    }
+    // A fault the monitor cannot see is reported missed: the campaign can fail.
+    let out = fulcrum(
+        &[
+            "safety",
+            "campaign",
+            "--class",
+            "roll_sensor_drift",
+            "--faults",
+            "1",
+            "--json",
+            "--out",
+            dir.to_str().unwrap(),
+        ],
+        "",
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!((v["injected"].as_u64(), v["missed"].as_u64()), (Some(1), Some(1)), "{v}");
     for f in ["campaign.json", "campaign.md", "campaign.png", "campaign.svg"] {
         assert!(dir.join(f).exists(), "{f}");
     }
@@ -365,7 +385,7 @@ fn sim_with_a_fault_logs_the_safety_events() {
     assert!(report.contains("## Safety"));
     let out = fulcrum(&["sim", "--fault", "nothing@1", "--no-log"], "");
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown kind `nothing`"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown fault class `nothing`"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -1,7 +1,8 @@
 //! The fault campaign: faults injected at random times into the built-in scenarios, and fault-free
 //! runs (scenarios and recorded surgeon trials) to count false alarms.
 //!
-//! For each fault: detected or not (a safety event at or after the injection), the detection
+//! For each fault: detected or not (a safety event at or after the injection that the fault
+//! explains: a check it can trip, on the part it strikes, [`FaultKind::explains`]), the detection
 //! latency, the time to a safe state (power cut, or paused and holding, or the setpoint clamped),
 //! the largest excursion of the true tip past the safety boundary after the fault, and the largest
 //! contact force on the tissue placed under the scenario's deepest reach.
@@ -25,10 +26,12 @@ pub struct FaultResult {
     pub fault: Fault,
     /// The scenario.
     pub scenario: String,
-    /// Whether a safety event answered it.
+    /// Whether a safety event caused by it answered it.
     pub detected: bool,
-    /// The first answering event.
+    /// The first answering event caused by the fault.
     pub first_event: Option<SafetyEvent>,
+    /// Events after the injection that the fault does not explain (collateral trips).
+    pub unexplained_events: usize,
     /// From injection to detection (ms).
     pub detection_ms: Option<f64>,
     /// From injection to a safe state (ms).
@@ -195,7 +198,9 @@ pub fn judge(sw: &SafeWorkstation, sc: &Scenario, fault: Fault, seed: u64) -> Fa
         FaultKind::CommandSpike | FaultKind::OutOfRangeSetpoint => Response::Clamp,
         _ => Response::Pause,
     };
-    let first = s.events.iter().find(|e| e.time_s >= fault.at && e.response >= needed).cloned();
+    let after: Vec<&SafetyEvent> = s.events.iter().filter(|e| e.time_s >= fault.at).collect();
+    let first = after.iter().find(|e| e.response >= needed && fault.kind.explains(e)).map(|e| (*e).clone());
+    let unexplained_events = after.iter().filter(|e| !fault.kind.explains(e)).count();
     let detection_ms = first.as_ref().map(|e| (e.time_s - fault.at) * 1e3);
     let (safe_at, response) = if let Some(c) = s.power_cut_at.filter(|c| *c >= fault.at) {
         (Some(c), Some(Response::Stop))
@@ -217,6 +222,7 @@ pub fn judge(sw: &SafeWorkstation, sc: &Scenario, fault: Fault, seed: u64) -> Fa
         scenario: sc.name.clone(),
         detected: first.is_some(),
         first_event: first,
+        unexplained_events,
         detection_ms,
         time_to_safe_ms: safe_at.map(|t| (t - fault.at) * 1e3),
         response,
@@ -238,13 +244,16 @@ pub fn fault_free(sw: &SafeWorkstation, sc: &Scenario, seed: u64) -> FaultFreeRu
     }
 }
 
-/// The campaign: `faults` faults (at least one of each class), at random times drawn from
-/// `seed`, into the built-in scenarios, each with tissue under its deepest reach; and fault-free
-/// runs of the scenarios and of `recordings`. `progress(done, total)` after each run.
+/// The campaign: `faults` faults (at least one of each of `classes`, [`FAULTS`] by default), at
+/// random times drawn from `seed`, into the built-in scenarios, each with tissue under its
+/// deepest reach; and fault-free runs of the scenarios and of `recordings`. `progress(done,
+/// total)` after each run.
+#[allow(clippy::too_many_arguments)]
 pub fn campaign(
     base: &SafeWorkstation,
     scenarios: &[Scenario],
     recordings: &[Scenario],
+    classes: &[FaultKind],
     faults: usize,
     seed: u64,
     mut progress: impl FnMut(usize, usize),
@@ -258,11 +267,12 @@ pub fn campaign(
             (sw, sc)
         })
         .collect();
-    let n = faults.max(FAULTS.len());
+    let classes = if classes.is_empty() { &FAULTS[..] } else { classes };
+    let n = faults.max(classes.len());
     let total = n + setups.len() + recordings.len();
     let mut results = Vec::with_capacity(n);
     for i in 0..n {
-        let kind = FAULTS[i % FAULTS.len()];
+        let kind = classes[i % classes.len()];
         let (sw, sc) = &setups[rng.random_range(0..setups.len())];
         let t0 = motion_start(&sw.ws);
         let at = t0 + 1.0 + rng.random::<f64>() * (sc.duration() - 3.0).max(0.5);

@@ -57,6 +57,52 @@ pub enum FaultKind {
     CommandSpike,
     /// The roll setpoint goes to 1.2 rad, beyond its range, for 0.5 s.
     OutOfRangeSetpoint,
+    /// The roll's analog line drifts at 0.05 V/s. The roll has no redundant sensor (as on the
+    /// paper's robot) and the servo follows the reading: the monitor cannot see this fault. Not in
+    /// [`FAULTS`]; a campaign run on it reports it missed.
+    RollSensorDrift,
+}
+
+impl std::str::FromStr for FaultKind {
+    type Err = String;
+
+    /// A fault class by its name as the log and the JSON write it (`encoder_jump`; `-` for `_`
+    /// accepted).
+    fn from_str(text: &str) -> Result<Self, String> {
+        serde_json::from_value(serde_json::Value::String(text.replace('-', "_")))
+            .map_err(|_| format!("unknown fault class `{text}` (see fulcrum sim --help)"))
+    }
+}
+
+impl FaultKind {
+    /// Whether a safety event is this fault's answer: its check is one this fault can trip, on
+    /// the part the fault strikes (a campaign counts a fault detected only by such an event).
+    pub fn explains(self, e: &SafetyEvent) -> bool {
+        use Check::*;
+        let (checks, part): (&[Check], &str) = match self {
+            FaultKind::HeartbeatLoss => (&[Heartbeat], "watchdog"),
+            FaultKind::ControllerHang => (&[Heartbeat, Overrun], ""),
+            FaultKind::SensorDropout | FaultKind::NoiseBurst | FaultKind::RollSensorDrift => {
+                (&[SensorRange, SensorNan, JointPosition, Velocity, Acceleration, TrackingError], "theta1")
+            }
+            FaultKind::StuckSensor => (&[SensorStuck, SensorDisagreement, TrackingError], "l1"),
+            FaultKind::NanReading => (&[SensorNan, SensorRange], "gripper"),
+            FaultKind::Drift => (&[SensorDisagreement], "l2"),
+            FaultKind::RedundantDisagreement => (&[SensorDisagreement], "theta0"),
+            FaultKind::EncoderJump => (&[Velocity, Acceleration, JointPosition, SensorDisagreement], "l0"),
+            FaultKind::ActuatorRunaway => {
+                (&[Acceleration, Velocity, Current, JointPosition, TrackingError, SensorDisagreement], "l2")
+            }
+            FaultKind::ActuatorSaturation => (&[SensorStuck, TrackingError, Current], "l1"),
+            FaultKind::HydraulicLeak => {
+                (&[PressureDeviation, Pressure, Velocity, TrackingError, JointPosition], "theta1")
+            }
+            FaultKind::TendonSlip => (&[SensorDisagreement, Velocity, Acceleration, TrackingError], "theta2"),
+            FaultKind::CommandSpike => (&[SetpointSpike, SetpointRange], "l0"),
+            FaultKind::OutOfRangeSetpoint => (&[SetpointRange, SetpointSpike], "theta1"),
+        };
+        checks.contains(&e.check) && e.what.starts_with(part)
+    }
 }
 
 /// Every fault class, in order.
@@ -280,6 +326,7 @@ impl SafeWorkstation {
             FaultKind::EncoderJump if first => lf.count_offset[0] += 2000,
             FaultKind::HydraulicLeak => s.ws.plant.roll.leak = 5e-10,
             FaultKind::TendonSlip if first => s.ws.plant.wrist_yaw.slip += 0.1,
+            FaultKind::RollSensorDrift => lf.analog_offset[0] += 0.05 * self.ws.dt,
             _ => {}
         }
     }

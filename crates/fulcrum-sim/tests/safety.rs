@@ -145,3 +145,30 @@ fn a_nan_reading_stops_the_slave_keeps_its_setpoints_finite_and_leaves_a_readabl
     let i = ev.iter().position(|e| e.contains("\"to\":\"FAULT\"")).unwrap_or_else(|| panic!("{ev:?}"));
     assert!(ev[i + 1].contains("disengaged"), "{ev:?}");
 }
+
+#[test]
+fn a_fault_the_monitor_cannot_see_is_reported_missed_and_detections_are_the_faults_own() {
+    let sw = sw();
+    let sc = Scenario::built_in("suturing").unwrap();
+    // The roll's analog sensor drifts slowly: no redundant sensor, the servo follows the reading.
+    let r = judge(&sw, &sc, Fault { kind: FaultKind::RollSensorDrift, at: 3.0 }, 1);
+    assert!(!r.detected, "{:?}", r.first_event);
+    assert_eq!(r.response, None);
+    let summary = fulcrum_sim::campaign::campaign(
+        &sw,
+        std::slice::from_ref(&sc),
+        &[],
+        &[FaultKind::RollSensorDrift],
+        1,
+        1,
+        |_, _| {},
+    );
+    assert_eq!((summary.injected, summary.missed), (1, 1));
+    // An event on another part is no answer: a stuck l1 encoder is not detected by a trip on l0.
+    let stuck = judge(&sw, &sc, Fault { kind: FaultKind::StuckSensor, at: 3.0 }, 1);
+    let e = stuck.first_event.expect("detected");
+    assert!(e.what.starts_with("l1"), "{e:?}");
+    let other = fulcrum_safety::SafetyEvent { what: "l0".into(), ..e.clone() };
+    assert!(!FaultKind::StuckSensor.explains(&other));
+    assert!(FaultKind::StuckSensor.explains(&e));
+}
