@@ -27,8 +27,9 @@ fn describe_json_has_the_documented_keys_in_si() {
     let out = fulcrum(&["kin", "describe", "--json"], "");
     assert!(out.status.success());
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert!(v["master"]["h"].as_f64().unwrap() > 0.0);
-    assert!(v["master"]["w"].as_f64().unwrap() > 0.0);
+    // The robot file's values (robots/berkeley-ucsf-1999.toml), in metres.
+    assert_eq!(v["master"]["h"].as_f64(), Some(0.15));
+    assert_eq!(v["master"]["w"].as_f64(), Some(0.04));
     assert_eq!(v["master"]["joint_limits"].as_array().unwrap().len(), 6);
     for k in ["g_mf", "s1_w", "s2_w", "p_o1_m", "p_o2_m", "L", "p_wy"] {
         assert!(!v["slave"][k].is_null(), "slave.{k}");
@@ -182,9 +183,16 @@ fn experiments_print_the_documented_json() {
     let out = fulcrum(&["experiment", "frequency-response", "--quick", "--json", "--out", d], "");
     assert!(out.status.success());
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
-    for j in ["l0", "l1", "l2", "theta0", "theta1", "theta2"] {
-        assert!(v["joints"][j]["bandwidth_hz"].as_f64().unwrap() > 0.0, "{j}");
-        assert!(v["joints"][j]["delay_ms"].is_number(), "{j}");
+    // The open-loop bandwidths and delays the models give: the roll about Table II's 6 Hz, its
+    // delay the line's eq. (43) transit; the motors' electrical and mechanical poles.
+    for (j, bw, delay) in [
+        ("l0", 30.0..60.0, 0.5..2.0),
+        ("theta0", 5.0..12.0, 0.0..1.0),
+        ("theta1", 5.0..9.0, 40.0..60.0),
+        ("theta2", 15.0..30.0, 5.0..20.0),
+    ] {
+        let (b, d) = (v["joints"][j]["bandwidth_hz"].as_f64().unwrap(), v["joints"][j]["delay_ms"].as_f64().unwrap());
+        assert!(bw.contains(&b) && delay.contains(&d), "{j}: {b} Hz, {d} ms");
     }
 
     let out = fulcrum(&["experiment", "specs", "--json", "--out", d], "");
@@ -227,15 +235,24 @@ fn sim_writes_the_summary_report_plots_and_log_and_plot_redraws_them() {
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["robot"], "berkeley-ucsf-1999");
     assert_eq!(v["scenario"], "suturing");
-    assert!(v["duration_s"].as_f64().unwrap() > 2.0);
-    assert!(v["realtime_factor"].as_f64().unwrap() > 0.0);
+    // Homing (0.5 s), settling (0.2 s), then the 2 s of motion, at 1 kHz.
+    assert_eq!(v["cycles"].as_u64(), Some(2700));
+    assert!((v["duration_s"].as_f64().unwrap() - 2.7).abs() < 1e-9);
+    assert!(v["realtime_factor"].as_f64().unwrap().is_finite());
     assert!(v["clamped_setpoints"].is_u64());
     assert!(v["events"].as_array().unwrap().iter().any(|e| e["event"] == "engaged"));
     for (j, unit) in [("l0", "mm"), ("l1", "mm"), ("l2", "mm"), ("theta0", "deg"), ("theta1", "deg"), ("theta2", "deg")]
     {
         let e = &v["joints"][j];
-        assert!(e["rms_error"].as_f64().unwrap() >= 0.0, "{j}");
-        assert!(e["latency_ms"].as_f64().unwrap() >= 0.0, "{j}");
+        // The twin's tracking (docs/results.md): sub-millimetre on the legs, degrees on the
+        // hydraulic roll with its line's lag, a tendon's stretch on the yaw.
+        let (rms, lat) = (e["rms_error"].as_f64().unwrap(), e["latency_ms"].as_f64().unwrap());
+        let (rms_range, lat_range) = match j {
+            "theta1" => (0.5..15.0, 60.0..200.0),
+            "theta2" => (0.05..2.0, 5.0..60.0),
+            _ => (0.01..0.5, 0.5..20.0),
+        };
+        assert!(rms_range.contains(&rms) && lat_range.contains(&lat), "{j}: {rms} {unit}, {lat} ms");
         assert_eq!(e["unit"], unit, "{j}");
         assert!(e["paper"]["rms_error"].as_f64().unwrap() > 0.0, "{j}");
     }
@@ -292,9 +309,18 @@ fn the_step_response_experiment_reports_every_joint() {
     let out = fulcrum(&["experiment", "step-response", "--json", "--out", dir.to_str().unwrap()], "");
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
-    for j in ["l0", "l1", "l2", "theta0", "theta1", "theta2", "gripper"] {
-        assert!(v["joints"][j]["rise_time_ms"].as_f64().unwrap() > 0.0, "{j}");
-        assert!(v["joints"][j]["overshoot_percent"].is_number(), "{j}");
+    // The closed-loop step responses of docs/control.md: the legs rise in about 10 ms with a
+    // few percent of overshoot; the hydraulic roll in tens of ms; the tendon yaw overshoots.
+    for (j, rise, overshoot) in [
+        ("l0", 5.0..20.0, 0.0..10.0),
+        ("theta0", 2.0..15.0, 0.0..15.0),
+        ("theta1", 20.0..100.0, 0.0..10.0),
+        ("theta2", 5.0..30.0, 20.0..50.0),
+        ("gripper", 30.0..150.0, 0.0..5.0),
+    ] {
+        let (r, o) =
+            (v["joints"][j]["rise_time_ms"].as_f64().unwrap(), v["joints"][j]["overshoot_percent"].as_f64().unwrap());
+        assert!(rise.contains(&r) && overshoot.contains(&o), "{j}: rise {r} ms, overshoot {o} %");
     }
     assert!(dir.join("step-response.svg").exists());
     std::fs::remove_dir_all(&dir).unwrap();

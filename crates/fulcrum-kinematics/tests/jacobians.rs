@@ -50,8 +50,11 @@ fn slave_jacobians_match_finite_differences_of_the_forward_map() {
     let mut rng = rng(4);
     let h = 1e-6;
     let opts = NewtonOptions::default();
-    let mut checked = 0;
+    let (mut checked, mut tried) = (0, 0);
     while checked < 200 {
+        tried += 1;
+        // About two random poses in three are reachable (round_trip.rs): the draw is bounded.
+        assert!(tried < 1000, "only {checked} reachable poses in {tried}");
         let g = random_pose(&mut rng, s);
         let Ok(ik) = s.ik(&g, None) else { continue };
         let q = ik.joints;

@@ -2,7 +2,7 @@
 
 use fulcrum_kinematics::se3::{Se3, exp3};
 use fulcrum_kinematics::slave::NewtonOptions;
-use fulcrum_kinematics::{Robot, SlaveJoints};
+use fulcrum_kinematics::{KinematicsError, Robot, SlaveJoints};
 use nalgebra::Vector3;
 use proptest::prelude::*;
 
@@ -17,9 +17,18 @@ proptest! {
         let robot = Robot::berkeley_ucsf_1999();
         let w = Vector3::new(wx, wy, wz);
         let r = if w.norm() > 1e-6 { exp3(&w.normalize(), a) } else { nalgebra::Matrix3::identity() };
-        if let Ok(ik) = robot.slave.ik(&Se3::new(r, Vector3::new(x, y, z)), None) {
-            prop_assert!(ik.joints.to_array().iter().all(|v| v.is_finite()));
-            robot.slave.check_limits(&ik.joints).unwrap();
+        match robot.slave.ik(&Se3::new(r, Vector3::new(x, y, z)), None) {
+            Ok(ik) => {
+                prop_assert!(ik.joints.to_array().iter().all(|v| v.is_finite()));
+                robot.slave.check_limits(&ik.joints).unwrap();
+                robot.slave.check_passive(&ik.theta_f).unwrap();
+            }
+            // A refusal names the limit it would pass, with finite numbers.
+            Err(KinematicsError::OutOfLimit { value, min, max, .. }) => {
+                prop_assert!(value.is_finite() && min.is_finite() && max.is_finite());
+                prop_assert!(value < min || value > max, "{value} within [{min}, {max}]");
+            }
+            Err(e) => prop_assert!(false, "an unexpected refusal: {e}"),
         }
     }
 
@@ -30,9 +39,18 @@ proptest! {
     ) {
         let robot = Robot::berkeley_ucsf_1999();
         let j = SlaveJoints { l0, l1, l2, theta0: t0, theta1: t1, theta2: t2 };
-        if let Ok(fk) = robot.slave.fk(&j, None, &NewtonOptions::default()) {
-            prop_assert!(fk.g_ft.to_matrix().iter().all(|v| v.is_finite()));
-            prop_assert!(fk.residual <= 1e-12);
+        let inside = robot.slave.check_limits(&j).is_ok();
+        match robot.slave.fk(&j, None, &NewtonOptions::default()) {
+            Ok(fk) => {
+                prop_assert!(fk.g_ft.to_matrix().iter().all(|v| v.is_finite()));
+                prop_assert!(fk.residual <= 1e-12);
+            }
+            // Inside the actuated limits the gross stage always assembles; outside them Newton
+            // may find no assembly, and says so.
+            Err(e) => {
+                prop_assert!(!inside, "FK refused joints inside the limits: {e}");
+                prop_assert!(matches!(e, KinematicsError::NotConverged { .. }), "{e}");
+            }
         }
     }
 

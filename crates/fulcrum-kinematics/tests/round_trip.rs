@@ -39,13 +39,27 @@ fn fk_then_ik_recovers_the_joints_over_10k_random_configurations() {
     let s = &robot.slave;
     let mut rng = rng(2);
     let (mut ok, mut tried, mut worst) = (0, 0, 0.0f64);
+    // Why configurations inside the actuated limits are outside the workspace: the passive joint
+    // that FK's check names. Each one is counted; none is skipped without a reason.
+    let mut outside: std::collections::BTreeMap<&'static str, usize> = Default::default();
     while ok < SAMPLES {
         tried += 1;
-        assert!(tried < 20 * SAMPLES, "too few reachable samples: {ok} of {tried}");
+        assert!(tried < 2 * SAMPLES, "too few configurations in the workspace: {ok} of {tried}, {outside:?}");
         let j = random_joints(&mut rng, s);
-        let Ok(fk) = s.fk(&j, None, &NewtonOptions::default()) else { continue };
-        // Configurations whose passive joints are out of range are not part of the workspace.
-        let Ok(ik) = s.ik(&fk.g_ft, None) else { continue };
+        // Inside the actuated limits, the gross stage always assembles: FK answers.
+        let fk = s.fk(&j, None, &NewtonOptions::default()).unwrap_or_else(|e| panic!("FK of {j:?}: {e}"));
+        match s.check_passive(&fk.theta_f) {
+            Ok(()) => {}
+            Err(fulcrum_kinematics::KinematicsError::OutOfLimit { joint, .. }) => {
+                *outside.entry(joint).or_default() += 1;
+                // IK refuses the same pose.
+                assert!(s.ik(&fk.g_ft, None).is_err(), "FK refuses {j:?} on {joint}, IK answers its pose");
+                continue;
+            }
+            Err(e) => panic!("{e}"),
+        }
+        // FK accepts: IK must answer the pose, with the same joints.
+        let ik = s.ik(&fk.g_ft, Some(&j)).unwrap_or_else(|e| panic!("FK accepts {j:?}, IK refuses its pose: {e}"));
         let (a, b) = (ik.joints.to_array(), j.to_array());
         let err = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
         worst = worst.max(err);
@@ -55,7 +69,10 @@ fn fk_then_ik_recovers_the_joints_over_10k_random_configurations() {
         assert!(tf_err < 1e-9);
         ok += 1;
     }
-    eprintln!("FK->IK: {ok} of {tried} configurations in the workspace; worst error {worst:e}");
+    let refused: usize = outside.values().sum();
+    eprintln!("FK->IK: {ok} of {tried} configurations in the workspace; outside: {outside:?}; worst error {worst:e}");
+    // The passive limits cut a bounded part of the actuated box (about 14 % of it).
+    assert!(refused * 4 < tried, "{refused} of {tried} outside the passive limits");
 }
 
 #[test]

@@ -199,7 +199,13 @@ impl MasterDevice {
             );
             tau[i] = drive + tau_ext[i] - self.d.viscous_friction[i] * s.qd[i] + stop;
         }
-        let Some(chol) = mass.cholesky() else { return };
+        // The mass matrix is positive definite for any finite configuration (positive joint
+        // inertias); a non-finite state makes the device's speeds NaN, for its sensors to show,
+        // rather than freezing it in place.
+        let Some(chol) = mass.cholesky() else {
+            s.qd = [f64::NAN; 6];
+            return;
+        };
         let qdd = chol.solve(&tau);
         for i in 0..6 {
             // Coulomb friction as an impulse that cannot reverse the joint.

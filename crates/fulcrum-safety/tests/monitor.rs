@@ -449,33 +449,36 @@ fn the_watchdog_cuts_power_after_the_timeout_and_latches() {
 
 #[test]
 fn the_realtime_watchdog_cuts_power_when_its_controller_hangs() {
-    let timeout = Duration::from_millis(20);
-    let (w, beat) = RealtimeWatchdog::spawn(timeout, Duration::from_millis(1));
-    // The controller beats every millisecond for a while on its own thread, then hangs.
+    // The watchdog's logic is tested on simulated time above; this tests its thread, with margins
+    // no scheduler can break on a loaded machine: a beat every 10 ms against a 1 s timeout, and
+    // seconds to see the cut. Timing is measured by the bench, never asserted here.
+    let timeout = Duration::from_secs(1);
+    let (w, beat) = RealtimeWatchdog::spawn(timeout, Duration::from_millis(5));
+    // The controller beats for a while on its own thread, then hangs.
     let controller = std::thread::spawn(move || {
         let start = Instant::now();
-        while start.elapsed() < Duration::from_millis(150) {
+        while start.elapsed() < Duration::from_millis(400) {
             beat.beat();
-            std::thread::sleep(Duration::from_millis(1));
+            std::thread::sleep(Duration::from_millis(10));
         }
         Instant::now()
     });
-    std::thread::sleep(Duration::from_millis(100));
+    std::thread::sleep(Duration::from_millis(200));
     assert!(w.powered(), "power stays on while beats arrive");
     let hung_at = controller.join().unwrap();
-    let deadline = hung_at + Duration::from_secs(2);
+    let deadline = hung_at + Duration::from_secs(20);
     while w.powered() && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(1));
+        std::thread::sleep(Duration::from_millis(5));
     }
     assert!(!w.powered(), "power cut after the controller hung");
-    assert!(w.tripped_after_us() >= 20_000, "not before the timeout: {} us", w.tripped_after_us());
+    assert!(w.tripped_after_us() >= 1_000_000, "not before the timeout: {} us", w.tripped_after_us());
     // Latched until reset.
-    std::thread::sleep(Duration::from_millis(30));
+    std::thread::sleep(Duration::from_millis(50));
     assert!(!w.powered());
     w.reset();
-    let deadline = Instant::now() + Duration::from_secs(2);
+    let deadline = Instant::now() + Duration::from_secs(20);
     while !w.powered() && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(1));
+        std::thread::sleep(Duration::from_millis(5));
     }
     assert!(w.powered(), "reset restores power");
 }
