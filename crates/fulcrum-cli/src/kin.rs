@@ -192,3 +192,142 @@ fn slave_fk(robot: &Robot, line: &str, warm: Option<&[f64; 4]>) -> Result<(Value
         fk.theta_f,
     ))
 }
+
+#[cfg(test)]
+mod fuzz {
+    //! The batch reader fed generated lines: well-formed requests with random values, malformed
+    //! JSON, wrong shapes, absurd numbers and bytes that are not UTF-8. Every line gets one answer
+    //! on its own line, a result with finite numbers or an error naming the line; nothing panics.
+    //! 100,000 lines a command (`FULCRUM_FUZZ_CASES` for more).
+
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_pcg::Pcg64;
+
+    fn number(rng: &mut Pcg64) -> String {
+        const ODD: [&str; 8] = ["1e400", "-1e400", "nan", "null", "\"1\"", "true", "[]", "1e-400"];
+        match rng.random_range(0..30) {
+            0 => ODD[rng.random_range(0..ODD.len())].to_string(),
+            1 => format!("{:e}", 10f64.powf(rng.random_range(-300.0..300.0))),
+            _ => format!("{}", rng.random_range(-0.6..0.6)),
+        }
+    }
+
+    fn array(rng: &mut Pcg64, n: usize) -> String {
+        let n = if rng.random_bool(0.9) { n } else { rng.random_range(0..8) };
+        format!("[{}]", (0..n).map(|_| number(rng)).collect::<Vec<_>>().join(","))
+    }
+
+    fn joints(rng: &mut Pcg64) -> String {
+        let mut keys = vec!["l0", "l1", "l2", "theta0", "theta1", "theta2"];
+        if rng.random_bool(0.05) {
+            keys.pop();
+        }
+        if rng.random_bool(0.05) {
+            keys.push("slop");
+        }
+        // Leg lengths near their strokes, so that many lines are answered.
+        let body: Vec<String> = keys
+            .iter()
+            .map(|k| {
+                let v = if k.starts_with('l') && rng.random_bool(0.8) {
+                    format!("{}", rng.random_range(0.34..0.58))
+                } else {
+                    number(rng)
+                };
+                format!("\"{k}\": {v}")
+            })
+            .collect();
+        format!("{{{}}}", body.join(", "))
+    }
+
+    /// A request for `command` most of the time (with values near the workspace, so that many
+    /// are answered), else anything.
+    fn line(rng: &mut Pcg64, command: usize) -> Vec<u8> {
+        let kind = if rng.random_bool(0.7) { [2, 5, 8][command] } else { rng.random_range(0..10) };
+        let text = match kind {
+            0 => return (0..rng.random_range(0..40)).map(|_| rng.random::<u8>()).filter(|b| *b != b'\n').collect(),
+            1 => "{\"q\": [0, 0".to_string(),
+            2..=4 if rng.random_bool(0.7) => {
+                let q: Vec<String> = (0..6)
+                    .map(|i| format!("{}", rng.random_range(-0.3..0.3) * if i == 2 { 0.1 } else { 1.0 }))
+                    .collect();
+                format!("{{\"q\": [{}]}}", q.join(","))
+            }
+            2..=4 => format!("{{\"q\": {}}}", array(rng, 6)),
+            5..=7 if rng.random_bool(0.7) => {
+                // A rigid pose near the home pose.
+                let w = nalgebra::Vector3::new(rng.random(), rng.random(), rng.random::<f64>())
+                    - nalgebra::Vector3::repeat(0.5);
+                let r = if w.norm() > 1e-9 {
+                    fulcrum_kinematics::se3::exp3(&w.normalize(), rng.random_range(-1.0..1.0))
+                } else {
+                    nalgebra::Matrix3::identity()
+                };
+                let p = nalgebra::Vector3::new(
+                    rng.random_range(-0.05..0.05),
+                    rng.random_range(-0.05..0.05),
+                    rng.random_range(0.05..0.3),
+                );
+                format!("{{\"g_ft\": {}}}", serde_json::to_string(&Se3::new(r, p).to_rows()).unwrap())
+            }
+            5..=7 => {
+                let rows: Vec<String> = (0..4).map(|_| array(rng, 4)).collect();
+                let prev =
+                    if rng.random_bool(0.2) { format!(", \"previous\": {}", joints(rng)) } else { String::new() };
+                format!("{{\"g_ft\": [{}]{prev}}}", rows.join(","))
+            }
+            _ => format!("{{\"joints\": {}}}", joints(rng)),
+        };
+        text.into_bytes()
+    }
+
+    #[test]
+    fn every_line_gets_one_answer_and_no_line_panics() {
+        let robot = Robot::berkeley_ucsf_1999();
+        let n: usize = std::env::var("FULCRUM_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(100_000);
+        let mut rng = Pcg64::seed_from_u64(7);
+        for command in 0..3 {
+            let (mut answered, mut done) = (0, 0);
+            while done < n {
+                let mut input = Vec::new();
+                let batch = 1000.min(n - done);
+                for _ in 0..batch {
+                    input.extend(line(&mut rng, command));
+                    input.push(b'\n');
+                }
+                let mut out = Vec::new();
+                let (mut prev, mut warm) = (None, None);
+                batch_io(&input[..], &mut out, |l| match command {
+                    0 => master_fk(&robot, l),
+                    1 => slave_ik(&robot, l, prev.as_ref()).map(|(v, j)| {
+                        prev = Some(j);
+                        v
+                    }),
+                    _ => slave_fk(&robot, l, warm.as_ref()).map(|(v, tf)| {
+                        warm = Some(tf);
+                        v
+                    }),
+                })
+                .unwrap();
+                let lines: Vec<&[u8]> = input.split(|b| *b == b'\n').filter(|l| !l.is_empty()).collect();
+                let blank = lines.iter().filter(|l| std::str::from_utf8(l).is_ok_and(|s| s.trim().is_empty())).count();
+                let answers: Vec<Value> =
+                    String::from_utf8(out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+                assert_eq!(answers.len(), lines.len() - blank, "one answer a line");
+                for a in &answers {
+                    if let Some(e) = a.get("error") {
+                        assert!(e.as_str().is_some_and(|e| e.starts_with("line ")), "{a}");
+                    } else {
+                        answered += 1;
+                        // An answer holds finite numbers only (JSON writes NaN as null).
+                        assert!(!a.to_string().contains("null"), "{a}");
+                    }
+                }
+                done += batch;
+            }
+            eprintln!("batch command {command}: {answered} of {n} lines answered, the rest refused by line");
+            assert!(answered > n / 20, "the fuzz reaches the kinematics: {answered} of {n}");
+        }
+    }
+}

@@ -64,18 +64,9 @@ fn load_robot(path: Option<&PathBuf>) -> Result<Robot, String> {
         Some(p) => RobotDescription::from_file(p).map_err(|e| e.to_string())?,
         None => RobotDescription::berkeley_ucsf_1999(),
     };
-    // A [plant] section, when there is one, is checked at load too: a bad physical parameter or an
-    // unstable step is reported before any command runs.
-    if desc.plant.is_some() {
-        fulcrum_plant::Plant::new(&desc).map_err(|e| e.to_string())?;
-    }
-    if desc.safety.is_some() {
-        fulcrum_safety::SafetyDescription::from_table(desc.safety.as_ref()).map_err(|e| e.to_string())?;
-    }
-    if desc.control.is_some() {
-        fulcrum_control::ControlDescription::from_table(desc.control.as_ref()).map_err(|e| e.to_string())?;
-    }
-    Ok(Robot::new(desc))
+    // Every section is checked at load: a bad physical parameter or an unstable step is reported
+    // before any command runs.
+    fulcrum_sim::checked_robot(desc)
 }
 
 fn main() -> ExitCode {
@@ -102,5 +93,79 @@ fn main() -> ExitCode {
             eprintln!("error: {e}");
             ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod fuzz {
+    //! The command line's numbers fed what a user could type: every flag that takes a number,
+    //! through clap and through the command's own checks. Nothing panics, and every refusal names
+    //! its flag. 100,000 command lines (`FULCRUM_FUZZ_CASES` for more).
+
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_pcg::Pcg64;
+
+    fn number(rng: &mut Pcg64) -> String {
+        const ODD: [&str; 14] = [
+            "nan",
+            "inf",
+            "-inf",
+            "1e999",
+            "-0",
+            "",
+            "abc",
+            "0x10",
+            "1,5",
+            "1e-320",
+            "18446744073709551616",
+            "-1",
+            "+3",
+            " 2",
+        ];
+        match rng.random_range(0..6) {
+            0 => ODD[rng.random_range(0..ODD.len())].to_string(),
+            1 => format!("{:e}", 10f64.powf(rng.random_range(-20.0..20.0))),
+            2 => format!("{}", rng.random_range(-1000i64..1000)),
+            _ => format!("{}", rng.random_range(-100.0..100.0)),
+        }
+    }
+
+    #[test]
+    fn numbers_on_the_command_line_are_checked_and_refusals_name_the_flag() {
+        let robot = Robot::berkeley_ucsf_1999();
+        let n: usize = std::env::var("FULCRUM_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(100_000);
+        let mut rng = Pcg64::seed_from_u64(11);
+        let kinds = ["encoder_jump", "nan_reading", "nothing", ""];
+        let (mut accepted, mut refused) = (0, 0);
+        for _ in 0..n {
+            let flag = rng.random_range(0..6);
+            let value = match flag {
+                2 => format!("{}@{}", kinds[rng.random_range(0..kinds.len())], number(&mut rng)),
+                _ => number(&mut rng),
+            };
+            let (args, name): (Vec<&str>, &str) = match flag {
+                0 => (vec!["fulcrum", "sim", "--duration", &value], "--duration"),
+                1 => (vec!["fulcrum", "sim", "--seed", &value], "--seed"),
+                2 => (vec!["fulcrum", "sim", "--fault", &value], "--fault"),
+                3 => (vec!["fulcrum", "safety", "campaign", "--faults", &value], "--faults"),
+                4 => (vec!["fulcrum", "safety", "campaign", "--seed", &value], "--seed"),
+                _ => (vec!["fulcrum", "sim", "--scenario", "knot-tying", "--duration", &value], "--duration"),
+            };
+            let checked = match Cli::try_parse_from(&args) {
+                Err(e) => Err(e.to_string()),
+                Ok(Cli { command: Command::Sim(a), .. }) => sim_cmd::checked(&robot, &a).map(|_| ()),
+                Ok(_) => Ok(()),
+            };
+            match checked {
+                Ok(()) => accepted += 1,
+                Err(e) => {
+                    refused += 1;
+                    assert!(e.contains(name), "{args:?}: the refusal does not name {name}: {e}");
+                }
+            }
+        }
+        eprintln!("command lines: {accepted} accepted, {refused} refused naming their flag");
+        assert!(accepted > n / 10 && refused > n / 10, "{accepted} accepted, {refused} refused");
     }
 }

@@ -27,10 +27,10 @@ pub enum SafetyCommand {
 #[derive(Args)]
 pub struct CampaignArgs {
     /// Faults to inject (at least one of each class).
-    #[arg(long, default_value_t = 30)]
+    #[arg(long, default_value_t = 30, allow_hyphen_values = true)]
     faults: usize,
     /// Seed of the fault times and the noise.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, allow_hyphen_values = true)]
     seed: u64,
     /// Fault classes to inject (repeatable; default: the fifteen of `fulcrum sim --help`).
     /// `roll_sensor_drift` is a fault the monitor cannot see (the roll has no redundant sensor):

@@ -36,10 +36,10 @@ pub struct SimArgs {
     #[arg(long, default_value = scenario::DEFAULT, value_name = "NAME|FILE")]
     scenario: String,
     /// Length of the motion (s); default: the scenario's own.
-    #[arg(long, value_name = "S", allow_negative_numbers = true)]
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
     duration: Option<f64>,
     /// Seed of the sensor noise.
-    #[arg(long, default_value_t = 1, value_name = "N")]
+    #[arg(long, default_value_t = 1, value_name = "N", allow_hyphen_values = true)]
     seed: u64,
     /// Output folder: summary.json, report.md, tracking.png/.svg, run.mcap.
     #[arg(long, default_value = "out/sim", value_name = "DIR")]
@@ -59,21 +59,21 @@ pub struct SimArgs {
     /// heartbeat_loss, controller_hang, sensor_dropout, stuck_sensor, noise_burst, nan_reading,
     /// drift, redundant_disagreement, encoder_jump, actuator_runaway, actuator_saturation,
     /// hydraulic_leak, tendon_slip, command_spike, out_of_range_setpoint.
-    #[arg(long, value_name = "KIND@SECONDS")]
+    #[arg(long, value_name = "KIND@SECONDS", allow_hyphen_values = true)]
     fault: Option<String>,
     /// Replay: which hand of the recording.
     #[arg(long, value_enum, default_value = "right")]
     hand: HandArg,
     /// Replay: recorded-to-master scale (default: fitted so the motion spans the master's reach).
-    #[arg(long, value_name = "X")]
+    #[arg(long, value_name = "X", allow_hyphen_values = true)]
     replay_scale: Option<f64>,
     /// Replay: where the recording's mean position lands, mm in the master's base frame from the
     /// handle's home position, `x,y,z` (default 0,0,0).
-    #[arg(long, value_name = "X,Y,Z", value_delimiter = ',', allow_negative_numbers = true)]
+    #[arg(long, value_name = "X,Y,Z", value_delimiter = ',', allow_hyphen_values = true)]
     replay_offset_mm: Option<Vec<f64>>,
     /// Replay: rotation from the recording's frame to the master's base frame, X-Y-Z Euler angles
     /// in degrees (default 0,0,0: directions kept).
-    #[arg(long, value_name = "A,B,C", value_delimiter = ',', allow_negative_numbers = true)]
+    #[arg(long, value_name = "A,B,C", value_delimiter = ',', allow_hyphen_values = true)]
     replay_align_deg: Option<Vec<f64>>,
 }
 
@@ -115,8 +115,21 @@ fn scenario_for(robot: &Robot, a: &SimArgs) -> Result<Scenario, String> {
     Ok(sc)
 }
 
-pub fn run(robot: &Robot, a: &SimArgs) -> Result<(), String> {
+/// The checks of a run's arguments, before anything is built: the fault, the scenario (and a
+/// replay's mapping), the motion's length. Every refusal names the flag.
+pub fn checked(
+    robot: &Robot,
+    a: &SimArgs,
+) -> Result<(Option<fulcrum_sim::safety::Fault>, Scenario, RunOptions), String> {
     let fault = a.fault.as_deref().map(parse_fault).transpose()?;
+    let sc = scenario_for(robot, a)?;
+    let opts = RunOptions { duration: a.duration, seed: a.seed };
+    fulcrum_sim::run::motion_duration(&sc, &opts)?;
+    Ok((fault, sc, opts))
+}
+
+pub fn run(robot: &Robot, a: &SimArgs) -> Result<(), String> {
+    let (fault, sc, opts) = checked(robot, a)?;
     let safe = if !a.no_safety {
         Some(fulcrum_sim::safety::SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?)
     } else {
@@ -126,10 +139,7 @@ pub fn run(robot: &Robot, a: &SimArgs) -> Result<(), String> {
         Some(sw) => sw.ws.clone(),
         None => Workstation::new(robot.clone()).map_err(|e| e.to_string())?,
     };
-    let sc = scenario_for(robot, a)?;
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
-    let opts = RunOptions { duration: a.duration, seed: a.seed };
-    fulcrum_sim::run::motion_duration(&sc, &opts)?;
     let total = fulcrum_sim::run::total_cycles(&ws, &sc, &opts);
     let bar = ProgressBar::new(total);
     bar.set_style(

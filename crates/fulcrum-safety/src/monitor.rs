@@ -498,24 +498,25 @@ impl SafetyMonitor {
             trip(Check::PlantModel, "tissue contact", f64::NAN, 0.0);
         }
         // The controller's setpoint: in range (else clamped to it), no faster than the spike
-        // bound (else rate-limited), its tip inside the allowed region (else the last safe one).
+        // bound (else rate-limited), its pose computable, its passive joints and tip inside the
+        // allowed region (else the last safe one). Each reason is a check of its own, logged when
+        // it starts.
         let base = s.safe_setpoint.unwrap_or(u.primary);
         let mut setpoint = u.setpoint;
-        let mut clamp = None;
         for k in 0..7 {
             let [lo, hi] = d.joint_limits[k];
             let x = u.setpoint[k];
             if !x.is_finite() {
                 setpoint[k] = base[k];
-                clamp.get_or_insert((Check::SetpointRange, JOINTS[k], x, hi));
+                trip(Check::SetpointRange, JOINTS[k], x, hi);
             } else if !(x >= lo && x <= hi) {
                 setpoint[k] = x.clamp(lo, hi);
-                clamp.get_or_insert((Check::SetpointRange, JOINTS[k], x, if x < lo { lo } else { hi }));
+                trip(Check::SetpointRange, JOINTS[k], x, if x < lo { lo } else { hi });
             }
             let step = setpoint[k] - base[k];
             if !(step.abs() <= d.setpoint_step_max[k]) {
                 setpoint[k] = base[k] + step.clamp(-d.setpoint_step_max[k], d.setpoint_step_max[k]);
-                clamp.get_or_insert((Check::SetpointSpike, JOINTS[k], step.abs(), d.setpoint_step_max[k]));
+                trip(Check::SetpointSpike, JOINTS[k], step.abs(), d.setpoint_step_max[k]);
             }
         }
         // The setpoint's pose: one that cannot be computed, or that puts a passive joint past its
@@ -532,7 +533,7 @@ impl SafetyMonitor {
                         let name = d.forbidden.get(i).map_or("forbidden region", |f| f.name.as_str());
                         (Check::SetpointForbidden, name, depth, 0.0)
                     };
-                    clamp.get_or_insert(c);
+                    trip(c.0, c.1, c.2, c.3);
                 }
             }
             Err(e) => {
@@ -546,11 +547,8 @@ impl SafetyMonitor {
                         (Check::SetpointKinematics, "setpoint pose", value, limit)
                     }
                 };
-                clamp.get_or_insert(c);
+                trip(c.0, c.1, c.2, c.3);
             }
-        }
-        if let Some((check, what, value, limit)) = clamp {
-            trip(check, what, value, limit);
         }
         s.safe_setpoint = Some(setpoint);
         // Tracking of the setpoint passed on.
