@@ -30,6 +30,8 @@ pub enum KinCommand {
         independent: bool,
     },
     /// Slave forward kinematics (eqs. (27)-(39)): `{"joints": {...}}` -> `{"g_ft", "iterations", "residual"}`.
+    /// Joints outside their limits, or whose pose puts a passive joint (insertion, universal or
+    /// ball joint) past its limit, are refused naming the joint, as `slave-ik` refuses the pose.
     ///
     /// Newton is warm-started from the previous line's solution (and started cold when that does
     /// not converge) unless `--cold` is given.
@@ -185,7 +187,10 @@ struct SlaveFkIn {
 
 fn slave_fk(robot: &Robot, line: &str, warm: Option<&[f64; 4]>) -> Result<(Value, [f64; 4]), String> {
     let input: SlaveFkIn = parse(line)?;
+    robot.slave.check_limits(&input.joints).map_err(|e| e.to_string())?;
     let fk = robot.slave.fk_retrying(&input.joints, warm, &NewtonOptions::default()).map_err(|e| e.to_string())?;
+    // The passive joints too, with the limits IK uses: FK answers exactly the poses IK answers.
+    robot.slave.check_passive(&fk.theta_f).map_err(|e| e.to_string())?;
     let tip = robot.slave.tip(&fk.g_ft);
     Ok((
         json!({ "g_ft": fk.g_ft.to_rows(), "tip": [tip.x, tip.y, tip.z], "iterations": fk.iterations, "residual": fk.residual }),

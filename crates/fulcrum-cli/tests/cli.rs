@@ -542,3 +542,15 @@ fn a_stop_is_logged_as_fault_and_disengage_and_a_nan_fault_leaves_a_readable_log
     assert!(text.contains("3700 cycles read"), "{text}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn slave_fk_refuses_a_pose_outside_the_passive_limits_as_slave_ik_does() {
+    // Inside every actuated limit, the tool nearly out of the trocar (about 1 mm of insertion).
+    let out = fulcrum(
+        &["kin", "slave-fk"],
+        "{\"joints\": {\"l0\": 0.36, \"l1\": 0.36, \"l2\": 0.36, \"theta0\": 0, \"theta1\": 0.2, \"theta2\": 0.3}}\n",
+    );
+    let v = lines(&out);
+    let e = v[0]["error"].as_str().unwrap();
+    assert!(e.contains("insertion") && e.contains("0.030000"), "{e}");
+}
