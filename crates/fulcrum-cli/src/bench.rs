@@ -160,15 +160,16 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
                 roll_pressure: 1e5 * (3.0 * t).sin(),
                 gripper_pressure: 1e5,
                 external: [0.0; 7],
-                master_torques: [0.0; 6],
-                hand,
             }
         })
         .collect();
+    // The plant step: the slave's plant and the master device with the hand on it.
+    let mut ms = fulcrum_plant::master_device::MasterState::default();
     let plant_step_ns = timer.time(n, |i| {
         plant.step(&mut ps, black_box(&inputs[i % count]));
+        plant.master.step(&mut ms, &[0.0; 6], black_box(&hand));
     });
-    black_box(&ps);
+    black_box((&ps, &ms));
     let control_cycle_ns = control_cycle(robot, &mut timer, n)?;
     let safety_cycle_ns = safety_cycle(robot, &mut timer, n, &joints)?;
     let (sim_realtime_factor_logged, sim_realtime_factor_unlogged) = realtime_factors(robot, args.quick)?;
@@ -228,13 +229,13 @@ fn control_cycle(robot: &Robot, timer: &mut Timer, n: usize) -> Result<f64, Stri
     let mut input = resting_hand(&ws);
     input.engage = true;
     ws.cycle(&mut s, &input, &mut events);
-    if !s.slave.teleop_engaged {
+    if !s.slave.machine.teleop_engaged {
         return Err("bench: teleoperation did not engage".into());
     }
     // A loop of the handle about its home, 20 mm across, held by the master's joints.
     let count = 1024;
     let opts = fulcrum_kinematics::master::DlsOptions::default();
-    let mut q = s.plant.master.q;
+    let mut q = s.master.device.q;
     let qs: Vec<[f64; 6]> = (0..count)
         .map(|k| {
             let t = std::f64::consts::TAU * k as f64 / count as f64;
@@ -245,13 +246,17 @@ fn control_cycle(robot: &Robot, timer: &mut Timer, n: usize) -> Result<f64, Stri
         })
         .collect();
     events.clear();
+    // Both sides' control programs and the link between them: the master side's forward
+    // kinematics and command, the slave side's decoding, mapping, IK, FK, servos and feedback.
     let ns = timer.time(n, |i| {
-        s.plant.master.q = qs[i % count];
-        black_box(ws.control(&mut s, black_box(&input), &mut events));
+        s.master.device.q = qs[i % count];
+        ws.master_side(&mut s, black_box(&input));
+        black_box(ws.control(&mut s, &mut events));
+        ws.send_feedback(&mut s);
         events.clear();
     });
-    if s.teleop.clamped > 0 {
-        return Err(format!("bench: {} control-cycle setpoints were clamped", s.teleop.clamped));
+    if s.slave.teleop.clamped > 0 {
+        return Err(format!("bench: {} control-cycle setpoints were clamped", s.slave.teleop.clamped));
     }
     Ok(ns)
 }

@@ -11,6 +11,7 @@ use std::time::Instant;
 use clap::{Args, ValueEnum};
 use fulcrum_control::SERVO_JOINTS;
 use fulcrum_kinematics::Robot;
+use fulcrum_link::sim::{Impairment, SimLink};
 use fulcrum_sim::jigsaws::{Hand, ReplayMapping};
 use fulcrum_sim::metrics::Trace;
 use fulcrum_sim::record::{McapRecorder, NoRecord};
@@ -61,6 +62,22 @@ pub struct SimArgs {
     /// hydraulic_leak, tendon_slip, command_spike, out_of_range_setpoint.
     #[arg(long, value_name = "KIND@SECONDS", allow_hyphen_values = true)]
     fault: Option<String>,
+    /// The link between the master side and the slave side, impaired on simulated time (both
+    /// directions, deterministic from --seed): one-way delay (ms).
+    #[arg(long, value_name = "MS", default_value_t = 0.0, allow_hyphen_values = true)]
+    delay_ms: f64,
+    /// Link: extra one-way delay, uniform in [0, JITTER] (ms).
+    #[arg(long, value_name = "MS", default_value_t = 0.0, allow_hyphen_values = true)]
+    jitter_ms: f64,
+    /// Link: probability that a frame is lost.
+    #[arg(long, value_name = "P", default_value_t = 0.0, allow_hyphen_values = true)]
+    loss: f64,
+    /// Link: probability that a frame is held back 5 ms, so that later frames overtake it.
+    #[arg(long, value_name = "P", default_value_t = 0.0, allow_hyphen_values = true)]
+    reorder: f64,
+    /// Link: probability that a frame arrives twice.
+    #[arg(long, value_name = "P", default_value_t = 0.0, allow_hyphen_values = true)]
+    duplicate: f64,
     /// Replay: which hand of the recording.
     #[arg(long, value_enum, default_value = "right")]
     hand: HandArg,
@@ -115,29 +132,56 @@ fn scenario_for(robot: &Robot, a: &SimArgs) -> Result<Scenario, String> {
     Ok(sc)
 }
 
-/// The checks of a run's arguments, before anything is built: the fault, the scenario (and a
-/// replay's mapping), the motion's length. Every refusal names the flag.
+/// The link's impairment the flags ask for, both directions; the refusal names the flag.
+fn impairment(a: &SimArgs) -> Result<SimLink, String> {
+    for (flag, v, hi) in [
+        ("--delay-ms", a.delay_ms, 10_000.0),
+        ("--jitter-ms", a.jitter_ms, 10_000.0),
+        ("--loss", a.loss, 1.0),
+        ("--reorder", a.reorder, 1.0),
+        ("--duplicate", a.duplicate, 1.0),
+    ] {
+        if !(v >= 0.0 && v <= hi) {
+            return Err(format!("{flag} {v}: must be within [0, {hi}]"));
+        }
+    }
+    let imp = Impairment {
+        delay: a.delay_ms * 1e-3,
+        jitter: a.jitter_ms * 1e-3,
+        loss: a.loss,
+        reorder: a.reorder,
+        reorder_by: 5e-3,
+        duplicate: a.duplicate,
+    };
+    Ok(SimLink { command: imp, feedback: imp })
+}
+
+/// The checks of a run's arguments, before anything is built: the fault, the link's impairment,
+/// the scenario (and a replay's mapping), the motion's length. Every refusal names the flag.
 pub fn checked(
     robot: &Robot,
     a: &SimArgs,
-) -> Result<(Option<fulcrum_sim::safety::Fault>, Scenario, RunOptions), String> {
+) -> Result<(Option<fulcrum_sim::safety::Fault>, SimLink, Scenario, RunOptions), String> {
     let fault = a.fault.as_deref().map(parse_fault).transpose()?;
+    let link = impairment(a)?;
     let sc = scenario_for(robot, a)?;
     let opts = RunOptions { duration: a.duration, seed: a.seed };
     fulcrum_sim::run::motion_duration(&sc, &opts)?;
-    Ok((fault, sc, opts))
+    Ok((fault, link, sc, opts))
 }
 
 pub fn run(robot: &Robot, a: &SimArgs) -> Result<(), String> {
-    let (fault, sc, opts) = checked(robot, a)?;
+    let (fault, link, sc, opts) = checked(robot, a)?;
     let safe = if !a.no_safety {
-        Some(fulcrum_sim::safety::SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?)
+        let mut sw = fulcrum_sim::safety::SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?;
+        sw.ws.link = link;
+        Some(sw)
     } else {
         None
     };
     let ws = match &safe {
         Some(sw) => sw.ws.clone(),
-        None => Workstation::new(robot.clone()).map_err(|e| e.to_string())?,
+        None => Workstation { link, ..Workstation::new(robot.clone()).map_err(|e| e.to_string())? },
     };
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     let total = fulcrum_sim::run::total_cycles(&ws, &sc, &opts);
@@ -310,6 +354,28 @@ fn report(s: &Summary, sc: &Scenario, log: Option<&Path>) -> String {
         }
         r += "\n";
     }
+    let l = &s.link;
+    let c = l.impairment.command;
+    r += &format!(
+        "## Link\n\nMaster side to slave side and back through the in-process link (`docs/link.md`): one-way delay {:.1} ms, jitter {:.1} ms, loss {}, reordering {}, duplication {} each way. Commands: {} sent, {} lost, {} accepted by the slave, rejected: {} replayed, {} reordered, {} stale, {} malformed; longest gap between accepted commands {:.1} ms; the link's silence paused the slave {} times and faulted it {} times. Feedback: {} sent, {} lost.\n\n",
+        c.delay * 1e3,
+        c.jitter * 1e3,
+        c.loss,
+        c.reorder,
+        c.duplicate,
+        l.commands.sent,
+        l.commands.lost,
+        l.commands_accepted,
+        l.commands_rejected.replayed,
+        l.commands_rejected.reordered,
+        l.commands_rejected.stale,
+        l.commands_rejected.malformed,
+        l.longest_gap_ms,
+        l.pauses,
+        l.faults,
+        l.feedback.sent,
+        l.feedback.lost,
+    );
     r += "## Events\n\n| time (s) | event |\n|---|---|\n";
     for e in &s.events {
         r += &format!("| {:.3} | `{}` |\n", e.time_s, serde_json::to_string(&e.event).unwrap_or_default());

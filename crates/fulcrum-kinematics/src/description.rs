@@ -31,6 +31,10 @@ pub struct RobotDescription {
     /// validated strictly by `fulcrum-safety`; carried unparsed for the same reason.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub safety: Option<toml::Table>,
+    /// The link between the master side and the slave side (supervision timeouts, staleness),
+    /// parsed and validated strictly by `fulcrum-link`; carried unparsed for the same reason.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub link: Option<toml::Table>,
 }
 
 /// Identification of the robot.

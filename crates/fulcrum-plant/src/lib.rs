@@ -112,7 +112,10 @@ impl SlaveAxes {
     }
 }
 
-/// The state of the whole plant: one value that can be cloned, compared and replayed.
+/// The state of the slave's plant: one value that can be cloned, compared and replayed. The
+/// master device's state is apart ([`master_device::MasterState`], stepped by
+/// [`master_device::MasterDevice::step`]): the two devices stand at the two ends of the link and
+/// share nothing but what the link carries.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlantState {
     /// `l0 l1 l2`.
@@ -125,15 +128,13 @@ pub struct PlantState {
     pub roll: hydraulic::BladderJointState,
     /// The gripper (closing travel, m).
     pub gripper: hydraulic::BladderJointState,
-    /// The master and hand.
-    pub master: master_device::MasterState,
     /// Noise and drift of the roll's analog sensor.
     pub roll_sensor: sensors::AnalogSensorState,
     /// Noise and drift of the gripper's analog sensor.
     pub gripper_sensor: sensors::AnalogSensorState,
 }
 
-/// The plant's inputs for one step.
+/// The slave plant's inputs for one step.
 #[derive(Clone, Copy, Debug)]
 pub struct PlantInput {
     /// Amplifier voltages of `l0, l1, l2, theta0, theta2` (V).
@@ -145,10 +146,6 @@ pub struct PlantInput {
     /// External forces on `l0, l1, l2, theta0, theta1, theta2, gripper` (N or N m), e.g. from
     /// tissue and trocar through the Jacobian.
     pub external: [f64; 7],
-    /// Master motor torques.
-    pub master_torques: [f64; 6],
-    /// What the hand intends.
-    pub hand: master_device::HandIntent,
 }
 
 /// What the sensors read.
@@ -163,8 +160,8 @@ pub struct PlantReadings {
 }
 
 impl Plant {
-    /// The plant at rest at the slave joints `j`, master at zero, gripper open, sensor noise from
-    /// the stream `seed`.
+    /// The slave's plant at rest at the joints `j`, gripper open, sensor noise from the stream
+    /// `seed`.
     pub fn rest(&self, j: &fulcrum_kinematics::SlaveJoints, seed: u64) -> PlantState {
         let s = &self.description.sensors;
         PlantState {
@@ -173,13 +170,12 @@ impl Plant {
             wrist_yaw: self.axes.wrist_yaw.rest(j.theta2),
             roll: self.roll.rest(j.theta1),
             gripper: self.gripper.rest(self.gripper.d.range[0]),
-            master: master_device::MasterState::default(),
             roll_sensor: s.roll_sensor.state(seed),
             gripper_sensor: s.gripper_sensor.state(seed.wrapping_add(1)),
         }
     }
 
-    /// One fixed step of every part of the plant.
+    /// One fixed step of every part of the slave's plant.
     #[inline]
     pub fn step(&self, s: &mut PlantState, u: &PlantInput) {
         for k in 0..3 {
@@ -189,7 +185,6 @@ impl Plant {
         self.roll.step(&mut s.roll, u.roll_pressure, u.external[4]);
         self.axes.wrist_yaw.step(&mut s.wrist_yaw, u.voltages[4], u.external[5]);
         self.gripper.step(&mut s.gripper, u.gripper_pressure, u.external[6]);
-        self.master.step(&mut s.master, &u.master_torques, &u.hand);
     }
 
     /// The sensor readings now; `dt` since the last reading (for the drift).

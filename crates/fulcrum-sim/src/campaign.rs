@@ -180,7 +180,7 @@ pub fn run_one(
         if let Some(tr) = trace.as_deref_mut() {
             tr.time.push(t);
             tr.excursion_mm.push(ex * 1e3);
-            tr.error.push(s.ws.setpoint[0] - s.ws.actual[0]);
+            tr.error.push(s.ws.slave.setpoint[0] - s.ws.slave.actual[0]);
             tr.powered.push(s.powered);
         }
         events.clear();
@@ -373,7 +373,7 @@ pub fn press(base: &SafeWorkstation, model: fulcrum_plant::tissue::ContactModel,
     power_up(ws, &mut s.ws, &mut events);
     // Homing, bounded: a monitor that stopped the slave would leave it unhomed.
     for _ in 0..((ws.control.homing_duration / ws.dt) as usize + 10) {
-        if s.ws.slave.is_homed {
+        if s.ws.slave.machine.is_homed {
             break;
         }
         sw.cycle(&mut s, &rest, &mut events);
@@ -396,7 +396,7 @@ pub fn press(base: &SafeWorkstation, model: fulcrum_plant::tissue::ContactModel,
         let g = Se3::new(ws.home_pose.r, ws.home_pose.p + axis * dz);
         if let Ok(ik) = ws.robot.slave.ik(&g, Some(&prev)) {
             prev = ik.joints;
-            let mut sp = s.ws.setpoint;
+            let mut sp = s.ws.slave.setpoint;
             sp[..6].copy_from_slice(&ik.joints.to_array());
             let _ = ws.servo_jp(&mut s.ws, &sp);
         }

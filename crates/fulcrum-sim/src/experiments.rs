@@ -46,7 +46,7 @@ pub fn enabled_and_homed(ws: &Workstation, seed: u64) -> WorkstationState {
     let input = resting_hand(ws);
     ws.command(&mut s, Command::Enable, &mut events).expect("enable from DISABLED");
     ws.command(&mut s, Command::Home, &mut events).expect("home when ENABLED");
-    while !s.slave.is_homed {
+    while !s.slave.machine.is_homed {
         ws.cycle(&mut s, &input, &mut events);
     }
     s
@@ -68,7 +68,7 @@ pub fn step_response(
         ws.cycle(&mut s, &input, &mut events);
     }
     let x0 = Workstation::actual(&s)[k];
-    let mut sp = s.setpoint;
+    let mut sp = s.slave.setpoint;
     sp[k] = x0 + step;
     ws.servo_jp(&mut s, &sp)?;
     let target = sp[k];

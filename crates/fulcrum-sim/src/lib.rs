@@ -24,7 +24,7 @@ pub use run::{RunOptions, RunOutput, Summary, run};
 
 /// A robot description checked as every command checks it at load: its kinematic part (already
 /// validated when it was read), then its `[plant]` (every parameter in its plausible range, every
-/// mode stable at the step), `[control]` and `[safety]` sections when present. The error names the
+/// mode stable at the step), `[control]`, `[safety]` and `[link]` sections when present. The error names the
 /// dotted key and the value.
 pub fn checked_robot(desc: fulcrum_kinematics::RobotDescription) -> Result<fulcrum_kinematics::Robot, String> {
     if desc.plant.is_some() {
@@ -35,6 +35,9 @@ pub fn checked_robot(desc: fulcrum_kinematics::RobotDescription) -> Result<fulcr
     }
     if desc.control.is_some() {
         fulcrum_control::ControlDescription::from_table(desc.control.as_ref()).map_err(|e| e.to_string())?;
+    }
+    if desc.link.is_some() {
+        fulcrum_link::LinkDescription::from_table(desc.link.as_ref()).map_err(|e| e.to_string())?;
     }
     Ok(fulcrum_kinematics::Robot::new(desc))
 }

@@ -313,37 +313,41 @@ impl<W: Write + Seek> Recorder for McapRecorder<W> {
         let cycle = s.cycle.saturating_sub(1);
         let ns = (cycle as f64 * ws.dt * 1e9).round() as u64;
         let t = Time::from_nanos(ns);
-        let actual = s.actual;
-        let master_q = s.plant.master.q;
+        let actual = s.slave.actual;
+        let master_q = s.master.device.q;
         // Velocities by difference with the previous cycle.
         let (va, vm, vq) = match self.previous {
             Some((c, a, m, q)) if c + 1 == cycle => {
                 let h = 1.0 / ws.dt;
                 (
                     std::array::from_fn::<f64, 7, _>(|k| (actual[k] - a[k]) * h),
-                    std::array::from_fn::<f64, 7, _>(|k| (s.measured[k] - m[k]) * h),
+                    std::array::from_fn::<f64, 7, _>(|k| (s.slave.measured[k] - m[k]) * h),
                     std::array::from_fn::<f64, 6, _>(|k| (master_q[k] - q[k]) * h),
                 )
             }
             _ => ([0.0; 7], [0.0; 7], [0.0; 6]),
         };
-        self.previous = Some((cycle, actual, s.measured, master_q));
+        self.previous = Some((cycle, actual, s.slave.measured, master_q));
         let ch = self.ch;
         self.put(ch.master_js, ns, &joint_state(ns, "master", &MASTER_JOINT_NAMES, &master_q, &vq, &[]))?;
-        self.put(ch.master_cp, ns, &PoseMsg { timestamp: t, frame_id: "master_base", pose: pose(&s.master_cp) })?;
-        self.put(ch.setpoint_js, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &s.setpoint, &[], &[]))?;
-        self.put(ch.setpoint_cp, ns, &PoseMsg { timestamp: t, frame_id: "fulcrum", pose: pose(&s.setpoint_cp) })?;
-        self.put(ch.measured_js, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &s.measured, &vm, &[]))?;
-        self.put(ch.measured_cp, ns, &PoseMsg { timestamp: t, frame_id: "fulcrum", pose: pose(&s.measured_cp) })?;
+        self.put(
+            ch.master_cp,
+            ns,
+            &PoseMsg { timestamp: t, frame_id: "master_base", pose: pose(&s.master.master_cp) },
+        )?;
+        self.put(ch.setpoint_js, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &s.slave.setpoint, &[], &[]))?;
+        self.put(ch.setpoint_cp, ns, &PoseMsg { timestamp: t, frame_id: "fulcrum", pose: pose(&s.slave.setpoint_cp) })?;
+        self.put(ch.measured_js, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &s.slave.measured, &vm, &[]))?;
+        self.put(ch.measured_cp, ns, &PoseMsg { timestamp: t, frame_id: "fulcrum", pose: pose(&s.slave.measured_cp) })?;
         self.put(ch.actual_js, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &actual, &va, &[]))?;
-        self.put(ch.servo_jf, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &[], &[], &s.command))?;
+        self.put(ch.servo_jf, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &[], &[], &s.slave.command))?;
         let st = StateMsg {
             stamp: t,
-            state: s.slave.state,
-            is_homed: s.slave.is_homed,
-            is_busy: s.slave.is_busy,
-            teleop_engaged: s.slave.teleop_engaged,
-            setpoint_clamped: s.clamped,
+            state: s.slave.machine.state,
+            is_homed: s.slave.machine.is_homed,
+            is_busy: s.slave.machine.is_busy,
+            teleop_engaged: s.slave.machine.teleop_engaged,
+            setpoint_clamped: s.slave.clamped,
         };
         self.put(ch.state, ns, &st)?;
         for e in events {

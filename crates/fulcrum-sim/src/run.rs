@@ -109,6 +109,8 @@ pub struct Summary {
     pub gripper: Option<JointSummary>,
     /// Servo cycles whose setpoint was clamped to the reachable set.
     pub clamped_setpoints: u64,
+    /// The link between the two sides: its impairment and what crossed it.
+    pub link: LinkSummary,
     /// What happened.
     pub events: Vec<TimedEvent>,
     /// Whether the safety system (watchdog, monitor, force limiter) ran: the default of
@@ -120,6 +122,27 @@ pub struct Summary {
     /// The fault injected, if any.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fault: Option<crate::safety::Fault>,
+}
+
+/// The link in a run's summary.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LinkSummary {
+    /// The impairment (s and probabilities, each direction).
+    pub impairment: fulcrum_link::sim::SimLink,
+    /// Commands (master to slave): what the link did.
+    pub commands: fulcrum_link::sim::DirectionStats,
+    /// Feedback (slave to master): what the link did.
+    pub feedback: fulcrum_link::sim::DirectionStats,
+    /// Commands the slave accepted.
+    pub commands_accepted: u64,
+    /// Commands the slave dropped, by reason.
+    pub commands_rejected: fulcrum_link::receiver::Rejected,
+    /// Times the link's silence paused the slave.
+    pub pauses: u64,
+    /// Times it put the slave in FAULT.
+    pub faults: u64,
+    /// The longest time between two accepted commands (ms).
+    pub longest_gap_ms: f64,
 }
 
 /// Everything a run produces.
@@ -310,7 +333,7 @@ fn drive<S, R: Recorder>(
         recorder.record_safety(&safety[safety_mark..])?;
         mark = events.len();
         safety_mark = safety.len();
-        trace.push(t, w.setpoint, w.actual, w.slave.teleop_engaged);
+        trace.push(t, w.slave.setpoint, w.slave.actual, w.slave.machine.teleop_engaged);
         if w.cycle.is_multiple_of(1000) {
             progress(w.cycle, total);
         }
@@ -367,7 +390,17 @@ pub fn summarise(
         engaged_s: trace.engaged_cycles() as f64 * ws.dt,
         joints,
         gripper: (trace.engaged_cycles() > 0).then(|| entry(6, None)),
-        clamped_setpoints: s.teleop.clamped,
+        clamped_setpoints: s.slave.teleop.clamped,
+        link: LinkSummary {
+            impairment: ws.link,
+            commands: s.link.stats[0],
+            feedback: s.link.stats[1],
+            commands_accepted: s.slave.receiver.accepted,
+            commands_rejected: s.slave.receiver.rejected,
+            pauses: s.slave.link_pauses,
+            faults: s.slave.link_faults,
+            longest_gap_ms: s.slave.receiver.longest_gap * 1e3,
+        },
         events,
         safety: false,
         safety_events: None,

@@ -244,7 +244,7 @@ impl SafeWorkstation {
     /// The initial state; `fault` is injected at its time.
     pub fn initial_state(&self, seed: u64, fault: Option<Fault>) -> SafeState {
         let ws = self.ws.initial_state(seed);
-        let tip = self.ws.robot.slave.tip(&ws.measured_cp);
+        let tip = self.ws.robot.slave.tip(&ws.slave.measured_cp);
         SafeState {
             ws,
             monitor: MonitorState::default(),
@@ -274,7 +274,7 @@ impl SafeWorkstation {
     /// The monitor's decoding of the primary lines.
     fn primary(&self, s: &WorkstationState) -> [f64; 7] {
         let se = &self.ws.plant.description.sensors;
-        let r = &s.readings;
+        let r = &s.slave.readings;
         let enc = |k: usize, cpr: &fulcrum_plant::sensors::EncoderDescription| {
             cpr.joint_position(r.counts[k], self.ratios[k])
         };
@@ -317,15 +317,15 @@ impl SafeWorkstation {
             return;
         }
         let first = t < f.at + 0.5 * self.ws.dt;
-        let lf = &mut s.ws.line_fault;
+        let lf = &mut s.ws.slave.line_fault;
         match f.kind {
             FaultKind::SensorDropout => lf.analog_forced[0] = Some(0.0),
-            FaultKind::StuckSensor if first => lf.count_frozen[1] = Some(s.ws.readings.counts[1]),
+            FaultKind::StuckSensor if first => lf.count_frozen[1] = Some(s.ws.slave.readings.counts[1]),
             FaultKind::NoiseBurst => lf.analog_noise[0] = if t < f.at + 0.3 { 0.5 } else { 0.0 },
             FaultKind::NanReading => lf.analog_forced[1] = Some(f64::NAN),
             FaultKind::EncoderJump if first => lf.count_offset[0] += 2000,
-            FaultKind::HydraulicLeak => s.ws.plant.roll.leak = 5e-10,
-            FaultKind::TendonSlip if first => s.ws.plant.wrist_yaw.slip += 0.1,
+            FaultKind::HydraulicLeak => s.ws.slave.plant.roll.leak = 5e-10,
+            FaultKind::TendonSlip if first => s.ws.slave.plant.wrist_yaw.slip += 0.1,
             FaultKind::RollSensorDrift => lf.analog_offset[0] += 0.05 * self.ws.dt,
             _ => {}
         }
@@ -337,19 +337,20 @@ impl SafeWorkstation {
         let t = ws.time(&s.ws);
         self.inject(s, t);
         let hung = self.active(s, FaultKind::ControllerHang, t, f64::INFINITY);
-        // The control program: plans and beats, unless it hangs.
-        let mut master_torques = [0.0; 6];
+        // The console runs on its own computer: a hung slave controller does not stop it.
+        ws.master_side(&mut s.ws, input);
+        // The slave's control program: plans and beats, unless it hangs.
         if !hung {
-            master_torques = ws.plan(&mut s.ws, input, events);
+            ws.plan(&mut s.ws, events);
             s.last_control = t;
             if !self.active(s, FaultKind::HeartbeatLoss, t, f64::INFINITY) {
                 self.watchdog.beat(&mut s.watchdog, t);
             }
             if self.active(s, FaultKind::CommandSpike, t, ws.dt) {
-                s.ws.setpoint[0] += 5e-3;
+                s.ws.slave.setpoint[0] += 5e-3;
             }
             if self.active(s, FaultKind::OutOfRangeSetpoint, t, 0.5) {
-                s.ws.setpoint[4] = 1.2;
+                s.ws.slave.setpoint[4] = 1.2;
             }
             // The local force limiter: a setpoint pressing the tissue past its bound moves back.
             s.limiter_failed = false;
@@ -360,15 +361,21 @@ impl SafeWorkstation {
             // A hung controller reads nothing: its lines are still read by the monitor.
             let _ = ws.measure(&mut s.ws);
         }
+        // A FAULT from any path (the link's supervision among them) is a stop: power cut and
+        // latched, as the monitor's own.
+        if s.ws.slave.machine.state == OperatingState::Fault && s.monitor.latched != Response::Stop {
+            s.monitor.latched = Response::Stop;
+            s.power_cut_at.get_or_insert(t);
+        }
         // The monitor, on its own sensors.
         let redundant = self.redundant(s, t);
-        let p = &s.ws.plant;
+        let p = &s.ws.slave.plant;
         let u = MonitorInput {
             t,
             dt: ws.dt,
             primary: self.primary(&s.ws),
             redundant,
-            analog_volts: [s.ws.readings.roll_volts, s.ws.readings.gripper_volts],
+            analog_volts: [s.ws.slave.readings.roll_volts, s.ws.slave.readings.gripper_volts],
             analog_range: ws.plant.description.sensors.roll_sensor.adc_range,
             currents: [
                 p.linear[0].current,
@@ -377,12 +384,12 @@ impl SafeWorkstation {
                 p.tool_roll.current,
                 p.wrist_yaw.current,
             ],
-            pressure_command: [s.ws.command[4], s.ws.command[6]],
+            pressure_command: [s.ws.slave.command[4], s.ws.slave.command[6]],
             pressure_measured: [p.roll.bladder_differential(), p.gripper.bladder_differential()],
             // The gross stage holds the arm on the fulcrum by construction (its kinematics are
             // exact), so the port feels no lateral force in this model.
             trocar_force: 0.0,
-            setpoint: s.ws.setpoint,
+            setpoint: s.ws.slave.setpoint,
             controller_cycle: t - s.last_control + ws.dt,
             force_limiter_failed: s.limiter_failed,
             plant_failed: s.plant_failed,
@@ -390,17 +397,17 @@ impl SafeWorkstation {
         let verdict = self.monitor.step(&mut s.monitor, &u, &mut s.events);
         match verdict.response {
             Response::None => {}
-            Response::Clamp => s.ws.setpoint = verdict.setpoint,
+            Response::Clamp => s.ws.slave.setpoint = verdict.setpoint,
             Response::Pause => {
-                if s.ws.slave.state == OperatingState::Enabled {
+                if s.ws.slave.machine.state == OperatingState::Enabled {
                     let _ = ws.command(&mut s.ws, Command::Pause, events);
                     s.paused_at.get_or_insert(t);
                 }
                 // Hold where it is.
-                s.ws.setpoint = u.primary;
+                s.ws.slave.setpoint = u.primary;
             }
             Response::Stop => {
-                if s.ws.slave.state != OperatingState::Fault {
+                if s.ws.slave.machine.state != OperatingState::Fault {
                     ws.fault(&mut s.ws, events);
                     s.power_cut_at.get_or_insert(t);
                 }
@@ -408,12 +415,14 @@ impl SafeWorkstation {
         }
         // The servos and the power stage.
         let mut plant_input = if hung {
-            s.held.unwrap_or_else(|| ws.servo(&mut s.ws, input, master_torques))
+            s.held.unwrap_or_else(|| ws.servo(&mut s.ws))
         } else {
-            let mut pi = ws.servo(&mut s.ws, input, master_torques);
+            let mut pi = ws.servo(&mut s.ws);
             // The grasp bound: the jaws' pressure never exceeds what gives the bound's force.
             pi.gripper_pressure = pi.gripper_pressure.clamp(-self.grip_pressure_max, self.grip_pressure_max);
             s.held = Some(pi);
+            // The feedback carries the setpoint the monitor passed on.
+            ws.send_feedback(&mut s.ws);
             pi
         };
         if self.active(s, FaultKind::ActuatorRunaway, t, f64::INFINITY) {
@@ -422,7 +431,6 @@ impl SafeWorkstation {
         if self.active(s, FaultKind::ActuatorSaturation, t, f64::INFINITY) {
             plant_input.voltages[1] = plant_input.voltages[1].clamp(-0.3, 0.3);
         }
-        plant_input.hand = input.hand;
         for i in 0..ws.substeps {
             let tp = t + i as f64 * ws.plant.description.dt;
             let on = self.watchdog.powered(&mut s.watchdog, tp) && s.monitor.latched != Response::Stop;
@@ -451,8 +459,9 @@ impl SafeWorkstation {
             if self.tissue.is_some() {
                 pi.external = self.contact(s);
             }
-            ws.plant.step(&mut s.ws.plant, &pi);
+            ws.plant.step(&mut s.ws.slave.plant, &pi);
         }
+        ws.step_master_device(&mut s.ws, input);
         if self.tissue.is_none() {
             // The true tip, once a cycle, for the excursion past the boundary.
             let _ = self.contact(s);
@@ -468,7 +477,7 @@ impl SafeWorkstation {
         let a = Workstation::actual(&s.ws);
         let j = SlaveJoints { l0: a[0], l1: a[1], l2: a[2], theta0: a[3], theta1: a[4], theta2: a[5] };
         let slave = &self.ws.robot.slave;
-        let Ok(fk) = slave.fk_retrying(&j, Some(&s.ws.theta_f), &self.ws.newton) else {
+        let Ok(fk) = slave.fk_retrying(&j, Some(&s.ws.slave.theta_f), &self.ws.newton) else {
             s.plant_failed = true;
             return s.contact_joint_forces;
         };
@@ -484,7 +493,7 @@ impl SafeWorkstation {
             s.plant_failed = true;
             return s.contact_joint_forces;
         };
-        let p = &s.ws.plant;
+        let p = &s.ws.slave.plant;
         let qd = Vector6::new(
             p.linear[0].velocity,
             p.linear[1].velocity,
@@ -510,16 +519,16 @@ impl SafeWorkstation {
     /// the monitor pauses.
     fn limit_force(&self, s: &mut SafeState, lim: &ForceLimit, tissue: &TissueDescription) {
         let slave = &self.ws.robot.slave;
-        let sp = SlaveJoints::from_array(std::array::from_fn(|k| s.ws.setpoint[k]));
+        let sp = SlaveJoints::from_array(std::array::from_fn(|k| s.ws.slave.setpoint[k]));
         let hold = |s: &mut SafeState| {
             s.limiter_failed = true;
             if let Some(safe) = s.monitor.safe_setpoint {
-                s.ws.setpoint[..6].copy_from_slice(&safe[..6]);
+                s.ws.slave.setpoint[..6].copy_from_slice(&safe[..6]);
             } else {
-                s.ws.setpoint[..6].copy_from_slice(&s.ws.measured[..6]);
+                s.ws.slave.setpoint[..6].copy_from_slice(&s.ws.slave.measured[..6]);
             }
         };
-        let Ok(fk) = slave.fk_retrying(&sp, Some(&s.ws.theta_f), &self.ws.newton) else {
+        let Ok(fk) = slave.fk_retrying(&sp, Some(&s.ws.slave.theta_f), &self.ws.newton) else {
             hold(s);
             return;
         };
@@ -532,7 +541,7 @@ impl SafeWorkstation {
             let mut g = fk.g_ft;
             g.p += shift;
             match slave.ik(&g, Some(&sp)) {
-                Ok(ik) => s.ws.setpoint[..6].copy_from_slice(&ik.joints.to_array()),
+                Ok(ik) => s.ws.slave.setpoint[..6].copy_from_slice(&ik.joints.to_array()),
                 Err(_) => hold(s),
             }
         }

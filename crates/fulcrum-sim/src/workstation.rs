@@ -25,7 +25,12 @@ use fulcrum_control::{
 use fulcrum_kinematics::se3::Se3;
 use fulcrum_kinematics::slave::NewtonOptions;
 use fulcrum_kinematics::{KinematicsError, Robot, SlaveJoints};
+use fulcrum_link::sim::{SimLink, SimLinkState, SimTransport};
+use fulcrum_link::{
+    Direction, Feedback, Frame, LinkDescription, LinkDescriptionError, MasterCommand, Message, Receiver, Transport,
+};
 use fulcrum_plant::master_device::HandIntent;
+use fulcrum_plant::master_device::MasterState;
 use fulcrum_plant::sensors::Calibration;
 use fulcrum_plant::{Plant, PlantError, PlantInput, PlantReadings, PlantState};
 use nalgebra::{Matrix3, Vector3, Vector6};
@@ -40,6 +45,9 @@ pub enum WorkstationError {
     /// The `[control]` section was refused.
     #[error(transparent)]
     Control(#[from] ControlDescriptionError),
+    /// The `[link]` section was refused.
+    #[error(transparent)]
+    Link(#[from] LinkDescriptionError),
     /// The plant's step does not divide the servo period.
     #[error(
         "`control.servo_rate_hz` = {servo_rate_hz}: the servo period must be a whole number of plant steps (plant.dt = {plant_dt} s)"
@@ -90,6 +98,10 @@ pub struct Workstation {
     pub handle_to_tool: Matrix3<f64>,
     /// Gross-stage Newton options for `measured_cp`.
     pub newton: NewtonOptions,
+    /// The in-process link's impairment (none by default).
+    pub link: SimLink,
+    /// The `[link]` section: supervision timeouts and staleness.
+    pub link_description: LinkDescription,
 }
 
 /// Something that happened, for the log and the summary.
@@ -135,6 +147,13 @@ pub enum Event {
     MeasuredPoseFailed {
         /// Why.
         reason: String,
+    },
+    /// No valid command arrived for longer than the link's bound: the slave paused or faulted.
+    LinkLost {
+        /// How long the link had been silent (s).
+        silence_s: f64,
+        /// The state it put the slave in.
+        response: OperatingState,
     },
 }
 
@@ -187,23 +206,58 @@ pub struct OperatorInput {
     pub engage: bool,
 }
 
-/// The whole changing state of the workstation: one value.
+/// The whole changing state of the workstation: one value. The master side and the slave side
+/// hold their own parts and meet only at the link, whose frames in flight are part of the value.
 #[derive(Clone, Debug, PartialEq)]
 pub struct WorkstationState {
     /// Servo cycles done.
     pub cycle: u64,
-    /// The plant.
+    /// The surgeon's console.
+    pub master: MasterSideState,
+    /// The robot.
+    pub slave: SlaveSideState,
+    /// The link between them.
+    pub link: SimLinkState,
+}
+
+/// What the master side (the console) holds: the master device with the hand on it, what its own
+/// encoders give, and what the link last delivered from the slave.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MasterSideState {
+    /// The master device and the hand (their physics).
+    pub device: MasterState,
+    /// The handle pose by the master's forward kinematics of its encoders (`measured_cp`).
+    pub master_cp: Se3,
+    /// The master's motor torques this cycle (the handle's weight compensated).
+    pub torques: [f64; 6],
+    /// The last command's sequence number.
+    pub seq: u64,
+    /// The feedback's receiving end.
+    pub receiver: Receiver,
+    /// The slave as the console last heard of it.
+    pub feedback: Option<Feedback>,
+}
+
+/// What the slave side (the robot's controller) holds: its plant, servos, mapping, states, and
+/// what the link last delivered from the master.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SlaveSideState {
+    /// The slave's plant.
     pub plant: PlantState,
     /// The joint servos.
     pub servo: ServoBankState,
     /// The teleoperation mapping.
     pub teleop: TeleopState,
     /// The slave's operating state.
-    pub slave: StateMachine,
+    pub machine: StateMachine,
     /// Cycles of homing left.
     pub homing_left: u64,
-    /// The operator's clutch in the previous cycle (engagement is tried on a press).
-    pub engage_wish: bool,
+    /// The clutch level last received (engagement is tried when it rises).
+    pub engage_level: bool,
+    /// The handle pose last received (`servo_cp`).
+    pub master_cp: Se3,
+    /// The grip last received, 0 open to 1 closed.
+    pub grip: f64,
     /// Setpoints `l0 l1 l2 theta0 theta1 theta2 gripper` (`setpoint_js`).
     pub setpoint: [f64; 7],
     /// The slave pose setpoint (`setpoint_cp`).
@@ -220,8 +274,6 @@ pub struct WorkstationState {
     pub theta_f: [f64; 4],
     /// Actuator commands: V for `l0 l1 l2 theta0 theta2`, Pa for `theta1` and the gripper.
     pub command: [f64; 7],
-    /// The handle pose (`master measured_cp`).
-    pub master_cp: Se3,
     /// Whether this cycle's setpoint was clamped.
     pub clamped: bool,
     /// Consecutive clamped cycles.
@@ -230,6 +282,16 @@ pub struct WorkstationState {
     pub readings: PlantReadings,
     /// Faults injected on the sensor lines (none in normal operation).
     pub line_fault: LineFault,
+    /// The commands' receiving end.
+    pub receiver: Receiver,
+    /// The last feedback's sequence number.
+    pub seq: u64,
+    /// Engagements refused (wrapping), for the console.
+    pub engage_refusals: u8,
+    /// Times the link's silence paused the slave.
+    pub link_pauses: u64,
+    /// Times the link's silence put the slave in FAULT.
+    pub link_faults: u64,
 }
 
 /// Faults on the sensor lines between the plant and the computers that read them: what a broken
@@ -287,6 +349,7 @@ impl Workstation {
     pub fn new(robot: Robot) -> Result<Self, WorkstationError> {
         let plant = Plant::new(&robot.description)?;
         let control = ControlDescription::from_table(robot.description.control.as_ref())?;
+        let link_description = LinkDescription::from_table(robot.description.link.as_ref())?;
         let period = control.servo_period();
         let ratio = period / plant.description.dt;
         let substeps = ratio.round();
@@ -337,6 +400,8 @@ impl Workstation {
             handle_home,
             handle_to_tool,
             newton: NewtonOptions::default(),
+            link: SimLink::default(),
+            link_description,
         })
     }
 
@@ -355,25 +420,42 @@ impl Workstation {
             .unwrap_or_else(|_| self.robot.slave.cold_start());
         WorkstationState {
             cycle: 0,
-            plant,
-            servo: ServoBankState::default(),
-            teleop: TeleopState::default(),
-            slave: StateMachine::default(),
-            homing_left: 0,
-            engage_wish: false,
-            setpoint: joints,
-            setpoint_cp: self.home_pose,
-            measured: joints,
-            actual: joints,
-            measured_cp: self.home_pose,
-            measured_pose_failed: false,
-            theta_f,
-            command: [0.0; 7],
-            master_cp: self.handle_home,
-            clamped: false,
-            clamp_run: 0,
-            readings: PlantReadings { counts: [0; 5], roll_volts: 0.0, gripper_volts: 0.0 },
-            line_fault: LineFault::default(),
+            master: MasterSideState {
+                device: MasterState::default(),
+                master_cp: self.handle_home,
+                torques: [0.0; 6],
+                seq: 0,
+                receiver: Receiver::default(),
+                feedback: None,
+            },
+            slave: SlaveSideState {
+                plant,
+                servo: ServoBankState::default(),
+                teleop: TeleopState::default(),
+                machine: StateMachine::default(),
+                homing_left: 0,
+                engage_level: false,
+                master_cp: self.handle_home,
+                grip: 0.0,
+                setpoint: joints,
+                setpoint_cp: self.home_pose,
+                measured: joints,
+                actual: joints,
+                measured_cp: self.home_pose,
+                measured_pose_failed: false,
+                theta_f,
+                command: [0.0; 7],
+                clamped: false,
+                clamp_run: 0,
+                readings: PlantReadings { counts: [0; 5], roll_volts: 0.0, gripper_volts: 0.0 },
+                line_fault: LineFault::default(),
+                receiver: Receiver::default(),
+                seq: 0,
+                engage_refusals: 0,
+                link_pauses: 0,
+                link_faults: 0,
+            },
+            link: SimLinkState::new(seed),
         }
     }
 
@@ -385,7 +467,7 @@ impl Workstation {
     /// The true joint positions of the plant, `l0 l1 l2 theta0 theta1 theta2 gripper`: what the
     /// tracking error is measured on.
     pub fn actual(s: &WorkstationState) -> [f64; 7] {
-        let p = &s.plant;
+        let p = &s.slave.plant;
         [
             p.linear[0].position,
             p.linear[1].position,
@@ -404,32 +486,33 @@ impl Workstation {
     /// Applies an operator's command to the slave, with its side effects; refused commands are
     /// reported as events and returned.
     pub fn command(&self, s: &mut WorkstationState, c: Command, events: &mut Vec<TimedEvent>) -> Result<(), Refusal> {
-        let before = s.slave;
-        if let Err(r) = s.slave.command(c) {
+        let before = s.slave.machine;
+        if let Err(r) = s.slave.machine.command(c) {
             self.event(s, events, Event::CommandRefused { reason: r.to_string() });
             return Err(r);
         }
         match c {
             Command::Home => {
-                s.homing_left = (self.control.homing_duration / self.dt).round() as u64;
+                s.slave.homing_left = (self.control.homing_duration / self.dt).round() as u64;
                 self.event(s, events, Event::HomingStarted);
             }
             Command::Engage => {
                 // The slave stays where it is held: the anchor is the pose of the setpoint the
                 // servos hold (not the measured pose, which carries the tracking error and the
                 // analog sensors' noise), so engaging again moves nothing.
-                let joints = SlaveJoints::from_array(std::array::from_fn(|k| s.setpoint[k]));
-                let tool = match self.robot.slave.fk(&joints, Some(&s.theta_f), &self.newton) {
+                let joints = SlaveJoints::from_array(std::array::from_fn(|k| s.slave.setpoint[k]));
+                let tool = match self.robot.slave.fk(&joints, Some(&s.slave.theta_f), &self.newton) {
                     Ok(fk) => fk.g_ft,
-                    Err(_) => s.measured_cp,
+                    Err(_) => s.slave.measured_cp,
                 };
-                match self.teleop.engage(&mut s.teleop, &self.robot.slave, &s.master_cp, &tool, &joints) {
+                match self.teleop.engage(&mut s.slave.teleop, &self.robot.slave, &s.slave.master_cp, &tool, &joints) {
                     Ok(()) => {
-                        s.setpoint_cp = tool;
+                        s.slave.setpoint_cp = tool;
                         self.event(s, events, Event::Engaged);
                     }
                     Err(e) => {
-                        s.slave.teleop_engaged = false;
+                        s.slave.machine.teleop_engaged = false;
+                        s.slave.engage_refusals = s.slave.engage_refusals.wrapping_add(1);
                         self.event(s, events, Event::EngageRefused { reason: e.to_string() });
                     }
                 }
@@ -443,17 +526,17 @@ impl Workstation {
     /// A fault (the safety monitor's stop, the watchdog's power cut): FAULT, teleoperation
     /// disengaged, both logged. The one path by which the slave enters FAULT.
     pub fn fault(&self, s: &mut WorkstationState, events: &mut Vec<TimedEvent>) {
-        let before = s.slave;
-        s.slave.fault();
+        let before = s.slave.machine;
+        s.slave.machine.fault();
         self.after_transition(s, &before, events);
     }
 
     fn after_transition(&self, s: &mut WorkstationState, before: &StateMachine, events: &mut Vec<TimedEvent>) {
-        if before.state != s.slave.state {
-            self.event(s, events, Event::State { from: before.state, to: s.slave.state });
+        if before.state != s.slave.machine.state {
+            self.event(s, events, Event::State { from: before.state, to: s.slave.machine.state });
         }
-        if before.teleop_engaged && !s.slave.teleop_engaged {
-            self.teleop.disengage(&mut s.teleop);
+        if before.teleop_engaged && !s.slave.machine.teleop_engaged {
+            self.teleop.disengage(&mut s.slave.teleop);
             self.event(s, events, Event::Disengaged);
         }
     }
@@ -461,10 +544,10 @@ impl Workstation {
     /// CRTK `servo_jp`: a joint setpoint `l0 l1 l2 theta0 theta1 theta2 gripper` for the servos,
     /// accepted only when ENABLED, homed and not teleoperated, and only within the joint limits.
     pub fn servo_jp(&self, s: &mut WorkstationState, setpoint: &[f64; 7]) -> Result<(), ServoJpRefusal> {
-        if s.slave.state != OperatingState::Enabled || !s.slave.is_homed || s.slave.is_busy {
-            return Err(ServoJpRefusal::State(s.slave.state));
+        if s.slave.machine.state != OperatingState::Enabled || !s.slave.machine.is_homed || s.slave.machine.is_busy {
+            return Err(ServoJpRefusal::State(s.slave.machine.state));
         }
-        if s.slave.teleop_engaged {
+        if s.slave.machine.teleop_engaged {
             return Err(ServoJpRefusal::Teleoperated);
         }
         let l = &self.robot.slave.limits;
@@ -482,18 +565,19 @@ impl Workstation {
         // The actuated limits allow configurations that pull the tool out of the trocar or swing
         // a passive joint past its stop: the setpoint's forward kinematics and passive joints too.
         let j = SlaveJoints::from_array(std::array::from_fn(|k| setpoint[k]));
-        let fk = self.robot.slave.fk_retrying(&j, Some(&s.theta_f), &self.newton).map_err(ServoJpRefusal::Pose)?;
+        let fk =
+            self.robot.slave.fk_retrying(&j, Some(&s.slave.theta_f), &self.newton).map_err(ServoJpRefusal::Pose)?;
         self.robot.slave.check_passive(&fk.theta_f).map_err(ServoJpRefusal::Pose)?;
-        s.setpoint = *setpoint;
+        s.slave.setpoint = *setpoint;
         Ok(())
     }
 
     /// Reads and compensates the slave's sensors: `measured_js`.
     #[inline]
     pub fn measure(&self, s: &mut WorkstationState) -> [f64; 7] {
-        let mut r = self.plant.read(&mut s.plant, self.dt);
-        s.line_fault.apply(&mut r, s.cycle);
-        s.readings = r;
+        let mut r = self.plant.read(&mut s.slave.plant, self.dt);
+        s.slave.line_fault.apply(&mut r, s.cycle);
+        s.slave.readings = r;
         let se = &self.plant.description.sensors;
         let ax = &self.plant.axes;
         [
@@ -520,120 +604,217 @@ impl Workstation {
         (g, std::array::from_fn(|i| if actuated[i] { tau[i] } else { 0.0 }))
     }
 
-    /// One servo cycle, then `substeps` plant steps.
+    /// One servo cycle of both sides, then `substeps` plant steps of each device:
+    ///
+    /// 1. the master side reads its encoders, computes the handle pose and its motor torques, and
+    ///    sends its command (`servo_cp`, grip, clutch level); it takes the slave's feedback;
+    /// 2. the slave side takes the commands the link delivered, supervises the link, and plans
+    ///    and servos on the latest ([`Workstation::plan`], [`Workstation::servo`]); it sends its
+    ///    feedback;
+    /// 3. the slave's plant and the master device integrate, each with its own inputs.
     pub fn cycle(&self, s: &mut WorkstationState, input: &OperatorInput, events: &mut Vec<TimedEvent>) {
-        let u = self.control(s, input, events);
+        self.master_side(s, input);
+        let u = self.control(s, events);
+        self.send_feedback(s);
         for _ in 0..self.substeps {
-            self.plant.step(&mut s.plant, &u);
+            self.plant.step(&mut s.slave.plant, &u);
         }
+        self.step_master_device(s, input);
         s.cycle += 1;
     }
 
-    /// The control program's part of a cycle (steps 1 to 6): sensors, master FK, states, mapping,
-    /// slave IK, slave FK, servos. Returns the plant's input for the cycle.
+    /// The slave side's control program (steps 1 to 6): sensors, the link, states, mapping,
+    /// slave IK, slave FK, servos. Returns the slave plant's input for the cycle.
     #[inline]
-    pub fn control(&self, s: &mut WorkstationState, input: &OperatorInput, events: &mut Vec<TimedEvent>) -> PlantInput {
-        let master_torques = self.plan(s, input, events);
-        self.servo(s, input, master_torques)
+    pub fn control(&self, s: &mut WorkstationState, events: &mut Vec<TimedEvent>) -> PlantInput {
+        self.plan(s, events);
+        self.servo(s)
     }
 
-    /// Steps 1 to 5: sensors, master FK, states, mapping, slave IK, slave FK; sets the setpoints
-    /// and returns the master's motor torques. A safety layer may judge the setpoints before
+    /// The link as a transport, on the state's frames in flight.
+    fn transport<'a>(&'a self, s: &'a mut WorkstationState) -> SimTransport<'a> {
+        SimTransport { link: &self.link, state: &mut s.link }
+    }
+
+    /// The master side's cycle: its encoders (read exactly), the handle pose by master forward
+    /// kinematics, the motor torques (the handle's weight compensated: the paper's master
+    /// renders no force feedback, Fig. 12), the command to the slave, and the slave's feedback.
+    pub fn master_side(&self, s: &mut WorkstationState, input: &OperatorInput) {
+        let t = self.time(s);
+        let (handle, torques) = self.master_torques(&s.master.device.q);
+        s.master.master_cp = handle;
+        s.master.torques = torques;
+        s.master.seq += 1;
+        let cmd =
+            MasterCommand { seq: s.master.seq, time: t, servo_cp: handle, grip: input.grip, engage: input.engage };
+        let frame = Frame::new(&cmd.encode()).expect("a command fits a frame");
+        self.transport(s).send(Direction::Command, &frame, t);
+        while let Some(f) = self.transport(s).receive(Direction::Feedback, t) {
+            if let Ok(Message::Feedback(fb)) =
+                s.master.receiver.accept(f.as_bytes(), Direction::Feedback, t, self.link_description.staleness)
+            {
+                s.master.feedback = Some(fb);
+            }
+        }
+    }
+
+    /// The master device and the hand for the cycle's `substeps` steps, under the master side's
+    /// torques.
+    pub fn step_master_device(&self, s: &mut WorkstationState, input: &OperatorInput) {
+        for _ in 0..self.substeps {
+            self.plant.master.step(&mut s.master.device, &s.master.torques, &input.hand);
+        }
+    }
+
+    /// The slave side's feedback: its state and poses, after the cycle's setpoint is final.
+    pub fn send_feedback(&self, s: &mut WorkstationState) {
+        let t = self.time(s);
+        let sl = &mut s.slave;
+        sl.seq += 1;
+        let m = &sl.machine;
+        let fb = Feedback {
+            seq: sl.seq,
+            time: t,
+            acknowledged: sl.receiver.last_seq.unwrap_or(0),
+            state: m.state,
+            is_homed: m.is_homed,
+            is_busy: m.is_busy,
+            teleop_engaged: m.teleop_engaged,
+            engage_refusals: sl.engage_refusals,
+            measured_cp: sl.measured_cp,
+            setpoint_cp: sl.setpoint_cp,
+        };
+        let frame = Frame::new(&fb.encode()).expect("a feedback fits a frame");
+        self.transport(s).send(Direction::Feedback, &frame, t);
+    }
+
+    /// The slave side takes the commands the link delivered by now: the latest valid one sets the
+    /// handle pose and grip it maps, and its clutch level, whose edges engage and disengage. A
+    /// link silent for `link.pause_after` pauses the slave (position held, teleoperation left);
+    /// for `link.fault_after`, FAULT. Supervision starts with the first command accepted.
+    fn receive_commands(&self, s: &mut WorkstationState, events: &mut Vec<TimedEvent>) {
+        let t = self.time(s);
+        let mut latest = None;
+        while let Some(f) = self.transport(s).receive(Direction::Command, t) {
+            if let Ok(Message::Command(c)) =
+                s.slave.receiver.accept(f.as_bytes(), Direction::Command, t, self.link_description.staleness)
+            {
+                latest = Some(c);
+            }
+        }
+        if let Some(c) = latest {
+            s.slave.master_cp = c.servo_cp;
+            s.slave.grip = c.grip;
+            if c.engage != s.slave.engage_level {
+                s.slave.engage_level = c.engage;
+                let cmd = if c.engage { Command::Engage } else { Command::Disengage };
+                // A refusal is an event; the operator presses again.
+                let _ = self.command(s, cmd, events);
+            }
+            return;
+        }
+        if s.slave.receiver.last_accepted_at.is_none() {
+            return;
+        }
+        let silence = s.slave.receiver.silence(t);
+        let d = &self.link_description;
+        if silence > d.fault_after && s.slave.machine.state != OperatingState::Fault {
+            s.slave.link_faults += 1;
+            self.event(s, events, Event::LinkLost { silence_s: silence, response: OperatingState::Fault });
+            self.fault(s, events);
+        } else if silence > d.pause_after && s.slave.machine.state == OperatingState::Enabled {
+            s.slave.link_pauses += 1;
+            self.event(s, events, Event::LinkLost { silence_s: silence, response: OperatingState::Paused });
+            let _ = self.command(s, Command::Pause, events);
+        }
+    }
+
+    /// Steps 1 to 5 of the slave side: sensors, the link's commands, states, mapping, slave IK,
+    /// slave FK; sets the setpoints. A safety layer may judge the setpoints before
     /// [`Workstation::servo`] acts on them.
-    pub fn plan(&self, s: &mut WorkstationState, input: &OperatorInput, events: &mut Vec<TimedEvent>) -> [f64; 6] {
+    pub fn plan(&self, s: &mut WorkstationState, events: &mut Vec<TimedEvent>) {
         // 1. Sensors.
-        s.actual = Self::actual(s);
-        s.measured = self.measure(s);
-        // 2. Master forward kinematics (the master's encoders are read exactly).
-        let (handle, master_torques) = self.master_torques(&s.plant.master.q);
-        s.master_cp = handle;
-        // 3. Operating state and clutch.
-        if s.slave.is_busy && s.slave.state == OperatingState::Enabled {
-            s.homing_left = s.homing_left.saturating_sub(1);
-            if s.homing_left == 0 {
-                s.slave.homing_done();
+        s.slave.actual = Self::actual(s);
+        s.slave.measured = self.measure(s);
+        // 2. Homing, then the master's commands as the link delivers them.
+        if s.slave.machine.is_busy && s.slave.machine.state == OperatingState::Enabled {
+            s.slave.homing_left = s.slave.homing_left.saturating_sub(1);
+            if s.slave.homing_left == 0 {
+                s.slave.machine.homing_done();
                 self.event(s, events, Event::Homed);
             }
         }
-        if input.engage != s.engage_wish {
-            s.engage_wish = input.engage;
-            let c = if input.engage { Command::Engage } else { Command::Disengage };
-            // A refusal is an event; the operator presses again.
-            let _ = self.command(s, c, events);
-        }
+        self.receive_commands(s, events);
         // 4. Teleoperation: setpoints.
-        if !s.slave.powered() {
+        if !s.slave.machine.powered() {
             // Unpowered, the setpoints follow the measurements, so that power returns without a
             // jump; a reading that is not finite (a failed sensor) leaves its setpoint where it was.
-            for (sp, m) in s.setpoint.iter_mut().zip(s.measured) {
+            for (sp, m) in s.slave.setpoint.iter_mut().zip(s.slave.measured) {
                 if m.is_finite() {
                     *sp = m;
                 }
             }
-            s.clamped = false;
-        } else if s.slave.teleop_engaged {
-            if let Some(out) = self.teleop.step(&mut s.teleop, &self.robot.slave, &s.master_cp) {
+            s.slave.clamped = false;
+        } else if s.slave.machine.teleop_engaged {
+            if let Some(out) = self.teleop.step(&mut s.slave.teleop, &self.robot.slave, &s.slave.master_cp) {
                 let j = out.joints.to_array();
-                s.setpoint[..6].copy_from_slice(&j);
-                s.setpoint_cp = out.g_ft;
-                let was = s.clamped;
-                s.clamped = out.clamped.is_some();
+                s.slave.setpoint[..6].copy_from_slice(&j);
+                s.slave.setpoint_cp = out.g_ft;
+                let was = s.slave.clamped;
+                s.slave.clamped = out.clamped.is_some();
                 if let Some(e) = out.clamped
                     && !was
                 {
                     self.event(s, events, Event::ClampStarted { reason: e.to_string() });
                 }
-                if s.clamped {
-                    s.clamp_run += 1;
+                if s.slave.clamped {
+                    s.slave.clamp_run += 1;
                 } else if was {
-                    let cycles = s.clamp_run;
-                    s.clamp_run = 0;
+                    let cycles = s.slave.clamp_run;
+                    s.slave.clamp_run = 0;
                     self.event(s, events, Event::ClampEnded { cycles });
                 }
             }
             let [lo, hi] = self.plant.gripper.d.range;
-            s.setpoint[6] = lo + (hi - lo) * input.grip.clamp(0.0, 1.0);
+            s.slave.setpoint[6] = lo + (hi - lo) * s.slave.grip.clamp(0.0, 1.0);
         }
         // 5. Slave forward kinematics of the measurements.
-        let mj = SlaveJoints::from_array(std::array::from_fn(|k| s.measured[k]));
+        let mj = SlaveJoints::from_array(std::array::from_fn(|k| s.slave.measured[k]));
         // Warm from the last cycle, cold when that fails; the failure is an event when it starts,
         // not every cycle it lasts, and `measured_cp` keeps the last pose computed.
-        match self.robot.slave.fk_retrying(&mj, Some(&s.theta_f), &self.newton) {
+        match self.robot.slave.fk_retrying(&mj, Some(&s.slave.theta_f), &self.newton) {
             Ok(fk) => {
-                s.measured_cp = fk.g_ft;
-                s.theta_f = fk.theta_f;
-                s.measured_pose_failed = false;
+                s.slave.measured_cp = fk.g_ft;
+                s.slave.theta_f = fk.theta_f;
+                s.slave.measured_pose_failed = false;
             }
             Err(e) => {
-                if !s.measured_pose_failed {
+                if !s.slave.measured_pose_failed {
                     self.event(s, events, Event::MeasuredPoseFailed { reason: e.to_string() });
                 }
-                s.measured_pose_failed = true;
+                s.slave.measured_pose_failed = true;
             }
         }
-        master_torques
     }
 
     /// Steps 6 and 7: the joint servos on the current setpoints (zero commands and reset servos
     /// without power), and the plant's input for the cycle.
     #[inline]
-    pub fn servo(&self, s: &mut WorkstationState, input: &OperatorInput, master_torques: [f64; 6]) -> PlantInput {
+    pub fn servo(&self, s: &mut WorkstationState) -> PlantInput {
         // 6. Joint servos.
-        if s.slave.powered() {
-            s.command = self.servos.step(&mut s.servo, &s.setpoint, &s.measured, self.dt);
+        if s.slave.machine.powered() {
+            s.slave.command = self.servos.step(&mut s.slave.servo, &s.slave.setpoint, &s.slave.measured, self.dt);
         } else {
-            s.command = [0.0; 7];
-            ServoBank::reset(&mut s.servo);
+            s.slave.command = [0.0; 7];
+            ServoBank::reset(&mut s.slave.servo);
         }
         // 7. The plant's input, held over the cycle.
-        let c = &s.command;
+        let c = &s.slave.command;
         PlantInput {
             voltages: [c[0], c[1], c[2], c[3], c[5]],
             roll_pressure: c[4],
             gripper_pressure: c[6],
             external: [0.0; 7],
-            master_torques,
-            hand: input.hand,
         }
     }
 }

@@ -78,16 +78,16 @@ fn a_linear_servo_ignores_errors_inside_its_dead_band() {
         let mut s = enabled_and_homed(ws, 3);
         let mut events = Vec::new();
         let input = resting_hand(ws);
-        let x0 = s.measured[0];
-        let mut sp = s.setpoint;
-        sp[0] = s.measured[0] + 0.5 * ws.servos.gains[0].dead_band.max(1e-5);
+        let x0 = s.slave.measured[0];
+        let mut sp = s.slave.setpoint;
+        sp[0] = s.slave.measured[0] + 0.5 * ws.servos.gains[0].dead_band.max(1e-5);
         ws.servo_jp(&mut s, &sp).unwrap();
         let mut peak_command = 0.0f64;
         for _ in 0..500 {
             ws.cycle(&mut s, &input, &mut events);
-            peak_command = peak_command.max(s.command[0].abs());
+            peak_command = peak_command.max(s.slave.command[0].abs());
         }
-        (s.measured[0] - x0, peak_command)
+        (s.slave.measured[0] - x0, peak_command)
     };
     let with = ws();
     assert!(with.servos.gains[0].dead_band > 0.0);
@@ -113,15 +113,15 @@ fn teleoperation_is_refused_until_enabled_and_homed() {
     assert!(
         matches!(&events[0].event, Event::CommandRefused { reason } if reason.contains("DISABLED") || reason.contains("Disabled"))
     );
-    assert!(!s.slave.teleop_engaged);
-    let sp = s.setpoint;
+    assert!(!s.slave.machine.teleop_engaged);
+    let sp = s.slave.setpoint;
     assert_eq!(ws.servo_jp(&mut s, &sp), Err(ServoJpRefusal::State(OperatingState::Disabled)));
     // Without power nothing moves and the commands are zero.
     let input = hand_at(ws.handle_home, true);
     for _ in 0..50 {
         ws.cycle(&mut s, &input, &mut events);
     }
-    assert_eq!(s.command, [0.0; 7]);
+    assert_eq!(s.slave.command, [0.0; 7]);
     ws.command(&mut s, Command::Enable, &mut events).unwrap();
     let r = ws.command(&mut s, Command::Engage, &mut events).unwrap_err();
     assert!(r.to_string().contains("not homed"), "{r}");
@@ -130,13 +130,13 @@ fn teleoperation_is_refused_until_enabled_and_homed() {
     assert!(r.to_string().contains("busy"), "{r}");
     // A setpoint beyond a limit is refused with the joint and the value.
     let mut s = enabled_and_homed(&ws, 1);
-    let mut sp = s.setpoint;
+    let mut sp = s.slave.setpoint;
     sp[4] = 1.0;
     let e = ws.servo_jp(&mut s, &sp).unwrap_err();
     assert!(e.to_string().contains("theta1 = 1"), "{e}");
     // A fault latches and cuts power until disabled.
-    s.slave.fault();
-    assert!(!s.slave.powered());
+    s.slave.machine.fault();
+    assert!(!s.slave.machine.powered());
     assert!(ws.command(&mut s, Command::Enable, &mut events).is_err());
     ws.command(&mut s, Command::Disable, &mut events).unwrap();
     ws.command(&mut s, Command::Enable, &mut events).unwrap();
@@ -153,7 +153,7 @@ fn engaging_needs_the_handle_aligned_with_the_tool() {
         ws.cycle(&mut s, &hand_at(turned, false), &mut events);
     }
     ws.cycle(&mut s, &hand_at(turned, true), &mut events);
-    assert!(!s.slave.teleop_engaged);
+    assert!(!s.slave.machine.teleop_engaged);
     let refused = events.iter().find_map(|e| match &e.event {
         Event::EngageRefused { reason } => Some(reason.clone()),
         _ => None,
@@ -176,23 +176,23 @@ fn the_clutch_indexes_without_a_jump() {
             }
         };
     run(&mut s, &mut events, 0.0, 0.0, true, 300);
-    assert!(s.slave.teleop_engaged);
+    assert!(s.slave.machine.teleop_engaged);
     run(&mut s, &mut events, 0.0, 0.02, true, 1000);
     run(&mut s, &mut events, 0.02, 0.02, true, 300);
-    let before = s.setpoint_cp;
+    let before = s.slave.setpoint_cp;
     // Release, bring the handle back, and engage again.
     run(&mut s, &mut events, 0.02, 0.0, false, 1000);
-    assert!(!s.slave.teleop_engaged);
-    assert!((s.setpoint_cp.p - before.p).norm() < 1e-12, "the slave holds while disengaged");
-    let held = s.setpoint;
+    assert!(!s.slave.machine.teleop_engaged);
+    assert!((s.slave.setpoint_cp.p - before.p).norm() < 1e-12, "the slave holds while disengaged");
+    let held = s.slave.setpoint;
     ws.cycle(&mut s, &hand_at(at(0.0), true), &mut events);
-    assert!(s.slave.teleop_engaged);
-    let jump = (0..6).map(|k| (s.setpoint[k] - held[k]).abs()).fold(0.0, f64::max);
+    assert!(s.slave.machine.teleop_engaged);
+    let jump = (0..6).map(|k| (s.slave.setpoint[k] - held[k]).abs()).fold(0.0, f64::max);
     assert!(jump < 2e-4, "re-engaging moved a setpoint by {jump}");
     // Moving on from the new anchor adds to where the slave is: 10 mm of master is 5 mm of slave.
     run(&mut s, &mut events, 0.0, 0.01, true, 800);
     run(&mut s, &mut events, 0.01, 0.01, true, 300);
-    let moved = (s.setpoint_cp.p - before.p).norm();
+    let moved = (s.slave.setpoint_cp.p - before.p).norm();
     let expected = 0.01 * ws.teleop.position_scale;
     assert!((moved - expected).abs() < 0.1 * expected, "moved {moved} m, expected about {expected} m");
     assert!(events.iter().any(|e| e.event == Event::Disengaged));
@@ -212,14 +212,17 @@ fn an_unreachable_command_is_clamped_and_reported() {
         let u = (i as f64 / 1500.0).min(1.0);
         let pose = Se3::new(home.r * rot_z(-1.4 * u), home.p);
         ws.cycle(&mut s, &hand_at(pose, true), &mut events);
-        assert!(s.setpoint.iter().all(|x| x.is_finite()), "a setpoint went non-finite");
+        assert!(s.slave.setpoint.iter().all(|x| x.is_finite()), "a setpoint went non-finite");
         for k in 0..6 {
             let [lo, hi] = ws.robot.slave.limits[k];
-            assert!(s.setpoint[k] >= lo - 1e-9 && s.setpoint[k] <= hi + 1e-9, "setpoint {k} beyond its limits");
+            assert!(
+                s.slave.setpoint[k] >= lo - 1e-9 && s.slave.setpoint[k] <= hi + 1e-9,
+                "setpoint {k} beyond its limits"
+            );
         }
     }
-    assert!(s.clamped, "the setpoint should be clamped at the end");
-    assert!(s.teleop.clamped > 100);
+    assert!(s.slave.clamped, "the setpoint should be clamped at the end");
+    assert!(s.slave.teleop.clamped > 100);
     let reason = events.iter().find_map(|e| match &e.event {
         Event::ClampStarted { reason } => Some(reason.clone()),
         _ => None,

@@ -137,7 +137,7 @@ fn a_nan_reading_stops_the_slave_keeps_its_setpoints_finite_and_leaves_a_readabl
     // Unpowered, the setpoints follow the readings, but never a reading that is not finite.
     assert!(out.trace.setpoint.iter().flatten().all(|x| x.is_finite()));
     // The measured gripper is NaN in the log (written as null) and reads back as NaN.
-    assert!(out.state.measured[6].is_nan());
+    assert!(out.state.slave.measured[6].is_nan());
     let back = read_tracking(&log).expect("a log written after a NaN fault reads back");
     assert_eq!(back.len(), out.trace.len());
     // A stop is logged through the one state path: FAULT, then disengaged.

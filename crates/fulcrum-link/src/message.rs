@@ -1,0 +1,284 @@
+//! The two messages of the link and their encoding.
+//!
+//! What crosses is Cartesian, as on the dVRK and Raven II: the master sends the pose of its
+//! handle (`servo_cp`, in the master's base frame) with the grip and the clutch, and the slave maps
+//! it, solves its inverse kinematics and servos its joints; the slave sends back its state and its
+//! poses. The clutch crosses as a level (pressed or not), never as an edge, so that a lost message
+//! cannot lose a press or a release: the slave finds the edges in the levels it receives.
+//!
+//! Encoding, version 1, little-endian, fixed layout (`docs/link.md`):
+//!
+//! | bytes | command (`servo_cp`, 124 bytes) | feedback (224 bytes) |
+//! |---|---|---|
+//! | 0 | magic `0xF1` | magic |
+//! | 1 | version `1` | version |
+//! | 2 | kind `1` | kind `2` |
+//! | 3 | flags: bit 0 clutch engaged | flags: bit 0 homed, 1 busy, 2 teleoperation engaged |
+//! | 4..12 | sequence number (u64) | sequence number |
+//! | 12..20 | send time (f64, s) | send time |
+//! | 20..116 | handle pose: `p` (3 f64, m), then `R` row by row (9 f64) | 20..28: last command sequence received (u64) |
+//! | 116..124 | grip (f64, 0 open to 1 closed) | 28: operating state (0 DISABLED, 1 ENABLED, 2 PAUSED, 3 FAULT); 29: engagements refused (u8, wrapping); 30..32: zero |
+//! | | | 32..128: `measured_cp`, 128..224: `setpoint_cp` (as the handle pose) |
+//!
+//! Decoding refuses a wrong magic, version, kind or length, flags or reserved bytes that are not
+//! zero where they must be, numbers that are not finite, and a rotation that is not one.
+
+use fulcrum_control::OperatingState;
+use fulcrum_kinematics::se3::Se3;
+use nalgebra::{Matrix3, Vector3};
+
+/// The first byte of every frame.
+pub const MAGIC: u8 = 0xF1;
+/// The encoding's version.
+pub const VERSION: u8 = 1;
+/// The kind byte of a `servo_cp` command.
+pub const KIND_SERVO_CP: u8 = 1;
+/// The kind byte of the slave's feedback.
+pub const KIND_FEEDBACK: u8 = 2;
+/// Length of an encoded command.
+pub const COMMAND_LEN: usize = 124;
+/// Length of an encoded feedback.
+pub const FEEDBACK_LEN: usize = 224;
+/// The longest frame.
+pub const FRAME_MAX: usize = 256;
+/// How far from a rotation a decoded `R` may be (`|R^T R - I|`, largest entry).
+pub const ROTATION_TOL: f64 = 1e-6;
+
+/// The master side's command: CRTK `servo_cp` of the handle, with grip and clutch.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MasterCommand {
+    /// Sequence number: increases by one with every command sent.
+    pub seq: u64,
+    /// When it was sent, on the sender's clock (s).
+    pub time: f64,
+    /// The handle pose in the master's base frame (`measured_cp` of the master).
+    pub servo_cp: Se3,
+    /// Grip, 0 open to 1 closed.
+    pub grip: f64,
+    /// The clutch: whether the surgeon wants teleoperation engaged (a level).
+    pub engage: bool,
+}
+
+/// The slave side's feedback.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Feedback {
+    /// Sequence number.
+    pub seq: u64,
+    /// When it was sent, on the sender's clock (s).
+    pub time: f64,
+    /// The last command sequence number the slave accepted (0: none yet).
+    pub acknowledged: u64,
+    /// CRTK `operating_state`.
+    pub state: OperatingState,
+    /// CRTK `is_homed`.
+    pub is_homed: bool,
+    /// CRTK `is_busy`.
+    pub is_busy: bool,
+    /// Whether teleoperation is engaged.
+    pub teleop_engaged: bool,
+    /// Engagements refused so far (wrapping): a change tells the console that its press was refused.
+    pub engage_refusals: u8,
+    /// CRTK `measured_cp` of the tool (fulcrum frame).
+    pub measured_cp: Se3,
+    /// CRTK `setpoint_cp` of the tool (fulcrum frame).
+    pub setpoint_cp: Se3,
+}
+
+/// A decoded frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Message {
+    /// From the master side.
+    Command(MasterCommand),
+    /// From the slave side.
+    Feedback(Feedback),
+}
+
+/// Why a frame could not be decoded.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum DecodeError {
+    /// Shorter or longer than its kind.
+    #[error("a frame of {found} bytes; a {kind} frame has {expected}")]
+    Length {
+        /// The kind read, or `unknown`.
+        kind: &'static str,
+        /// Its length.
+        expected: usize,
+        /// The frame's.
+        found: usize,
+    },
+    /// Not a fulcrum frame.
+    #[error("byte 0 is {0:#04x}, not the magic 0xf1")]
+    Magic(u8),
+    /// Another version of the encoding.
+    #[error("encoding version {0}; this end speaks version 1")]
+    Version(u8),
+    /// An unknown kind.
+    #[error("unknown message kind {0}")]
+    Kind(u8),
+    /// A flag, state or reserved byte that is not allowed.
+    #[error("byte {0} holds a value this version does not define")]
+    Reserved(usize),
+    /// A number that is not finite.
+    #[error("the number at byte {0} is not finite")]
+    NonFinite(usize),
+    /// A rotation that is not one.
+    #[error("the rotation at byte {0} is not orthonormal")]
+    NotRotation(usize),
+}
+
+fn put_f64(out: &mut [u8], at: usize, x: f64) {
+    out[at..at + 8].copy_from_slice(&x.to_le_bytes());
+}
+
+fn put_pose(out: &mut [u8], at: usize, g: &Se3) {
+    for k in 0..3 {
+        put_f64(out, at + 8 * k, g.p[k]);
+    }
+    for i in 0..3 {
+        for j in 0..3 {
+            put_f64(out, at + 24 + 8 * (3 * i + j), g.r[(i, j)]);
+        }
+    }
+}
+
+fn u64_at(b: &[u8], at: usize) -> u64 {
+    let mut a = [0; 8];
+    a.copy_from_slice(&b[at..at + 8]);
+    u64::from_le_bytes(a)
+}
+
+fn f64_at(b: &[u8], at: usize) -> Result<f64, DecodeError> {
+    let x = f64::from_bits(u64_at(b, at));
+    if x.is_finite() { Ok(x) } else { Err(DecodeError::NonFinite(at)) }
+}
+
+fn pose_at(b: &[u8], at: usize) -> Result<Se3, DecodeError> {
+    let p = Vector3::new(f64_at(b, at)?, f64_at(b, at + 8)?, f64_at(b, at + 16)?);
+    let mut r = Matrix3::zeros();
+    for i in 0..3 {
+        for j in 0..3 {
+            r[(i, j)] = f64_at(b, at + 24 + 8 * (3 * i + j))?;
+        }
+    }
+    if (r.transpose() * r - Matrix3::identity()).amax() > ROTATION_TOL || r.determinant() <= 0.0 {
+        return Err(DecodeError::NotRotation(at + 24));
+    }
+    Ok(Se3::new(r, p))
+}
+
+fn state_code(s: OperatingState) -> u8 {
+    match s {
+        OperatingState::Disabled => 0,
+        OperatingState::Enabled => 1,
+        OperatingState::Paused => 2,
+        OperatingState::Fault => 3,
+    }
+}
+
+impl MasterCommand {
+    /// The command's frame.
+    pub fn encode(&self) -> [u8; COMMAND_LEN] {
+        let mut b = [0; COMMAND_LEN];
+        b[..4].copy_from_slice(&[MAGIC, VERSION, KIND_SERVO_CP, u8::from(self.engage)]);
+        b[4..12].copy_from_slice(&self.seq.to_le_bytes());
+        put_f64(&mut b, 12, self.time);
+        put_pose(&mut b, 20, &self.servo_cp);
+        put_f64(&mut b, 116, self.grip);
+        b
+    }
+}
+
+impl Feedback {
+    /// The feedback's frame.
+    pub fn encode(&self) -> [u8; FEEDBACK_LEN] {
+        let mut b = [0; FEEDBACK_LEN];
+        let flags = u8::from(self.is_homed) | u8::from(self.is_busy) << 1 | u8::from(self.teleop_engaged) << 2;
+        b[..4].copy_from_slice(&[MAGIC, VERSION, KIND_FEEDBACK, flags]);
+        b[4..12].copy_from_slice(&self.seq.to_le_bytes());
+        put_f64(&mut b, 12, self.time);
+        b[20..28].copy_from_slice(&self.acknowledged.to_le_bytes());
+        b[28] = state_code(self.state);
+        b[29] = self.engage_refusals;
+        put_pose(&mut b, 32, &self.measured_cp);
+        put_pose(&mut b, 128, &self.setpoint_cp);
+        b
+    }
+}
+
+impl Message {
+    /// Decodes a frame; never panics, whatever the bytes.
+    pub fn decode(b: &[u8]) -> Result<Self, DecodeError> {
+        let head = |expected, kind| {
+            if b.len() == expected { Ok(()) } else { Err(DecodeError::Length { kind, expected, found: b.len() }) }
+        };
+        if b.len() < 4 {
+            return Err(DecodeError::Length { kind: "unknown", expected: COMMAND_LEN, found: b.len() });
+        }
+        if b[0] != MAGIC {
+            return Err(DecodeError::Magic(b[0]));
+        }
+        if b[1] != VERSION {
+            return Err(DecodeError::Version(b[1]));
+        }
+        match b[2] {
+            KIND_SERVO_CP => {
+                head(COMMAND_LEN, "servo_cp")?;
+                if b[3] > 1 {
+                    return Err(DecodeError::Reserved(3));
+                }
+                Ok(Self::Command(MasterCommand {
+                    seq: u64_at(b, 4),
+                    time: f64_at(b, 12)?,
+                    servo_cp: pose_at(b, 20)?,
+                    grip: f64_at(b, 116)?,
+                    engage: b[3] == 1,
+                }))
+            }
+            KIND_FEEDBACK => {
+                head(FEEDBACK_LEN, "feedback")?;
+                if b[3] > 7 {
+                    return Err(DecodeError::Reserved(3));
+                }
+                let state = match b[28] {
+                    0 => OperatingState::Disabled,
+                    1 => OperatingState::Enabled,
+                    2 => OperatingState::Paused,
+                    3 => OperatingState::Fault,
+                    _ => return Err(DecodeError::Reserved(28)),
+                };
+                if b[30] != 0 || b[31] != 0 {
+                    return Err(DecodeError::Reserved(30));
+                }
+                Ok(Self::Feedback(Feedback {
+                    seq: u64_at(b, 4),
+                    time: f64_at(b, 12)?,
+                    acknowledged: u64_at(b, 20),
+                    state,
+                    is_homed: b[3] & 1 != 0,
+                    is_busy: b[3] & 2 != 0,
+                    teleop_engaged: b[3] & 4 != 0,
+                    engage_refusals: b[29],
+                    measured_cp: pose_at(b, 32)?,
+                    setpoint_cp: pose_at(b, 128)?,
+                }))
+            }
+            k => Err(DecodeError::Kind(k)),
+        }
+    }
+
+    /// Its sequence number.
+    pub fn seq(&self) -> u64 {
+        match self {
+            Self::Command(c) => c.seq,
+            Self::Feedback(f) => f.seq,
+        }
+    }
+
+    /// Its send time (s).
+    pub fn time(&self) -> f64 {
+        match self {
+            Self::Command(c) => c.time,
+            Self::Feedback(f) => f.time,
+        }
+    }
+}

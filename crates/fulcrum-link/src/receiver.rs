@@ -1,0 +1,117 @@
+//! What a receiving end checks before it acts on a frame, and what it counts.
+//!
+//! A frame is acted on only if it decodes ([`Message::decode`]), is newer than every frame
+//! accepted before it (its sequence number above the last accepted: a repeat is `replayed`, an
+//! older one `reordered`), and is fresh (sent no longer ago than the staleness bound, on a clock
+//! the two ends share). The last accepted sequence number only ever increases: no frame can roll
+//! it back.
+
+use serde::Serialize;
+
+use crate::Direction;
+use crate::message::Message;
+
+/// Why a frame was not acted on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Rejection {
+    /// It does not decode.
+    Malformed,
+    /// Its sequence number is the last accepted one: a repeat.
+    Replayed,
+    /// Its sequence number is below the last accepted one: it arrived after a newer frame.
+    Reordered,
+    /// Sent longer ago than the staleness bound (or stamped in the future beyond it).
+    Stale,
+}
+
+/// Frames rejected, by reason.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct Rejected {
+    /// Did not decode.
+    pub malformed: u64,
+    /// Repeats.
+    pub replayed: u64,
+    /// Older than one accepted.
+    pub reordered: u64,
+    /// Too old.
+    pub stale: u64,
+}
+
+/// A receiving end's state: a plain value.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Receiver {
+    /// The last accepted sequence number.
+    pub last_seq: Option<u64>,
+    /// When (receiver's clock, s) the last frame was accepted.
+    pub last_accepted_at: Option<f64>,
+    /// Frames received.
+    pub received: u64,
+    /// Frames accepted.
+    pub accepted: u64,
+    /// Frames rejected, by reason.
+    pub rejected: Rejected,
+    /// The longest time between two accepted frames (s).
+    pub longest_gap: f64,
+}
+
+impl Receiver {
+    /// Checks a frame received at `now` (s) on the `direction` it travels (a command where
+    /// feedback is expected is malformed); `staleness` is the bound on its age (s).
+    pub fn accept(
+        &mut self,
+        frame: &[u8],
+        direction: Direction,
+        now: f64,
+        staleness: f64,
+    ) -> Result<Message, Rejection> {
+        self.received += 1;
+        let result = self.judge(frame, direction, now, staleness);
+        match result {
+            Ok(m) => {
+                self.accepted += 1;
+                self.last_seq = Some(m.seq());
+                if let Some(t) = self.last_accepted_at {
+                    self.longest_gap = self.longest_gap.max(now - t);
+                }
+                self.last_accepted_at = Some(now);
+            }
+            Err(r) => {
+                let c = &mut self.rejected;
+                *match r {
+                    Rejection::Malformed => &mut c.malformed,
+                    Rejection::Replayed => &mut c.replayed,
+                    Rejection::Reordered => &mut c.reordered,
+                    Rejection::Stale => &mut c.stale,
+                } += 1;
+            }
+        }
+        result
+    }
+
+    fn judge(&self, frame: &[u8], direction: Direction, now: f64, staleness: f64) -> Result<Message, Rejection> {
+        let m = Message::decode(frame).map_err(|_| Rejection::Malformed)?;
+        let kind = match m {
+            Message::Command(_) => Direction::Command,
+            Message::Feedback(_) => Direction::Feedback,
+        };
+        if kind != direction {
+            return Err(Rejection::Malformed);
+        }
+        match self.last_seq {
+            Some(last) if m.seq() == last => return Err(Rejection::Replayed),
+            Some(last) if m.seq() < last => return Err(Rejection::Reordered),
+            _ => {}
+        }
+        let age = now - m.time();
+        if !(age <= staleness && age >= -staleness) {
+            return Err(Rejection::Stale);
+        }
+        Ok(m)
+    }
+
+    /// How long since a frame was last accepted (s); infinite if none ever was.
+    pub fn silence(&self, now: f64) -> f64 {
+        self.last_accepted_at.map_or(f64::INFINITY, |t| now - t)
+    }
+}

@@ -1,0 +1,201 @@
+//! The messages' encoding, the receiver's checks and the simulated transport's impairment.
+
+use fulcrum_control::OperatingState;
+use fulcrum_kinematics::se3::{Se3, exp3};
+use fulcrum_link::message::{COMMAND_LEN, FEEDBACK_LEN};
+use fulcrum_link::sim::{Impairment, SimLink, SimLinkState, SimTransport};
+use fulcrum_link::{DecodeError, Direction, Feedback, Frame, MasterCommand, Message, Receiver, Rejection, Transport};
+use nalgebra::Vector3;
+use proptest::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64;
+
+fn pose(a: f64) -> Se3 {
+    Se3::new(exp3(&Vector3::new(0.3, -0.5, 0.8).normalize(), a), Vector3::new(0.01 * a, -0.04, 0.15))
+}
+
+fn command(seq: u64, time: f64) -> MasterCommand {
+    MasterCommand { seq, time, servo_cp: pose(0.7), grip: 0.25, engage: true }
+}
+
+fn feedback() -> Feedback {
+    Feedback {
+        seq: 9,
+        time: 1.5,
+        acknowledged: 8,
+        state: OperatingState::Paused,
+        is_homed: true,
+        is_busy: false,
+        teleop_engaged: false,
+        engage_refusals: 3,
+        measured_cp: pose(0.1),
+        setpoint_cp: pose(-0.2),
+    }
+}
+
+#[test]
+fn messages_round_trip_bit_for_bit_in_their_documented_sizes() {
+    let c = command(42, 0.123);
+    let b = c.encode();
+    assert_eq!(b.len(), COMMAND_LEN);
+    assert_eq!(&b[..4], &[0xF1, 1, 1, 1]);
+    assert_eq!(u64::from_le_bytes(b[4..12].try_into().unwrap()), 42);
+    assert_eq!(Message::decode(&b), Ok(Message::Command(c)));
+    let f = feedback();
+    let b = f.encode();
+    assert_eq!(b.len(), FEEDBACK_LEN);
+    assert_eq!((b[2], b[3], b[28], b[29]), (2, 0b001, 2, 3));
+    assert_eq!(Message::decode(&b), Ok(Message::Feedback(f)));
+}
+
+#[test]
+fn a_bad_frame_is_refused_with_its_reason() {
+    let b = command(1, 0.0).encode();
+    assert_eq!(Message::decode(&b[..10]), Err(DecodeError::Length { kind: "servo_cp", expected: 124, found: 10 }));
+    let mut x = b;
+    x[0] = 0;
+    assert_eq!(Message::decode(&x), Err(DecodeError::Magic(0)));
+    let mut x = b;
+    x[1] = 2;
+    assert_eq!(Message::decode(&x), Err(DecodeError::Version(2)));
+    let mut x = b;
+    x[2] = 9;
+    assert_eq!(Message::decode(&x), Err(DecodeError::Kind(9)));
+    let mut x = b;
+    x[3] = 2;
+    assert_eq!(Message::decode(&x), Err(DecodeError::Reserved(3)));
+    let mut x = b;
+    x[116..124].copy_from_slice(&f64::NAN.to_le_bytes());
+    assert_eq!(Message::decode(&x), Err(DecodeError::NonFinite(116)));
+    let mut x = b;
+    x[44..52].copy_from_slice(&2.0f64.to_le_bytes());
+    assert_eq!(Message::decode(&x), Err(DecodeError::NotRotation(44)));
+}
+
+#[test]
+fn the_decoder_never_panics_on_a_million_arbitrary_or_corrupted_frames() {
+    let mut rng = Pcg64::seed_from_u64(5);
+    let valid = [command(7, 1.0).encode().to_vec(), feedback().encode().to_vec()];
+    let mut decoded = 0;
+    for i in 0..1_000_000 {
+        let bytes: Vec<u8> = if i % 2 == 0 {
+            (0..rng.random_range(0..300)).map(|_| rng.random()).collect()
+        } else {
+            // A valid frame with a few bytes flipped, cut or extended.
+            let mut b = valid[i % 4 / 2].clone();
+            for _ in 0..rng.random_range(1..4) {
+                let k = rng.random_range(0..b.len());
+                b[k] ^= 1 << rng.random_range(0..8);
+            }
+            if rng.random_bool(0.1) {
+                b.truncate(rng.random_range(0..b.len()));
+            }
+            b
+        };
+        if let Ok(m) = Message::decode(&bytes) {
+            decoded += 1;
+            // What decodes is finite and re-encodes to the same bytes.
+            let back = match m {
+                Message::Command(c) => c.encode().to_vec(),
+                Message::Feedback(f) => f.encode().to_vec(),
+            };
+            assert_eq!(back, bytes);
+        }
+    }
+    // Flips in the sequence number or the time leave a valid frame: some decode.
+    assert!(decoded > 10_000 && decoded < 500_000, "{decoded}");
+}
+
+proptest! {
+    #[test]
+    fn any_command_round_trips(seq in any::<u64>(), time in -1e9f64..1e9, a in -3.0f64..3.0, grip in 0.0f64..1.0, engage in any::<bool>()) {
+        let c = MasterCommand { seq, time, servo_cp: pose(a), grip, engage };
+        prop_assert_eq!(Message::decode(&c.encode()), Ok(Message::Command(c)));
+    }
+}
+
+#[test]
+fn the_receiver_drops_repeats_older_frames_stale_ones_and_the_wrong_kind_and_never_rolls_back() {
+    let mut r = Receiver::default();
+    let staleness = 0.1;
+    let f = |seq, time| command(seq, time).encode();
+    assert!(r.accept(&f(5, 1.0), Direction::Command, 1.0, staleness).is_ok());
+    assert_eq!(r.accept(&f(5, 1.0), Direction::Command, 1.001, staleness), Err(Rejection::Replayed));
+    assert_eq!(r.accept(&f(3, 1.0), Direction::Command, 1.002, staleness), Err(Rejection::Reordered));
+    assert_eq!(r.accept(&f(6, 0.8), Direction::Command, 1.003, staleness), Err(Rejection::Stale));
+    assert_eq!(r.accept(&f(7, 1.5), Direction::Command, 1.004, staleness), Err(Rejection::Stale), "from the future");
+    assert_eq!(r.accept(&feedback().encode(), Direction::Command, 1.005, staleness), Err(Rejection::Malformed));
+    assert_eq!(r.accept(&[0xF1, 1, 1], Direction::Command, 1.006, staleness), Err(Rejection::Malformed));
+    // None of those moved the sequence: the next frame after 5 is still accepted.
+    assert_eq!(r.last_seq, Some(5));
+    assert!(r.accept(&f(6, 1.01), Direction::Command, 1.01, staleness).is_ok());
+    assert_eq!((r.received, r.accepted), (8, 2));
+    let c = r.rejected;
+    assert_eq!((c.replayed, c.reordered, c.stale, c.malformed), (1, 1, 2, 2));
+    assert!((r.longest_gap - 0.01).abs() < 1e-12);
+}
+
+/// Sends one command a millisecond for `n` ms through `link`, receiving at every millisecond;
+/// returns the transport's state and the (send time, arrival time) of every frame received.
+fn traffic(link: &SimLink, n: usize, seed: u64) -> (SimLinkState, Vec<(f64, f64)>) {
+    let mut state = SimLinkState::new(seed);
+    let mut got = Vec::new();
+    for k in 0..n + 2000 {
+        let t = k as f64 * 1e-3;
+        let mut tr = SimTransport { link, state: &mut state };
+        if k < n {
+            tr.send(Direction::Command, &Frame::new(&command(k as u64 + 1, t).encode()).unwrap(), t);
+        }
+        while let Some(f) = tr.receive(Direction::Command, t) {
+            got.push((Message::decode(f.as_bytes()).unwrap().time(), t));
+        }
+    }
+    (state, got)
+}
+
+#[test]
+fn an_unimpaired_link_delivers_every_frame_at_once_and_in_order() {
+    let (state, got) = traffic(&SimLink::default(), 1000, 1);
+    assert_eq!(got.len(), 1000);
+    assert!(got.iter().all(|(s, a)| s == a));
+    assert_eq!(state.stats[0].delivered, 1000);
+}
+
+#[test]
+fn impairment_statistics_match_their_settings_and_repeat_with_the_seed() {
+    let imp = Impairment { delay: 0.05, jitter: 0.01, loss: 0.1, reorder: 0.05, reorder_by: 0.005, duplicate: 0.02 };
+    let link = SimLink { command: imp, feedback: Impairment::default() };
+    let n = 20_000;
+    let (state, got) = traffic(&link, n, 3);
+    let st = state.stats[0];
+    let frac = |x: u64| x as f64 / n as f64;
+    assert!((frac(st.lost) - 0.1).abs() < 0.01, "loss {}", frac(st.lost));
+    assert!((frac(st.duplicated) - 0.02 * 0.9).abs() < 0.005, "duplication {}", frac(st.duplicated));
+    assert!((frac(st.reordered) - 0.05 * 0.9).abs() < 0.006, "reordering {}", frac(st.reordered));
+    assert_eq!(st.delivered, st.sent - st.lost + st.duplicated);
+    // The delay: 50 ms plus a uniform 0-10 ms (plus 5 ms for the held-back frames), received at
+    // the next millisecond.
+    let delays: Vec<f64> = got.iter().map(|(s, a)| a - s).collect();
+    let mean = delays.iter().sum::<f64>() / delays.len() as f64;
+    assert!(
+        delays.iter().all(|d| *d >= 0.05 - 1e-12 && *d <= 0.0651),
+        "{:?}",
+        delays.iter().cloned().fold(0.0, f64::max)
+    );
+    assert!((mean - (0.05 + 0.005 + 0.0005 + 0.045 * 0.005)).abs() < 0.0008, "mean delay {mean}");
+    // Frames overtake each other: some arrive after a later one.
+    let out_of_order = got.windows(2).filter(|w| w[1].0 < w[0].0).count();
+    assert!(out_of_order > 100, "{out_of_order}");
+    // The same seed gives the same traffic; another seed another.
+    assert_eq!(traffic(&link, n, 3).1, got);
+    assert_ne!(traffic(&link, n, 4).1, got);
+}
+
+#[test]
+fn impairment_values_out_of_range_are_refused_naming_them() {
+    let bad = Impairment { loss: 1.5, ..Default::default() };
+    let e = bad.check("--loss").unwrap_err();
+    assert!(e.contains("--loss") && e.contains("1.5"), "{e}");
+    let bad = Impairment { delay: f64::NAN, ..Default::default() };
+    assert!(bad.check("link").is_err());
+}

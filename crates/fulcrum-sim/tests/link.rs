@@ -1,0 +1,139 @@
+//! The workstation split at the link: the master side and the slave side meet only through it.
+//! Supervision (a silent link pauses, then faults, the slave), a cut and restored link, and runs
+//! through an impaired link.
+
+use fulcrum_control::OperatingState;
+use fulcrum_kinematics::Robot;
+use fulcrum_link::sim::{Impairment, SimLink};
+use fulcrum_sim::experiments::{enabled_and_homed, resting_hand};
+use fulcrum_sim::record::NoRecord;
+use fulcrum_sim::workstation::Event;
+use fulcrum_sim::{RunOptions, Scenario, Workstation};
+
+fn ws() -> Workstation {
+    Workstation::new(Robot::berkeley_ucsf_1999()).expect("the built-in robot assembles")
+}
+
+fn cut() -> SimLink {
+    let dead = Impairment { loss: 1.0, ..Default::default() };
+    SimLink { command: dead, feedback: dead }
+}
+
+#[test]
+fn a_silent_link_pauses_the_slave_then_faults_it_and_the_slave_holds_still() {
+    let ws = ws();
+    let mut s = enabled_and_homed(&ws, 1);
+    let mut events = Vec::new();
+    let mut input = resting_hand(&ws);
+    input.engage = true;
+    for _ in 0..50 {
+        ws.cycle(&mut s, &input, &mut events);
+    }
+    assert!(s.slave.machine.teleop_engaged);
+    // The console sees the slave engaged through the feedback.
+    assert!(s.master.feedback.is_some_and(|f| f.teleop_engaged && f.state == OperatingState::Enabled));
+    // The link is cut: the same state, driven by a model whose link loses everything.
+    let dead = Workstation { link: cut(), ..ws.clone() };
+    let tip = dead.robot.slave.tip(&s.slave.measured_cp);
+    let d = dead.link_description;
+    let cut_at = dead.time(&s);
+    let (mut paused_at, mut faulted_at, mut moved) = (None, None, 0.0f64);
+    for _ in 0..1200 {
+        // The hand goes on moving the handle: nothing of it reaches the slave.
+        input.hand.pose.p.x += 1e-5;
+        dead.cycle(&mut s, &input, &mut events);
+        let t = dead.time(&s);
+        if s.slave.machine.state == OperatingState::Paused {
+            paused_at.get_or_insert(t);
+        }
+        if s.slave.machine.state == OperatingState::Fault {
+            faulted_at.get_or_insert(t);
+        }
+        moved = moved.max((dead.robot.slave.tip(&s.slave.measured_cp) - tip).norm());
+    }
+    let paused_at = paused_at.expect("paused") - cut_at;
+    let faulted_at = faulted_at.expect("faulted") - cut_at;
+    assert!(
+        paused_at > d.pause_after && paused_at <= d.pause_after + 2.5 * dead.dt,
+        "paused {paused_at} s after the cut"
+    );
+    assert!(faulted_at > d.fault_after && faulted_at <= d.fault_after + 2.5 * dead.dt, "faulted {faulted_at} s after");
+    assert!(!s.slave.machine.teleop_engaged);
+    assert!(moved < 0.5e-3, "the tip moved {moved} m after the cut");
+    assert_eq!((s.slave.link_pauses, s.slave.link_faults), (1, 1));
+    let lost: Vec<_> = events.iter().filter(|e| matches!(e.event, Event::LinkLost { .. })).collect();
+    assert_eq!(lost.len(), 2, "{lost:?}");
+}
+
+#[test]
+fn when_the_link_returns_nothing_jumps_and_engaging_is_as_after_a_clutch() {
+    let ws = ws();
+    let mut s = enabled_and_homed(&ws, 1);
+    let mut events = Vec::new();
+    let mut input = resting_hand(&ws);
+    input.engage = true;
+    for _ in 0..50 {
+        ws.cycle(&mut s, &input, &mut events);
+    }
+    let dead = Workstation { link: cut(), ..ws.clone() };
+    for _ in 0..100 {
+        dead.cycle(&mut s, &input, &mut events);
+    }
+    assert_eq!(s.slave.machine.state, OperatingState::Paused);
+    let held = s.slave.setpoint;
+    // The link is back, the surgeon still holds the clutch with the handle moved away: the slave
+    // stays paused and holds where it was.
+    input.hand.pose.p.x += 0.01;
+    for _ in 0..200 {
+        ws.cycle(&mut s, &input, &mut events);
+    }
+    assert_eq!(s.slave.machine.state, OperatingState::Paused);
+    assert!(held.iter().zip(s.slave.setpoint).all(|(a, b)| (a - b).abs() < 1e-3), "{held:?} {:?}", s.slave.setpoint);
+    // The operator resumes; the clutch is still pressed, so nothing engages until it is
+    // released and pressed again, as after a clutch.
+    ws.command(&mut s, fulcrum_control::Command::Resume, &mut events).unwrap();
+    for _ in 0..20 {
+        ws.cycle(&mut s, &input, &mut events);
+    }
+    assert!(!s.slave.machine.teleop_engaged);
+    input.engage = false;
+    for _ in 0..20 {
+        ws.cycle(&mut s, &input, &mut events);
+    }
+    input.engage = true;
+    for _ in 0..20 {
+        ws.cycle(&mut s, &input, &mut events);
+    }
+    assert!(s.slave.machine.teleop_engaged, "re-engaged after a fresh press: {:?}", &events[events.len() - 5..]);
+}
+
+#[test]
+fn a_delayed_link_delays_the_slave_by_its_delay_and_runs_repeat_with_the_seed() {
+    let sc = Scenario::built_in("suturing").unwrap();
+    let opts = RunOptions { duration: Some(3.0), seed: 2 };
+    let run = |ws: &Workstation| fulcrum_sim::run(ws, &sc, &opts, &mut NoRecord, |_, _| {}).unwrap();
+    let direct = run(&ws());
+    let delay = Impairment { delay: 0.05, ..Default::default() };
+    let delayed_ws = Workstation { link: SimLink { command: delay, feedback: delay }, ..ws() };
+    let delayed = run(&delayed_ws);
+    // The slave engages one delay later, and tracks the delayed commands as well as the direct
+    // ones (tracking is judged at the slave).
+    let engaged = |o: &fulcrum_sim::RunOutput| {
+        o.summary.events.iter().find(|e| matches!(e.event, Event::Engaged)).map(|e| e.time_s).unwrap()
+    };
+    assert!((engaged(&delayed) - engaged(&direct) - 0.05).abs() < 1.5e-3, "{} {}", engaged(&delayed), engaged(&direct));
+    for (k, j) in &direct.summary.joints {
+        let dj = delayed.summary.joints[k];
+        assert!((dj.rms_error - j.rms_error).abs() <= 0.1 * j.rms_error, "{k}: {} vs {}", dj.rms_error, j.rms_error);
+    }
+    assert_eq!(delayed.summary.link.commands_accepted, direct.summary.link.commands_accepted - 50);
+    // An impaired link is repeatable: the same seed, the same run.
+    let lossy = Impairment { delay: 0.02, jitter: 0.005, loss: 0.2, reorder: 0.05, reorder_by: 0.005, duplicate: 0.05 };
+    let lossy_ws = Workstation { link: SimLink { command: lossy, feedback: lossy }, ..ws() };
+    let (a, b) = (run(&lossy_ws), run(&lossy_ws));
+    assert_eq!(a.state, b.state);
+    assert_eq!(a.summary.link, b.summary.link);
+    let r = a.summary.link.commands_rejected;
+    assert!(r.replayed > 0 && r.reordered > 0 && r.stale == 0 && r.malformed == 0, "{r:?}");
+    assert_eq!(a.summary.link.pauses, 0, "a lossy link is not a silent one");
+}
