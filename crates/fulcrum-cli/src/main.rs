@@ -52,11 +52,47 @@ enum Command {
         #[command(subcommand)]
         command: safety_cmd::SafetyCommand,
     },
+    /// The link between the master side and the slave side: `pair` makes a pairing secret.
+    Link {
+        #[command(subcommand)]
+        command: LinkCommand,
+    },
     /// Redraws the tracking plots of a `fulcrum sim` MCAP log.
     Plot(sim_cmd::PlotArgs),
     /// Speed of the kinematics, plant and control cycle (ns per call), heap allocations per call,
     /// and the simulation's real-time factor.
     Bench(bench::BenchArgs),
+}
+
+#[derive(Subcommand)]
+enum LinkCommand {
+    /// Writes a new pairing secret (32 random bytes, hexadecimal) to a file only its owner can
+    /// read; both ends of a link are given the same file (`docs/link.md`).
+    Pair {
+        /// Where to write it (refused if it exists).
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+        /// One JSON document on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn link(command: LinkCommand) -> Result<(), String> {
+    match command {
+        LinkCommand::Pair { out, json } => {
+            fulcrum_link::auth::pair(&out)?;
+            if json {
+                println!("{}", serde_json::json!({ "secret": out.display().to_string(), "mode": "600" }));
+            } else {
+                println!(
+                    "wrote a pairing secret to {} (readable by its owner only); give both ends this file",
+                    out.display()
+                );
+            }
+            Ok(())
+        }
+    }
 }
 
 fn load_robot(path: Option<&PathBuf>) -> Result<Robot, String> {
@@ -84,6 +120,7 @@ fn main() -> ExitCode {
         Command::Experiment { command } => experiment_cmd::run(&robot, command),
         Command::Sim(args) => sim_cmd::run(&robot, &args),
         Command::Plot(args) => sim_cmd::plot_log(&args),
+        Command::Link { command } => link(command),
         Command::Safety { command } => safety_cmd::run(&robot, command),
         Command::Bench(args) => bench::run(&robot, &args),
     };

@@ -554,3 +554,26 @@ fn slave_fk_refuses_a_pose_outside_the_passive_limits_as_slave_ik_does() {
     let e = v[0]["error"].as_str().unwrap();
     assert!(e.contains("insertion") && e.contains("0.030000"), "{e}");
 }
+
+#[test]
+fn link_pair_writes_a_secret_only_its_owner_can_read_and_never_overwrites() {
+    let dir = std::env::temp_dir().join(format!("fulcrum-cli-pair-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("link.key");
+    let out = fulcrum(&["link", "pair", "--out", path.to_str().unwrap(), "--json"], "");
+    let v = lines(&out);
+    assert_eq!(v[0]["secret"], path.to_str().unwrap());
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert_eq!(text.trim().len(), 64);
+    assert!(text.trim().chars().all(|c| c.is_ascii_hexdigit()));
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        assert_eq!(std::fs::metadata(&path).unwrap().permissions().mode() & 0o777, 0o600);
+    }
+    let out = fulcrum(&["link", "pair", "--out", path.to_str().unwrap()], "");
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("link.key"));
+    assert_eq!(std::fs::read_to_string(&path).unwrap(), text, "not overwritten");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

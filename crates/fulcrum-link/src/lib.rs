@@ -10,11 +10,14 @@
 //!   encoding) and counts;
 //! - [`sim`]: the in-process transport on simulated time, with deterministic impairment (delay,
 //!   jitter, loss, reordering, duplication), whose state is a plain value of the workstation's;
+//! - [`auth`]: every frame authenticated (and encrypted) with an AEAD keyed from a pairing
+//!   secret, against injected, modified and forged frames;
 //! - [`description`]: the `[link]` section of a robot file (supervision timeouts, staleness).
 //!
 //! Both ends speak through [`Transport`]: the in-process transport here, a network one beside it;
 //! the master and slave code is the same over either.
 
+pub mod auth;
 pub mod description;
 pub mod message;
 pub mod receiver;

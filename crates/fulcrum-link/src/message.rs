@@ -39,8 +39,8 @@ pub const KIND_FEEDBACK: u8 = 2;
 pub const COMMAND_LEN: usize = 124;
 /// Length of an encoded feedback.
 pub const FEEDBACK_LEN: usize = 224;
-/// The longest frame.
-pub const FRAME_MAX: usize = 256;
+/// The longest frame: a feedback frame sealed ([`crate::auth::OVERHEAD`] more), with room.
+pub const FRAME_MAX: usize = 320;
 /// How far from a rotation a decoded `R` may be (`|R^T R - I|`, largest entry).
 pub const ROTATION_TOL: f64 = 1e-6;
 

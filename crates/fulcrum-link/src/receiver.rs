@@ -15,6 +15,8 @@ use crate::message::Message;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Rejection {
+    /// Its authentication failed (forged, modified, truncated, or another key's).
+    Authentication,
     /// It does not decode.
     Malformed,
     /// Its sequence number is the last accepted one: a repeat.
@@ -28,6 +30,8 @@ pub enum Rejection {
 /// Frames rejected, by reason.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct Rejected {
+    /// Failed authentication.
+    pub authentication: u64,
     /// Did not decode.
     pub malformed: u64,
     /// Repeats.
@@ -79,6 +83,7 @@ impl Receiver {
             Err(r) => {
                 let c = &mut self.rejected;
                 *match r {
+                    Rejection::Authentication => &mut c.authentication,
                     Rejection::Malformed => &mut c.malformed,
                     Rejection::Replayed => &mut c.replayed,
                     Rejection::Reordered => &mut c.reordered,
@@ -108,6 +113,26 @@ impl Receiver {
             return Err(Rejection::Stale);
         }
         Ok(m)
+    }
+
+    /// [`Receiver::accept`] for a sealed frame: opened with `key` first; one that is not authentic
+    /// is counted as such and never reaches the sequence check.
+    pub fn accept_sealed(
+        &mut self,
+        key: &crate::auth::Key,
+        sealed: &[u8],
+        direction: Direction,
+        now: f64,
+        staleness: f64,
+    ) -> Result<Message, Rejection> {
+        match key.open(sealed) {
+            Ok(frame) => self.accept(frame.as_bytes(), direction, now, staleness),
+            Err(_) => {
+                self.received += 1;
+                self.rejected.authentication += 1;
+                Err(Rejection::Authentication)
+            }
+        }
     }
 
     /// How long since a frame was last accepted (s); infinite if none ever was.
