@@ -32,7 +32,8 @@ pub struct CampaignArgs {
     /// Seed of the fault times and the noise.
     #[arg(long, default_value_t = 1, allow_hyphen_values = true)]
     seed: u64,
-    /// Fault classes to inject (repeatable; default: the fifteen of `fulcrum sim --help`).
+    /// Fault classes to inject (repeatable; default: the seventeen of `fulcrum sim --help` but
+    /// roll_sensor_drift).
     /// `roll_sensor_drift` is a fault the monitor cannot see (the roll has no redundant sensor):
     /// the campaign reports it missed.
     #[arg(long = "class", value_name = "KIND")]

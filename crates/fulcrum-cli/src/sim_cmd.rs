@@ -59,7 +59,8 @@ pub struct SimArgs {
     /// Inject a fault at a time of the run (s), e.g. `encoder_jump@6.5`. Kinds:
     /// heartbeat_loss, controller_hang, sensor_dropout, stuck_sensor, noise_burst, nan_reading,
     /// drift, redundant_disagreement, encoder_jump, actuator_runaway, actuator_saturation,
-    /// hydraulic_leak, tendon_slip, command_spike, out_of_range_setpoint.
+    /// hydraulic_leak, tendon_slip, command_spike, out_of_range_setpoint, link_loss, delay_spike,
+    /// roll_sensor_drift.
     #[arg(long, value_name = "KIND@SECONDS", allow_hyphen_values = true)]
     fault: Option<String>,
     /// The link between the master side and the slave side, impaired on simulated time (both

@@ -100,6 +100,18 @@ pub struct SimLinkState {
     rng: Pcg64,
     /// Counts, command direction then feedback direction.
     pub stats: [DirectionStats; 2],
+    /// Faults injected on the link (a campaign's): each direction cut (every frame lost), and an
+    /// extra delay (s).
+    pub fault: LinkFault,
+}
+
+/// Faults injected on the link: what a pulled cable or a congested route does.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LinkFault {
+    /// Every frame lost, command direction then feedback direction.
+    pub cut: [bool; 2],
+    /// Extra one-way delay (s), each direction.
+    pub extra_delay: [f64; 2],
 }
 
 impl SimLinkState {
@@ -110,7 +122,20 @@ impl SimLinkState {
             order: 0,
             rng: Pcg64::seed_from_u64(seed ^ 0x11AC),
             stats: [DirectionStats::default(); 2],
+            fault: LinkFault::default(),
         }
+    }
+
+    /// A frame put on the link by someone else (an attacker on the network), arriving at
+    /// `arrival` (s).
+    pub fn inject(&mut self, d: Direction, arrival: f64, frame: &Frame) {
+        SimTransport { link: &SimLink::default(), state: self }.push(d, arrival, frame);
+    }
+
+    /// The frames in flight in a direction, in order of arrival: what an observer on the network
+    /// sees (and an attacker captures).
+    pub fn frames(&self, d: Direction) -> impl Iterator<Item = &Frame> {
+        self.queues[d as usize].iter().map(|f| &f.frame)
     }
 
     /// Frames in flight in a direction.
@@ -145,6 +170,12 @@ impl Transport for SimTransport<'_> {
             Direction::Feedback => self.link.feedback,
         };
         self.state.stats[d as usize].sent += 1;
+        let fault = self.state.fault;
+        if fault.cut[d as usize] {
+            self.state.stats[d as usize].lost += 1;
+            return;
+        }
+        let now = now + fault.extra_delay[d as usize];
         if imp.is_none() {
             self.push(d, now, frame);
             return;

@@ -22,6 +22,7 @@
 //! | sensor NaN, out of range, stuck, two sensors disagreeing (sustained) | stop |
 //! | controller cycle overrun | stop |
 //! | the simulated plant cannot compute a physical quantity (raised by the twin) | stop |
+//! | no valid command over the link for `link.pause_after` / `link.fault_after` (raised by the slave's supervision) | pause / stop |
 //!
 //! Every bound is tested so that a non-finite value fails it (`!(x <= bound)`, never `x > bound`):
 //! a check whose input is NaN trips; no check is skipped because its input could not be computed.
@@ -47,7 +48,7 @@ pub const RING: usize = 4;
 pub const ACCEL_LAG: usize = 2;
 
 /// Number of checks.
-pub const CHECKS: usize = 25;
+pub const CHECKS: usize = 27;
 
 /// Every check, in the order of [`Check`]'s discriminants.
 pub const ALL_CHECKS: [Check; CHECKS] = [
@@ -75,6 +76,8 @@ pub const ALL_CHECKS: [Check; CHECKS] = [
     Check::SensorDisagreement,
     Check::Overrun,
     Check::PlantModel,
+    Check::LinkSilent,
+    Check::LinkLost,
     Check::Heartbeat,
 ];
 
@@ -130,6 +133,11 @@ pub enum Check {
     Overrun,
     /// The simulated plant could not compute a physical quantity (the twin's own failure).
     PlantModel,
+    /// No valid command from the master side for `link.pause_after` (raised by the slave's link
+    /// supervision).
+    LinkSilent,
+    /// No valid command for `link.fault_after`.
+    LinkLost,
     /// The heartbeat was lost (the watchdog's).
     Heartbeat,
 }
@@ -156,9 +164,8 @@ impl Check {
             SetpointRange | SetpointSpike | SetpointWorkspace | SetpointForbidden | SetpointKinematics => {
                 Response::Clamp
             }
-            Workspace | Forbidden | PassiveJoint | Kinematics | TrackingError | TrocarForce | ForceLimiter => {
-                Response::Pause
-            }
+            Workspace | Forbidden | PassiveJoint | Kinematics | TrackingError | TrocarForce | ForceLimiter
+            | LinkSilent => Response::Pause,
             _ => Response::Stop,
         }
     }

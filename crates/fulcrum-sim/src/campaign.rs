@@ -202,15 +202,17 @@ pub fn judge(sw: &SafeWorkstation, sc: &Scenario, fault: Fault, seed: u64) -> Fa
     let first = after.iter().find(|e| e.response >= needed && fault.kind.explains(e)).map(|e| (*e).clone());
     let unexplained_events = after.iter().filter(|e| !fault.kind.explains(e)).count();
     let detection_ms = first.as_ref().map(|e| (e.time_s - fault.at) * 1e3);
-    let (safe_at, response) = if let Some(c) = s.power_cut_at.filter(|c| *c >= fault.at) {
-        (Some(c), Some(Response::Stop))
-    } else if let Some(p) = s.paused_at.filter(|p| *p >= fault.at) {
-        (Some(p), Some(Response::Pause))
-    } else if let Some(e) = &first {
-        (Some(e.time_s), Some(e.response))
-    } else {
-        (None, None)
-    };
+    // The first safe state after the fault: power cut, paused and holding, or (for a command
+    // fault) the setpoint clamped.
+    let (safe_at, response) = [
+        (s.power_cut_at.filter(|c| *c >= fault.at), Response::Stop),
+        (s.paused_at.filter(|p| *p >= fault.at), Response::Pause),
+        (first.as_ref().map(|e| e.time_s), first.as_ref().map_or(Response::None, |e| e.response)),
+    ]
+    .into_iter()
+    .filter_map(|(t, r)| t.map(|t| (t, r)))
+    .min_by(|a, b| a.0.total_cmp(&b.0))
+    .map_or((None, None), |(t, r)| (Some(t), Some(r)));
     let cut_after_timeout_ms = match (fault.kind, s.watchdog.tripped_at, s.watchdog.last_beat) {
         (FaultKind::HeartbeatLoss | FaultKind::ControllerHang, Some(cut), Some(beat)) => {
             Some((cut - (beat + sw.watchdog.timeout)) * 1e3)

@@ -57,6 +57,10 @@ pub enum FaultKind {
     CommandSpike,
     /// The roll setpoint goes to 1.2 rad, beyond its range, for 0.5 s.
     OutOfRangeSetpoint,
+    /// The link is cut, both ways (a pulled cable).
+    LinkLoss,
+    /// Every frame takes 0.3 s longer, both ways, for 0.5 s (a congested route).
+    DelaySpike,
     /// The roll's analog line drifts at 0.05 V/s. The roll has no redundant sensor (as on the
     /// paper's robot) and the servo follows the reading: the monitor cannot see this fault. Not in
     /// [`FAULTS`]; a campaign run on it reports it missed.
@@ -100,13 +104,14 @@ impl FaultKind {
             FaultKind::TendonSlip => (&[SensorDisagreement, Velocity, Acceleration, TrackingError], "theta2"),
             FaultKind::CommandSpike => (&[SetpointSpike, SetpointRange], "l0"),
             FaultKind::OutOfRangeSetpoint => (&[SetpointRange, SetpointSpike], "theta1"),
+            FaultKind::LinkLoss | FaultKind::DelaySpike => (&[LinkSilent, LinkLost], "link"),
         };
         checks.contains(&e.check) && e.what.starts_with(part)
     }
 }
 
 /// Every fault class, in order.
-pub const FAULTS: [FaultKind; 15] = [
+pub const FAULTS: [FaultKind; 17] = [
     FaultKind::HeartbeatLoss,
     FaultKind::ControllerHang,
     FaultKind::SensorDropout,
@@ -122,6 +127,8 @@ pub const FAULTS: [FaultKind; 15] = [
     FaultKind::TendonSlip,
     FaultKind::CommandSpike,
     FaultKind::OutOfRangeSetpoint,
+    FaultKind::LinkLoss,
+    FaultKind::DelaySpike,
 ];
 
 /// A fault and when it starts (s).
@@ -208,6 +215,8 @@ pub struct SafeState {
     pub plant_failed: bool,
     /// The joint forces of the tissue at the last plant step that computed them.
     pub contact_joint_forces: [f64; 7],
+    /// The link supervision's pauses and faults already reported as safety events.
+    pub link_reported: (u64, u64),
 }
 
 impl SafeWorkstation {
@@ -264,6 +273,7 @@ impl SafeWorkstation {
             limiter_failed: false,
             plant_failed: false,
             contact_joint_forces: [0.0; 7],
+            link_reported: (0, 0),
         }
     }
 
@@ -327,6 +337,8 @@ impl SafeWorkstation {
             FaultKind::HydraulicLeak => s.ws.slave.plant.roll.leak = 5e-10,
             FaultKind::TendonSlip if first => s.ws.slave.plant.wrist_yaw.slip += 0.1,
             FaultKind::RollSensorDrift => lf.analog_offset[0] += 0.05 * self.ws.dt,
+            FaultKind::LinkLoss => s.ws.link.fault.cut = [true; 2],
+            FaultKind::DelaySpike => s.ws.link.fault.extra_delay = if t < f.at + 0.5 { [0.3; 2] } else { [0.0; 2] },
             _ => {}
         }
     }
@@ -342,6 +354,7 @@ impl SafeWorkstation {
         // The slave's control program: plans and beats, unless it hangs.
         if !hung {
             ws.plan(&mut s.ws, events);
+            self.report_link(s, t);
             s.last_control = t;
             if !self.active(s, FaultKind::HeartbeatLoss, t, f64::INFINITY) {
                 self.watchdog.beat(&mut s.watchdog, t);
@@ -467,6 +480,25 @@ impl SafeWorkstation {
             let _ = self.contact(s);
         }
         s.ws.cycle += 1;
+    }
+
+    /// The slave's link supervision paused or faulted it: a safety event of its own.
+    fn report_link(&self, s: &mut SafeState, t: f64) {
+        let d = &self.ws.link_description;
+        let silence = s.ws.slave.receiver.silence(t);
+        let (pauses, faults) = (s.ws.slave.link_pauses, s.ws.slave.link_faults);
+        for (check, limit, response, new) in [
+            (Check::LinkSilent, d.pause_after, Response::Pause, pauses > s.link_reported.0),
+            (Check::LinkLost, d.fault_after, Response::Stop, faults > s.link_reported.1),
+        ] {
+            if new {
+                s.events.push(SafetyEvent { time_s: t, check, what: "link".into(), value: silence, limit, response });
+                if response == Response::Pause {
+                    s.paused_at.get_or_insert(t);
+                }
+            }
+        }
+        s.link_reported = (pauses, faults);
     }
 
     /// The tissue's force on the tool's tip, as joint forces (`J^T w`); updates the tip and the

@@ -25,6 +25,7 @@ use fulcrum_control::{
 use fulcrum_kinematics::se3::Se3;
 use fulcrum_kinematics::slave::NewtonOptions;
 use fulcrum_kinematics::{KinematicsError, Robot, SlaveJoints};
+use fulcrum_link::auth::Key;
 use fulcrum_link::sim::{SimLink, SimLinkState, SimTransport};
 use fulcrum_link::{
     Direction, Feedback, Frame, LinkDescription, LinkDescriptionError, MasterCommand, Message, Receiver, Transport,
@@ -100,6 +101,9 @@ pub struct Workstation {
     pub newton: NewtonOptions,
     /// The in-process link's impairment (none by default).
     pub link: SimLink,
+    /// The link's key: when set, both sides seal every frame and open every frame they take
+    /// (`fulcrum_link::auth`).
+    pub link_key: Option<Key>,
     /// The `[link]` section: supervision timeouts and staleness.
     pub link_description: LinkDescription,
 }
@@ -401,6 +405,7 @@ impl Workstation {
             handle_to_tool,
             newton: NewtonOptions::default(),
             link: SimLink::default(),
+            link_key: None,
             link_description,
         })
     }
@@ -647,12 +652,10 @@ impl Workstation {
         s.master.seq += 1;
         let cmd =
             MasterCommand { seq: s.master.seq, time: t, servo_cp: handle, grip: input.grip, engage: input.engage };
-        let frame = Frame::new(&cmd.encode()).expect("a command fits a frame");
+        let frame = self.seal(Frame::new(&cmd.encode()).expect("a command fits a frame"));
         self.transport(s).send(Direction::Command, &frame, t);
         while let Some(f) = self.transport(s).receive(Direction::Feedback, t) {
-            if let Ok(Message::Feedback(fb)) =
-                s.master.receiver.accept(f.as_bytes(), Direction::Feedback, t, self.link_description.staleness)
-            {
+            if let Ok(Message::Feedback(fb)) = self.take(&mut s.master.receiver, &f, Direction::Feedback, t) {
                 s.master.feedback = Some(fb);
             }
         }
@@ -684,8 +687,22 @@ impl Workstation {
             measured_cp: sl.measured_cp,
             setpoint_cp: sl.setpoint_cp,
         };
-        let frame = Frame::new(&fb.encode()).expect("a feedback fits a frame");
+        let frame = self.seal(Frame::new(&fb.encode()).expect("a feedback fits a frame"));
         self.transport(s).send(Direction::Feedback, &frame, t);
+    }
+
+    /// A frame as it goes on the link: sealed when the link has a key.
+    fn seal(&self, frame: Frame) -> Frame {
+        self.link_key.as_ref().map_or(frame, |k| k.seal(&frame))
+    }
+
+    /// A frame taken off the link by a receiving end: opened first when the link has a key.
+    fn take(&self, r: &mut Receiver, f: &Frame, d: Direction, t: f64) -> Result<Message, fulcrum_link::Rejection> {
+        let staleness = self.link_description.staleness;
+        match &self.link_key {
+            Some(k) => r.accept_sealed(k, f.as_bytes(), d, t, staleness),
+            None => r.accept(f.as_bytes(), d, t, staleness),
+        }
     }
 
     /// The slave side takes the commands the link delivered by now: the latest valid one sets the
@@ -696,9 +713,7 @@ impl Workstation {
         let t = self.time(s);
         let mut latest = None;
         while let Some(f) = self.transport(s).receive(Direction::Command, t) {
-            if let Ok(Message::Command(c)) =
-                s.slave.receiver.accept(f.as_bytes(), Direction::Command, t, self.link_description.staleness)
-            {
+            if let Ok(Message::Command(c)) = self.take(&mut s.slave.receiver, &f, Direction::Command, t) {
                 latest = Some(c);
             }
         }

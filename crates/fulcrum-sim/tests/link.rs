@@ -137,3 +137,77 @@ fn a_delayed_link_delays_the_slave_by_its_delay_and_runs_repeat_with_the_seed() 
     assert!(r.replayed > 0 && r.reordered > 0 && r.stale == 0 && r.malformed == 0, "{r:?}");
     assert_eq!(a.summary.link.pauses, 0, "a lossy link is not a silent one");
 }
+
+#[test]
+fn forged_tampered_replayed_and_flooding_frames_never_move_the_slave() {
+    use fulcrum_kinematics::se3::Se3;
+    use fulcrum_link::auth::Key;
+    use fulcrum_link::{Direction, Frame, MasterCommand};
+    let ws = Workstation { link_key: Some(Key::from_bytes(&[3; 32])), ..ws() };
+    let attacker = Key::from_bytes(&[4; 32]);
+    let sc = Scenario::built_in("suturing").unwrap();
+    let run = |attack: bool| {
+        let mut s = ws.initial_state(1);
+        let mut events = Vec::new();
+        fulcrum_sim::run::power_up(&ws, &mut s, &mut events);
+        let mut captured: Vec<Frame> = Vec::new();
+        for k in 0..3000u64 {
+            let t = ws.time(&s);
+            let input = fulcrum_sim::run::operator_input(&ws, &sc, t);
+            if attack && k >= 1000 {
+                // Every cycle from 1 s on, frames that arrive with the master's command.
+                let far = MasterCommand {
+                    seq: 1_000_000 + k,
+                    time: t,
+                    servo_cp: Se3::from_translation(nalgebra::Vector3::new(0.05, -0.04, 0.2)),
+                    grip: 1.0,
+                    engage: true,
+                };
+                let plain = Frame::new(&far.encode()).unwrap();
+                let inject = |s: &mut fulcrum_sim::WorkstationState, f: &Frame| s.link.inject(Direction::Command, t, f);
+                inject(&mut s, &attacker.seal(&plain)); // forged under another key
+                inject(&mut s, &plain); // not sealed at all
+                if let Some(old) = captured.get(captured.len().saturating_sub(300)) {
+                    inject(&mut s, old); // replayed, 0.3 s old
+                    let mut b = old.as_bytes().to_vec();
+                    let n = b.len();
+                    b[n / 2] ^= 0x10;
+                    inject(&mut s, &Frame::new(&b).unwrap()); // tampered
+                }
+                for _ in 0..50 {
+                    inject(&mut s, &attacker.seal(&plain)); // a flood
+                }
+            }
+            ws.cycle(&mut s, &input, &mut events);
+            // What went by on the command direction this cycle, as an eavesdropper records it (the
+            // slave took it within the cycle): the same authentic command, sealed under the link's
+            // key as the master sealed it.
+            captured.push(
+                ws.link_key.as_ref().unwrap().seal(
+                    &Frame::new(
+                        &MasterCommand {
+                            seq: s.master.seq,
+                            time: t,
+                            servo_cp: s.master.master_cp,
+                            grip: input.grip,
+                            engage: input.engage,
+                        }
+                        .encode(),
+                    )
+                    .unwrap(),
+                ),
+            );
+        }
+        s
+    };
+    let (quiet, attacked) = (run(false), run(true));
+    // The slave did exactly what it did without the attacker.
+    assert_eq!(attacked.slave.plant, quiet.slave.plant);
+    assert_eq!(attacked.slave.setpoint, quiet.slave.setpoint);
+    assert_eq!(attacked.slave.machine, quiet.slave.machine);
+    assert!(attacked.slave.machine.teleop_engaged);
+    let r = attacked.slave.receiver.rejected;
+    assert_eq!(r.authentication, 2000 * 53, "forged, unsealed, tampered, flooded: {r:?}");
+    assert_eq!(r.reordered, 2000, "the replays: {r:?}");
+    assert_eq!(attacked.slave.receiver.accepted, quiet.slave.receiver.accepted);
+}

@@ -172,3 +172,18 @@ fn a_fault_the_monitor_cannot_see_is_reported_missed_and_detections_are_the_faul
     assert!(!FaultKind::StuckSensor.explains(&other));
     assert!(FaultKind::StuckSensor.explains(&e));
 }
+
+#[test]
+fn a_cut_or_congested_link_pauses_the_slave_within_its_timeout() {
+    let sw = sw();
+    let sc = Scenario::built_in("suturing").unwrap();
+    let pause_after = sw.ws.link_description.pause_after;
+    for kind in [FaultKind::LinkLoss, FaultKind::DelaySpike] {
+        let r = judge(&sw, &sc, Fault { kind, at: 3.0 }, 1);
+        let e = r.first_event.as_ref().unwrap_or_else(|| panic!("{kind:?} not detected"));
+        assert_eq!((e.check, e.response), (Check::LinkSilent, Response::Pause), "{kind:?}");
+        let ms = r.detection_ms.unwrap();
+        assert!(ms > pause_after * 1e3 && ms <= pause_after * 1e3 + 2.0, "{kind:?}: {ms} ms");
+        assert_eq!(r.response, Some(Response::Pause));
+    }
+}
