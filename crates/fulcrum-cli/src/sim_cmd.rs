@@ -165,6 +165,20 @@ pub fn checked(
 ) -> Result<(Option<fulcrum_sim::safety::Fault>, SimLink, Scenario, RunOptions), String> {
     let fault = a.fault.as_deref().map(parse_fault).transpose()?;
     let link = impairment(a)?;
+    // Every command older than the staleness bound is dropped: a delay beyond it would leave the
+    // slave waiting for a command it never accepts.
+    if let Ok(d) = fulcrum_link::LinkDescription::from_table(robot.description.link.as_ref()) {
+        let worst = link.command.delay + link.command.jitter;
+        if worst >= d.staleness {
+            return Err(format!(
+                "--delay-ms {} with --jitter-ms {}: a command can arrive {:.0} ms old, past the robot file's link.staleness of {:.0} ms, and would be dropped; raise link.staleness (and link.fault_after) in the robot file for such a link",
+                a.delay_ms,
+                a.jitter_ms,
+                worst * 1e3,
+                d.staleness * 1e3
+            ));
+        }
+    }
     let sc = scenario_for(robot, a)?;
     let opts = RunOptions { duration: a.duration, seed: a.seed };
     fulcrum_sim::run::motion_duration(&sc, &opts)?;

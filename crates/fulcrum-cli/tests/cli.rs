@@ -577,3 +577,27 @@ fn link_pair_writes_a_secret_only_its_owner_can_read_and_never_overwrites() {
     assert_eq!(std::fs::read_to_string(&path).unwrap(), text, "not overwritten");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn sim_runs_through_an_impaired_link_and_refuses_one_every_command_would_be_stale_on() {
+    let dir = std::env::temp_dir().join(format!("fulcrum-cli-link-{}", std::process::id()));
+    let d = dir.to_str().unwrap();
+    let args = ["sim", "--duration", "1", "--no-log", "--json", "--out", d, "--delay-ms", "20", "--loss", "0.2"];
+    let v: Value = serde_json::from_slice(&fulcrum(&args, "").stdout).unwrap();
+    let l = &v["link"];
+    assert_eq!(l["impairment"]["command"]["delay"].as_f64(), Some(0.02));
+    let (sent, lost) = (l["commands"]["sent"].as_f64().unwrap(), l["commands"]["lost"].as_f64().unwrap());
+    assert!((lost / sent - 0.2).abs() < 0.03, "{lost} of {sent} lost");
+    // Everything that was not lost is accepted, but for the frames of the last 20 ms, still in
+    // flight when the run ends (a fifth of them lost too).
+    let accepted = l["commands_accepted"].as_f64().unwrap();
+    assert!(accepted <= sent - lost - 10.0 && accepted >= sent - lost - 20.0, "{accepted} of {sent}, {lost} lost");
+    assert_eq!(l["pauses"], 0);
+    assert!(v["engaged_s"].as_f64().unwrap() > 0.2);
+    let out = fulcrum(&["sim", "--no-log", "--delay-ms", "600"], "");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("--delay-ms 600") && err.contains("link.staleness"), "{err}");
+    let out = fulcrum(&["sim", "--no-log", "--loss", "1.5"], "");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--loss 1.5"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
