@@ -8,7 +8,7 @@
 //!
 //! Encoding, version 1, little-endian, fixed layout (`docs/link.md`):
 //!
-//! | bytes | command (`servo_cp`, 124 bytes) | feedback (224 bytes) |
+//! | bytes | command (`servo_cp`, 132 bytes) | feedback (224 bytes) |
 //! |---|---|---|
 //! | 0 | magic `0xF1` | magic |
 //! | 1 | version `1` | version |
@@ -18,7 +18,7 @@
 //! | 12..20 | send time (f64, s) | send time |
 //! | 20..116 | handle pose: `p` (3 f64, m), then `R` row by row (9 f64) | 20..28: last command sequence received (u64) |
 //! | 116..124 | grip (f64, 0 open to 1 closed) | 28: operating state (0 DISABLED, 1 ENABLED, 2 PAUSED, 3 FAULT); 29: engagements refused (u8, wrapping); 30..32: zero |
-//! | | | 32..128: `measured_cp`, 128..224: `setpoint_cp` (as the handle pose) |
+//! | 124..132 | session (u64, drawn when the master side starts) | 32..128: `measured_cp`, 128..224: `setpoint_cp` (as the handle pose) |
 //!
 //! Decoding refuses a wrong magic, version, kind or length, flags or reserved bytes that are not
 //! zero where they must be, numbers that are not finite, and a rotation that is not one.
@@ -36,7 +36,7 @@ pub const KIND_SERVO_CP: u8 = 1;
 /// The kind byte of the slave's feedback.
 pub const KIND_FEEDBACK: u8 = 2;
 /// Length of an encoded command.
-pub const COMMAND_LEN: usize = 124;
+pub const COMMAND_LEN: usize = 132;
 /// Length of an encoded feedback.
 pub const FEEDBACK_LEN: usize = 224;
 /// The longest frame: a feedback frame sealed ([`crate::auth::OVERHEAD`] more), with room.
@@ -57,6 +57,9 @@ pub struct MasterCommand {
     pub grip: f64,
     /// The clutch: whether the surgeon wants teleoperation engaged (a level).
     pub engage: bool,
+    /// The master side's session, drawn when it starts: a restarted master begins a new one, and
+    /// its sequence numbers begin again.
+    pub session: u64,
 }
 
 /// The slave side's feedback.
@@ -184,6 +187,7 @@ impl MasterCommand {
         put_f64(&mut b, 12, self.time);
         put_pose(&mut b, 20, &self.servo_cp);
         put_f64(&mut b, 116, self.grip);
+        b[124..132].copy_from_slice(&self.session.to_le_bytes());
         b
     }
 }
@@ -232,6 +236,7 @@ impl Message {
                     servo_cp: pose_at(b, 20)?,
                     grip: f64_at(b, 116)?,
                     engage: b[3] == 1,
+                    session: u64_at(b, 124),
                 }))
             }
             KIND_FEEDBACK => {

@@ -25,6 +25,9 @@ pub enum Rejection {
     Reordered,
     /// Sent longer ago than the staleness bound (or stamped in the future beyond it).
     Stale,
+    /// From a new session of the master side while a new one may not start (teleoperation
+    /// engaged).
+    Session,
 }
 
 /// Frames rejected, by reason.
@@ -40,6 +43,8 @@ pub struct Rejected {
     pub reordered: u64,
     /// Too old.
     pub stale: u64,
+    /// A new session while teleoperation was engaged.
+    pub session: u64,
 }
 
 /// A receiving end's state: a plain value.
@@ -57,6 +62,14 @@ pub struct Receiver {
     pub rejected: Rejected,
     /// The longest time between two accepted frames (s).
     pub longest_gap: f64,
+    /// The master side's session accepted (commands only).
+    pub session: Option<u64>,
+    /// The session before it: its frames (still in flight after a restart, or replayed) never
+    /// return.
+    pub retired: Option<u64>,
+    /// Whether a command of another session may start a new one: the slave allows it only while
+    /// teleoperation is disengaged.
+    pub new_session_allowed: bool,
 }
 
 impl Receiver {
@@ -73,6 +86,12 @@ impl Receiver {
         let result = self.judge(frame, direction, now, staleness);
         match result {
             Ok(m) => {
+                if let Message::Command(c) = m
+                    && self.session != Some(c.session)
+                {
+                    self.retired = self.session;
+                    self.session = Some(c.session);
+                }
                 self.accepted += 1;
                 self.last_seq = Some(m.seq());
                 if let Some(t) = self.last_accepted_at {
@@ -88,6 +107,7 @@ impl Receiver {
                     Rejection::Replayed => &mut c.replayed,
                     Rejection::Reordered => &mut c.reordered,
                     Rejection::Stale => &mut c.stale,
+                    Rejection::Session => &mut c.session,
                 } += 1;
             }
         }
@@ -103,7 +123,18 @@ impl Receiver {
         if kind != direction {
             return Err(Rejection::Malformed);
         }
-        match self.last_seq {
+        // A new session restarts the sequence, if one may start now; then it is judged as the
+        // first frame of its session.
+        let last_seq = match (m, self.session) {
+            (Message::Command(c), Some(s)) if c.session != s => {
+                if !self.new_session_allowed || self.retired == Some(c.session) {
+                    return Err(Rejection::Session);
+                }
+                None
+            }
+            _ => self.last_seq,
+        };
+        match last_seq {
             Some(last) if m.seq() == last => return Err(Rejection::Replayed),
             Some(last) if m.seq() < last => return Err(Rejection::Reordered),
             _ => {}

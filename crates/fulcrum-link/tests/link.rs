@@ -15,7 +15,7 @@ fn pose(a: f64) -> Se3 {
 }
 
 fn command(seq: u64, time: f64) -> MasterCommand {
-    MasterCommand { seq, time, servo_cp: pose(0.7), grip: 0.25, engage: true }
+    MasterCommand { seq, time, servo_cp: pose(0.7), grip: 0.25, engage: true, session: 77 }
 }
 
 fn feedback() -> Feedback {
@@ -51,7 +51,7 @@ fn messages_round_trip_bit_for_bit_in_their_documented_sizes() {
 #[test]
 fn a_bad_frame_is_refused_with_its_reason() {
     let b = command(1, 0.0).encode();
-    assert_eq!(Message::decode(&b[..10]), Err(DecodeError::Length { kind: "servo_cp", expected: 124, found: 10 }));
+    assert_eq!(Message::decode(&b[..10]), Err(DecodeError::Length { kind: "servo_cp", expected: 132, found: 10 }));
     let mut x = b;
     x[0] = 0;
     assert_eq!(Message::decode(&x), Err(DecodeError::Magic(0)));
@@ -109,7 +109,7 @@ fn the_decoder_never_panics_on_a_million_arbitrary_or_corrupted_frames() {
 proptest! {
     #[test]
     fn any_command_round_trips(seq in any::<u64>(), time in -1e9f64..1e9, a in -3.0f64..3.0, grip in 0.0f64..1.0, engage in any::<bool>()) {
-        let c = MasterCommand { seq, time, servo_cp: pose(a), grip, engage };
+        let c = MasterCommand { seq, time, servo_cp: pose(a), grip, engage, session: seq ^ 5 };
         prop_assert_eq!(Message::decode(&c.encode()), Ok(Message::Command(c)));
     }
 }
@@ -198,4 +198,28 @@ fn impairment_values_out_of_range_are_refused_naming_them() {
     assert!(e.contains("--loss") && e.contains("1.5"), "{e}");
     let bad = Impairment { delay: f64::NAN, ..Default::default() };
     assert!(bad.check("link").is_err());
+}
+
+#[test]
+fn a_new_session_starts_only_while_allowed_and_a_retired_one_never_returns() {
+    let mut r = Receiver::default();
+    let f = |session, seq, time| MasterCommand { session, ..command(seq, time) }.encode();
+    let st = 0.1;
+    r.new_session_allowed = true;
+    for k in 1..=3 {
+        assert!(r.accept(&f(1, k, 0.0), Direction::Command, 0.0, st).is_ok());
+    }
+    // The master restarts (session 2, its sequence from 1) while teleoperation is engaged.
+    r.new_session_allowed = false;
+    assert_eq!(r.accept(&f(2, 1, 0.0), Direction::Command, 0.0, st), Err(Rejection::Session));
+    assert_eq!(r.last_seq, Some(3));
+    // Disengaged: the new session starts, its sequence from 1.
+    r.new_session_allowed = true;
+    assert!(r.accept(&f(2, 1, 0.0), Direction::Command, 0.0, st).is_ok());
+    assert_eq!((r.session, r.retired, r.last_seq), (Some(2), Some(1), Some(1)));
+    // The old session's frames, late or replayed, never switch it back.
+    assert_eq!(r.accept(&f(1, 4, 0.0), Direction::Command, 0.0, st), Err(Rejection::Session));
+    assert_eq!(r.accept(&f(2, 1, 0.0), Direction::Command, 0.0, st), Err(Rejection::Replayed));
+    assert!(r.accept(&f(2, 2, 0.0), Direction::Command, 0.0, st).is_ok());
+    assert_eq!(r.rejected.session, 2);
 }

@@ -236,6 +236,8 @@ pub struct MasterSideState {
     pub torques: [f64; 6],
     /// The last command's sequence number.
     pub seq: u64,
+    /// This run of the master side (a restarted master draws a new one).
+    pub session: u64,
     /// The feedback's receiving end.
     pub receiver: Receiver,
     /// The slave as the console last heard of it.
@@ -430,6 +432,7 @@ impl Workstation {
                 master_cp: self.handle_home,
                 torques: [0.0; 6],
                 seq: 0,
+                session: seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x5E55_1011,
                 receiver: Receiver::default(),
                 feedback: None,
             },
@@ -650,8 +653,14 @@ impl Workstation {
         s.master.master_cp = handle;
         s.master.torques = torques;
         s.master.seq += 1;
-        let cmd =
-            MasterCommand { seq: s.master.seq, time: t, servo_cp: handle, grip: input.grip, engage: input.engage };
+        let cmd = MasterCommand {
+            seq: s.master.seq,
+            time: t,
+            servo_cp: handle,
+            grip: input.grip,
+            engage: input.engage,
+            session: s.master.session,
+        };
         let frame = self.seal(Frame::new(&cmd.encode()).expect("a command fits a frame"));
         self.transport(s).send(Direction::Command, &frame, t);
         while let Some(f) = self.transport(s).receive(Direction::Feedback, t) {
@@ -712,6 +721,8 @@ impl Workstation {
     fn receive_commands(&self, s: &mut WorkstationState, events: &mut Vec<TimedEvent>) {
         let t = self.time(s);
         let mut latest = None;
+        // A restarted master's new session is accepted only while teleoperation is disengaged.
+        s.slave.receiver.new_session_allowed = !s.slave.machine.teleop_engaged;
         while let Some(f) = self.transport(s).receive(Direction::Command, t) {
             if let Ok(Message::Command(c)) = self.take(&mut s.slave.receiver, &f, Direction::Command, t) {
                 latest = Some(c);

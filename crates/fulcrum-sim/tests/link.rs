@@ -162,6 +162,7 @@ fn forged_tampered_replayed_and_flooding_frames_never_move_the_slave() {
                     servo_cp: Se3::from_translation(nalgebra::Vector3::new(0.05, -0.04, 0.2)),
                     grip: 1.0,
                     engage: true,
+                    session: 666,
                 };
                 let plain = Frame::new(&far.encode()).unwrap();
                 let inject = |s: &mut fulcrum_sim::WorkstationState, f: &Frame| s.link.inject(Direction::Command, t, f);
@@ -191,6 +192,7 @@ fn forged_tampered_replayed_and_flooding_frames_never_move_the_slave() {
                             servo_cp: s.master.master_cp,
                             grip: input.grip,
                             engage: input.engage,
+                            session: s.master.session,
                         }
                         .encode(),
                     )
@@ -210,4 +212,34 @@ fn forged_tampered_replayed_and_flooding_frames_never_move_the_slave() {
     assert_eq!(r.authentication, 2000 * 53, "forged, unsealed, tampered, flooded: {r:?}");
     assert_eq!(r.reordered, 2000, "the replays: {r:?}");
     assert_eq!(attacked.slave.receiver.accepted, quiet.slave.receiver.accepted);
+}
+
+#[test]
+fn a_restarted_master_is_accepted_only_once_teleoperation_is_disengaged() {
+    let ws = ws();
+    let mut s = enabled_and_homed(&ws, 1);
+    let mut events = Vec::new();
+    let mut input = resting_hand(&ws);
+    input.engage = true;
+    for _ in 0..50 {
+        ws.cycle(&mut s, &input, &mut events);
+    }
+    assert!(s.slave.machine.teleop_engaged);
+    // The console restarts: a new session, its sequence from the start, the handle moved.
+    s.master.session ^= 0xDEAD;
+    s.master.seq = 0;
+    input.hand.pose.p.x += 0.01;
+    let held = s.slave.setpoint;
+    for _ in 0..200 {
+        ws.cycle(&mut s, &input, &mut events);
+    }
+    let r = s.slave.receiver;
+    // Engaged, its commands were refused until the silence paused the slave; then, disengaged,
+    // the new session was accepted, and nothing moved.
+    // (51 refused: the silence passes `pause_after` = 50 ms at the 51st cycle.)
+    assert_eq!(r.rejected.session, 51, "{:?}", r.rejected);
+    assert_eq!(r.session, Some(s.master.session));
+    assert_eq!(s.slave.machine.state, OperatingState::Paused);
+    assert!(!s.slave.machine.teleop_engaged);
+    assert!(held.iter().zip(s.slave.setpoint).all(|(a, b)| (a - b).abs() < 1e-3));
 }
