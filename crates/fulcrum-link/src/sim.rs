@@ -42,23 +42,6 @@ impl Impairment {
     pub fn is_none(&self) -> bool {
         self.delay == 0.0 && self.jitter == 0.0 && self.loss == 0.0 && self.reorder == 0.0 && self.duplicate == 0.0
     }
-
-    /// Checks its values; the error names the flag or key `name` and the value.
-    pub fn check(&self, name: &str) -> Result<(), String> {
-        for (k, v, hi) in [
-            ("delay", self.delay, 10.0),
-            ("jitter", self.jitter, 10.0),
-            ("reorder_by", self.reorder_by, 10.0),
-            ("loss", self.loss, 1.0),
-            ("reorder", self.reorder, 1.0),
-            ("duplicate", self.duplicate, 1.0),
-        ] {
-            if !(v >= 0.0 && v <= hi) {
-                return Err(format!("{name} {k} = {v}: must be within [0, {hi}]"));
-            }
-        }
-        Ok(())
-    }
 }
 
 /// The simulated link: an impairment each way.

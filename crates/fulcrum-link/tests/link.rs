@@ -192,15 +192,6 @@ fn impairment_statistics_match_their_settings_and_repeat_with_the_seed() {
 }
 
 #[test]
-fn impairment_values_out_of_range_are_refused_naming_them() {
-    let bad = Impairment { loss: 1.5, ..Default::default() };
-    let e = bad.check("--loss").unwrap_err();
-    assert!(e.contains("--loss") && e.contains("1.5"), "{e}");
-    let bad = Impairment { delay: f64::NAN, ..Default::default() };
-    assert!(bad.check("link").is_err());
-}
-
-#[test]
 fn a_new_session_starts_only_while_allowed_and_a_retired_one_never_returns() {
     let mut r = Receiver::default();
     let f = |session, seq, time| MasterCommand { session, ..command(seq, time) }.encode();

@@ -14,13 +14,14 @@ fn ws() -> Workstation {
     Workstation::new(Robot::berkeley_ucsf_1999()).expect("the built-in robot assembles")
 }
 
-fn cut() -> SimLink {
-    let dead = Impairment { loss: 1.0, ..Default::default() };
-    SimLink { command: dead, feedback: dead }
-}
-
-#[test]
-fn a_silent_link_pauses_the_slave_then_faults_it_and_the_slave_holds_still() {
+/// The workstation enabled, homed and teleoperated for 50 ms, the hand resting on the handle with
+/// the clutch held.
+fn engaged() -> (
+    Workstation,
+    fulcrum_sim::WorkstationState,
+    Vec<fulcrum_sim::workstation::TimedEvent>,
+    fulcrum_sim::workstation::OperatorInput,
+) {
     let ws = ws();
     let mut s = enabled_and_homed(&ws, 1);
     let mut events = Vec::new();
@@ -29,6 +30,17 @@ fn a_silent_link_pauses_the_slave_then_faults_it_and_the_slave_holds_still() {
     for _ in 0..50 {
         ws.cycle(&mut s, &input, &mut events);
     }
+    (ws, s, events, input)
+}
+
+fn cut() -> SimLink {
+    let dead = Impairment { loss: 1.0, ..Default::default() };
+    SimLink { command: dead, feedback: dead }
+}
+
+#[test]
+fn a_silent_link_pauses_the_slave_then_faults_it_and_the_slave_holds_still() {
+    let (ws, mut s, mut events, mut input) = engaged();
     assert!(s.slave.machine.teleop_engaged);
     // The console sees the slave engaged through the feedback.
     assert!(s.master.feedback.is_some_and(|f| f.teleop_engaged && f.state == OperatingState::Enabled));
@@ -67,14 +79,7 @@ fn a_silent_link_pauses_the_slave_then_faults_it_and_the_slave_holds_still() {
 
 #[test]
 fn when_the_link_returns_nothing_jumps_and_engaging_is_as_after_a_clutch() {
-    let ws = ws();
-    let mut s = enabled_and_homed(&ws, 1);
-    let mut events = Vec::new();
-    let mut input = resting_hand(&ws);
-    input.engage = true;
-    for _ in 0..50 {
-        ws.cycle(&mut s, &input, &mut events);
-    }
+    let (ws, mut s, mut events, mut input) = engaged();
     let dead = Workstation { link: cut(), ..ws.clone() };
     for _ in 0..100 {
         dead.cycle(&mut s, &input, &mut events);
@@ -216,14 +221,7 @@ fn forged_tampered_replayed_and_flooding_frames_never_move_the_slave() {
 
 #[test]
 fn a_restarted_master_is_accepted_only_once_teleoperation_is_disengaged() {
-    let ws = ws();
-    let mut s = enabled_and_homed(&ws, 1);
-    let mut events = Vec::new();
-    let mut input = resting_hand(&ws);
-    input.engage = true;
-    for _ in 0..50 {
-        ws.cycle(&mut s, &input, &mut events);
-    }
+    let (ws, mut s, mut events, mut input) = engaged();
     assert!(s.slave.machine.teleop_engaged);
     // The console restarts: a new session, its sequence from the start, the handle moved.
     s.master.session ^= 0xDEAD;
