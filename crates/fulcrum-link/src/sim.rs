@@ -114,17 +114,6 @@ impl SimLinkState {
     pub fn inject(&mut self, d: Direction, arrival: f64, frame: &Frame) {
         SimTransport { link: &SimLink::default(), state: self }.push(d, arrival, frame);
     }
-
-    /// The frames in flight in a direction, in order of arrival: what an observer on the network
-    /// sees (and an attacker captures).
-    pub fn frames(&self, d: Direction) -> impl Iterator<Item = &Frame> {
-        self.queues[d as usize].iter().map(|f| &f.frame)
-    }
-
-    /// Frames in flight in a direction.
-    pub fn in_flight(&self, d: Direction) -> usize {
-        self.queues[d as usize].len()
-    }
 }
 
 /// The link and its state, as a [`Transport`].
