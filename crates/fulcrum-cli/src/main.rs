@@ -4,7 +4,10 @@ mod alloc;
 mod bench;
 mod experiment_cmd;
 mod kin;
+mod link_bench;
 mod plot;
+mod remote_cmd;
+mod rt;
 mod safety_cmd;
 mod sim_cmd;
 mod workspace_cmd;
@@ -52,11 +55,18 @@ enum Command {
         #[command(subcommand)]
         command: safety_cmd::SafetyCommand,
     },
-    /// The link between the master side and the slave side: `pair` makes a pairing secret.
+    /// The link between the master side and the slave side: `pair` makes a pairing secret, `bench`
+    /// measures its latency.
     Link {
         #[command(subcommand)]
         command: LinkCommand,
     },
+    /// The robot side as a process of its own: the slave, its safety system and its simulated
+    /// plant on the wall clock, taking commands over the network (Zenoh).
+    Slave(remote_cmd::SlaveArgs),
+    /// The console as a process of its own: the master device driven by a scenario, sending
+    /// commands to a `fulcrum slave` over the network (Zenoh).
+    Master(remote_cmd::MasterArgs),
     /// Redraws the tracking plots of a `fulcrum sim` MCAP log.
     Plot(sim_cmd::PlotArgs),
     /// Speed of the kinematics, plant and control cycle (ns per call), heap allocations per call,
@@ -76,10 +86,14 @@ enum LinkCommand {
         #[arg(long)]
         json: bool,
     },
+    /// One-way latency of commands and feedback between two processes on loopback, through
+    /// Zenoh with the encoding and authentication in place, beside raw UDP measured the same way.
+    Bench(link_bench::LinkBenchArgs),
 }
 
 fn link(command: LinkCommand) -> Result<(), String> {
     match command {
+        LinkCommand::Bench(a) => link_bench::run(&a),
         LinkCommand::Pair { out, json } => {
             fulcrum_link::auth::pair(&out)?;
             if json {
@@ -120,6 +134,8 @@ fn main() -> ExitCode {
         Command::Experiment { command } => experiment_cmd::run(&robot, command),
         Command::Sim(args) => sim_cmd::run(&robot, &args),
         Command::Plot(args) => sim_cmd::plot_log(&args),
+        Command::Slave(args) => remote_cmd::slave(&robot, &args),
+        Command::Master(args) => remote_cmd::master(&robot, &args),
         Command::Link { command } => link(command),
         Command::Safety { command } => safety_cmd::run(&robot, command),
         Command::Bench(args) => bench::run(&robot, &args),

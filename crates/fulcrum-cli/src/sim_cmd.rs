@@ -64,21 +64,9 @@ pub struct SimArgs {
     #[arg(long, value_name = "KIND@SECONDS", allow_hyphen_values = true)]
     fault: Option<String>,
     /// The link between the master side and the slave side, impaired on simulated time (both
-    /// directions, deterministic from --seed): one-way delay (ms).
-    #[arg(long, value_name = "MS", default_value_t = 0.0, allow_hyphen_values = true)]
-    delay_ms: f64,
-    /// Link: extra one-way delay, uniform in [0, JITTER] (ms).
-    #[arg(long, value_name = "MS", default_value_t = 0.0, allow_hyphen_values = true)]
-    jitter_ms: f64,
-    /// Link: probability that a frame is lost.
-    #[arg(long, value_name = "P", default_value_t = 0.0, allow_hyphen_values = true)]
-    loss: f64,
-    /// Link: probability that a frame is held back 5 ms, so that later frames overtake it.
-    #[arg(long, value_name = "P", default_value_t = 0.0, allow_hyphen_values = true)]
-    reorder: f64,
-    /// Link: probability that a frame arrives twice.
-    #[arg(long, value_name = "P", default_value_t = 0.0, allow_hyphen_values = true)]
-    duplicate: f64,
+    /// directions, deterministic from --seed).
+    #[command(flatten)]
+    impairment: ImpairmentArgs,
     /// Replay: which hand of the recording.
     #[arg(long, value_enum, default_value = "right")]
     hand: HandArg,
@@ -133,28 +121,68 @@ fn scenario_for(robot: &Robot, a: &SimArgs) -> Result<Scenario, String> {
     Ok(sc)
 }
 
-/// The link's impairment the flags ask for, both directions; the refusal names the flag.
-fn impairment(a: &SimArgs) -> Result<SimLink, String> {
-    for (flag, v, hi) in [
-        ("--delay-ms", a.delay_ms, 10_000.0),
-        ("--jitter-ms", a.jitter_ms, 10_000.0),
-        ("--loss", a.loss, 1.0),
-        ("--reorder", a.reorder, 1.0),
-        ("--duplicate", a.duplicate, 1.0),
-    ] {
-        if !(v >= 0.0 && v <= hi) {
-            return Err(format!("{flag} {v}: must be within [0, {hi}]"));
+/// A link's impairment, for experiments: the flags of `fulcrum sim` (both directions, on simulated
+/// time) and of `fulcrum master` and `fulcrum slave` (each on what it sends, on the wall clock).
+#[derive(Args, Clone, Debug)]
+pub struct ImpairmentArgs {
+    /// Link: one-way delay (ms).
+    #[arg(long, value_name = "MS", default_value_t = 0.0, allow_hyphen_values = true)]
+    pub delay_ms: f64,
+    /// Link: extra one-way delay, uniform in [0, JITTER] (ms).
+    #[arg(long, value_name = "MS", default_value_t = 0.0, allow_hyphen_values = true)]
+    pub jitter_ms: f64,
+    /// Link: probability that a frame is lost.
+    #[arg(long, value_name = "P", default_value_t = 0.0, allow_hyphen_values = true)]
+    pub loss: f64,
+    /// Link: probability that a frame is held back 5 ms, so that later frames overtake it.
+    #[arg(long, value_name = "P", default_value_t = 0.0, allow_hyphen_values = true)]
+    pub reorder: f64,
+    /// Link: probability that a frame arrives twice.
+    #[arg(long, value_name = "P", default_value_t = 0.0, allow_hyphen_values = true)]
+    pub duplicate: f64,
+}
+
+impl ImpairmentArgs {
+    /// The impairment the flags ask for; the refusal names the flag.
+    pub fn impairment(&self) -> Result<Impairment, String> {
+        for (flag, v, hi) in [
+            ("--delay-ms", self.delay_ms, 10_000.0),
+            ("--jitter-ms", self.jitter_ms, 10_000.0),
+            ("--loss", self.loss, 1.0),
+            ("--reorder", self.reorder, 1.0),
+            ("--duplicate", self.duplicate, 1.0),
+        ] {
+            if !(v >= 0.0 && v <= hi) {
+                return Err(format!("{flag} {v}: must be within [0, {hi}]"));
+            }
         }
+        Ok(Impairment {
+            delay: self.delay_ms * 1e-3,
+            jitter: self.jitter_ms * 1e-3,
+            loss: self.loss,
+            reorder: self.reorder,
+            reorder_by: 5e-3,
+            duplicate: self.duplicate,
+        })
     }
-    let imp = Impairment {
-        delay: a.delay_ms * 1e-3,
-        jitter: a.jitter_ms * 1e-3,
-        loss: a.loss,
-        reorder: a.reorder,
-        reorder_by: 5e-3,
-        duplicate: a.duplicate,
-    };
-    Ok(SimLink { command: imp, feedback: imp })
+
+    /// Refuses a delay that makes every frame older than the robot file's staleness bound: the
+    /// receiving side would wait for a frame it never accepts.
+    pub fn check_staleness(&self, robot: &Robot, imp: &Impairment) -> Result<(), String> {
+        if let Ok(d) = fulcrum_link::LinkDescription::from_table(robot.description.link.as_ref()) {
+            let worst = imp.delay + imp.jitter;
+            if worst >= d.staleness {
+                return Err(format!(
+                    "--delay-ms {} with --jitter-ms {}: a frame can arrive {:.0} ms old, past the robot file's link.staleness of {:.0} ms, and would be dropped; raise link.staleness (and link.fault_after) in the robot file for such a link",
+                    self.delay_ms,
+                    self.jitter_ms,
+                    worst * 1e3,
+                    d.staleness * 1e3
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// The checks of a run's arguments, before anything is built: the fault, the link's impairment,
@@ -164,21 +192,9 @@ pub fn checked(
     a: &SimArgs,
 ) -> Result<(Option<fulcrum_sim::safety::Fault>, SimLink, Scenario, RunOptions), String> {
     let fault = a.fault.as_deref().map(parse_fault).transpose()?;
-    let link = impairment(a)?;
-    // Every command older than the staleness bound is dropped: a delay beyond it would leave the
-    // slave waiting for a command it never accepts.
-    if let Ok(d) = fulcrum_link::LinkDescription::from_table(robot.description.link.as_ref()) {
-        let worst = link.command.delay + link.command.jitter;
-        if worst >= d.staleness {
-            return Err(format!(
-                "--delay-ms {} with --jitter-ms {}: a command can arrive {:.0} ms old, past the robot file's link.staleness of {:.0} ms, and would be dropped; raise link.staleness (and link.fault_after) in the robot file for such a link",
-                a.delay_ms,
-                a.jitter_ms,
-                worst * 1e3,
-                d.staleness * 1e3
-            ));
-        }
-    }
+    let imp = a.impairment.impairment()?;
+    a.impairment.check_staleness(robot, &imp)?;
+    let link = SimLink { command: imp, feedback: imp };
     let sc = scenario_for(robot, a)?;
     let opts = RunOptions { duration: a.duration, seed: a.seed };
     fulcrum_sim::run::motion_duration(&sc, &opts)?;

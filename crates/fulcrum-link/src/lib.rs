@@ -12,7 +12,9 @@
 //!   jitter, loss, reordering, duplication), whose state is a plain value of the workstation's;
 //! - [`auth`]: every frame authenticated (and encrypted) with an AEAD keyed from a pairing
 //!   secret, against injected, modified and forged frames;
-//! - [`description`]: the `[link]` section of a robot file (supervision timeouts, staleness).
+//! - [`description`]: the `[link]` section of a robot file (supervision timeouts, staleness);
+//! - `net` (feature `zenoh`): the network transport, the same frames over Zenoh between two
+//!   processes.
 //!
 //! Both ends speak through [`Transport`]: the in-process transport here, a network one beside it;
 //! the master and slave code is the same over either.
@@ -20,11 +22,13 @@
 pub mod auth;
 pub mod description;
 pub mod message;
+#[cfg(feature = "zenoh")]
+pub mod net;
 pub mod receiver;
 pub mod sim;
 
 pub use description::{LinkDescription, LinkDescriptionError};
-pub use message::{DecodeError, FRAME_MAX, Feedback, MasterCommand, Message};
+pub use message::{DecodeError, FRAME_MAX, Feedback, MasterCommand, Message, StateCommand, StateRequest};
 pub use receiver::{Receiver, Rejection};
 
 /// Which way a frame travels.

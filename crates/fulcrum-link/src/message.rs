@@ -4,11 +4,14 @@
 //! handle (`servo_cp`, in the master's base frame) with the grip and the clutch, and the slave maps
 //! it, solves its inverse kinematics and servos its joints; the slave sends back its state and its
 //! poses. The clutch crosses as a level (pressed or not), never as an edge, so that a lost message
-//! cannot lose a press or a release: the slave finds the edges in the levels it receives.
+//! cannot lose a press or a release: the slave finds the edges in the levels it receives. The
+//! operator's buttons (enable, home, resume, ...) cross as a numbered request that every command
+//! repeats until the feedback says it was applied: a lost message delays a press, never loses it
+//! or applies it twice.
 //!
 //! Encoding, version 1, little-endian, fixed layout (`docs/link.md`):
 //!
-//! | bytes | command (`servo_cp`, 132 bytes) | feedback (224 bytes) |
+//! | bytes | command (`servo_cp`, 144 bytes) | feedback (232 bytes) |
 //! |---|---|---|
 //! | 0 | magic `0xF1` | magic |
 //! | 1 | version `1` | version |
@@ -19,6 +22,7 @@
 //! | 20..116 | handle pose: `p` (3 f64, m), then `R` row by row (9 f64) | 20..28: last command sequence received (u64) |
 //! | 116..124 | grip (f64, 0 open to 1 closed) | 28: operating state (0 DISABLED, 1 ENABLED, 2 PAUSED, 3 FAULT); 29: engagements refused (u8, wrapping); 30..32: zero |
 //! | 124..132 | session (u64, drawn when the master side starts) | 32..128: `measured_cp`, 128..224: `setpoint_cp` (as the handle pose) |
+//! | 132..144 | 132: operator's request (0 none, 1 enable, 2 disable, 3 pause, 4 resume, 5 home, 6 unhome); 133..136 zero; 136..144: its number (u64) | 224..232: the last request number applied (u64) |
 //!
 //! Decoding refuses a wrong magic, version, kind or length, flags or reserved bytes that are not
 //! zero where they must be, numbers that are not finite, and a rotation that is not one.
@@ -36,9 +40,9 @@ pub const KIND_SERVO_CP: u8 = 1;
 /// The kind byte of the slave's feedback.
 pub const KIND_FEEDBACK: u8 = 2;
 /// Length of an encoded command.
-pub const COMMAND_LEN: usize = 132;
+pub const COMMAND_LEN: usize = 144;
 /// Length of an encoded feedback.
-pub const FEEDBACK_LEN: usize = 224;
+pub const FEEDBACK_LEN: usize = 232;
 /// The longest frame: a feedback frame sealed ([`crate::auth::OVERHEAD`] more), with room.
 pub const FRAME_MAX: usize = 320;
 /// How far from a rotation a decoded `R` may be (`|R^T R - I|`, largest entry).
@@ -60,6 +64,60 @@ pub struct MasterCommand {
     /// The master side's session, drawn when it starts: a restarted master begins a new one, and
     /// its sequence numbers begin again.
     pub session: u64,
+    /// The operator's latest request (a button of the console), repeated until applied.
+    pub request: Option<StateRequest>,
+}
+
+/// An operator's button on the console: a CRTK `state_command`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StateCommand {
+    /// `enable`.
+    Enable,
+    /// `disable` (also the way out of FAULT).
+    Disable,
+    /// `pause`.
+    Pause,
+    /// `resume`.
+    Resume,
+    /// `home`.
+    Home,
+    /// `unhome`.
+    Unhome,
+}
+
+impl StateCommand {
+    /// The state machine's command.
+    pub fn command(self) -> fulcrum_control::Command {
+        use fulcrum_control::Command as C;
+        match self {
+            Self::Enable => C::Enable,
+            Self::Disable => C::Disable,
+            Self::Pause => C::Pause,
+            Self::Resume => C::Resume,
+            Self::Home => C::Home,
+            Self::Unhome => C::Unhome,
+        }
+    }
+
+    fn code(self) -> u8 {
+        self as u8 + 1
+    }
+
+    fn from_code(c: u8) -> Option<Self> {
+        [Self::Enable, Self::Disable, Self::Pause, Self::Resume, Self::Home, Self::Unhome]
+            .get(usize::from(c).checked_sub(1)?)
+            .copied()
+    }
+}
+
+/// A numbered request: the slave applies a number once, the first time it sees it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct StateRequest {
+    /// The button.
+    pub command: StateCommand,
+    /// Its number in the master side's session: 1, 2, ...
+    pub number: u64,
 }
 
 /// The slave side's feedback.
@@ -85,6 +143,8 @@ pub struct Feedback {
     pub measured_cp: Se3,
     /// CRTK `setpoint_cp` of the tool (fulcrum frame).
     pub setpoint_cp: Se3,
+    /// The last operator request number applied (0: none).
+    pub request_applied: u64,
 }
 
 /// A decoded frame.
@@ -188,6 +248,10 @@ impl MasterCommand {
         put_pose(&mut b, 20, &self.servo_cp);
         put_f64(&mut b, 116, self.grip);
         b[124..132].copy_from_slice(&self.session.to_le_bytes());
+        if let Some(r) = self.request {
+            b[132] = r.command.code();
+            b[136..144].copy_from_slice(&r.number.to_le_bytes());
+        }
         b
     }
 }
@@ -205,6 +269,7 @@ impl Feedback {
         b[29] = self.engage_refusals;
         put_pose(&mut b, 32, &self.measured_cp);
         put_pose(&mut b, 128, &self.setpoint_cp);
+        b[224..232].copy_from_slice(&self.request_applied.to_le_bytes());
         b
     }
 }
@@ -230,6 +295,18 @@ impl Message {
                 if b[3] > 1 {
                     return Err(DecodeError::Reserved(3));
                 }
+                if b[133..136] != [0; 3] {
+                    return Err(DecodeError::Reserved(133));
+                }
+                let number = u64_at(b, 136);
+                let request = match (b[132], number) {
+                    (0, 0) => None,
+                    (0, _) => return Err(DecodeError::Reserved(136)),
+                    (c, n) => Some(StateRequest {
+                        command: StateCommand::from_code(c).ok_or(DecodeError::Reserved(132))?,
+                        number: n,
+                    }),
+                };
                 Ok(Self::Command(MasterCommand {
                     seq: u64_at(b, 4),
                     time: f64_at(b, 12)?,
@@ -237,6 +314,7 @@ impl Message {
                     grip: f64_at(b, 116)?,
                     engage: b[3] == 1,
                     session: u64_at(b, 124),
+                    request,
                 }))
             }
             KIND_FEEDBACK => {
@@ -265,6 +343,7 @@ impl Message {
                     engage_refusals: b[29],
                     measured_cp: pose_at(b, 32)?,
                     setpoint_cp: pose_at(b, 128)?,
+                    request_applied: u64_at(b, 224),
                 }))
             }
             k => Err(DecodeError::Kind(k)),

@@ -15,7 +15,7 @@ fn pose(a: f64) -> Se3 {
 }
 
 fn command(seq: u64, time: f64) -> MasterCommand {
-    MasterCommand { seq, time, servo_cp: pose(0.7), grip: 0.25, engage: true, session: 77 }
+    MasterCommand { seq, time, servo_cp: pose(0.7), grip: 0.25, engage: true, session: 77, request: None }
 }
 
 fn feedback() -> Feedback {
@@ -30,6 +30,7 @@ fn feedback() -> Feedback {
         engage_refusals: 3,
         measured_cp: pose(0.1),
         setpoint_cp: pose(-0.2),
+        request_applied: 4,
     }
 }
 
@@ -51,7 +52,7 @@ fn messages_round_trip_bit_for_bit_in_their_documented_sizes() {
 #[test]
 fn a_bad_frame_is_refused_with_its_reason() {
     let b = command(1, 0.0).encode();
-    assert_eq!(Message::decode(&b[..10]), Err(DecodeError::Length { kind: "servo_cp", expected: 132, found: 10 }));
+    assert_eq!(Message::decode(&b[..10]), Err(DecodeError::Length { kind: "servo_cp", expected: 144, found: 10 }));
     let mut x = b;
     x[0] = 0;
     assert_eq!(Message::decode(&x), Err(DecodeError::Magic(0)));
@@ -108,8 +109,11 @@ fn the_decoder_never_panics_on_a_million_arbitrary_or_corrupted_frames() {
 
 proptest! {
     #[test]
-    fn any_command_round_trips(seq in any::<u64>(), time in -1e9f64..1e9, a in -3.0f64..3.0, grip in 0.0f64..1.0, engage in any::<bool>()) {
-        let c = MasterCommand { seq, time, servo_cp: pose(a), grip, engage, session: seq ^ 5 };
+    fn any_command_round_trips(seq in any::<u64>(), time in -1e9f64..1e9, a in -3.0f64..3.0, grip in 0.0f64..1.0, engage in any::<bool>(), button in 0usize..7, number in 1u64..u64::MAX) {
+        use fulcrum_link::{StateCommand as B, StateRequest};
+        let buttons = [B::Enable, B::Disable, B::Pause, B::Resume, B::Home, B::Unhome];
+        let request = buttons.get(button).map(|&command| StateRequest { command, number });
+        let c = MasterCommand { seq, time, servo_cp: pose(a), grip, engage, session: seq ^ 5, request };
         prop_assert_eq!(Message::decode(&c.encode()), Ok(Message::Command(c)));
     }
 }

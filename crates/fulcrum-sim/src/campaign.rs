@@ -165,7 +165,7 @@ pub fn run_one(
     let total = (end / ws.dt).round() as u64;
     let mut s = sw.initial_state(seed, fault);
     let mut events = Vec::new();
-    power_up(ws, &mut s.ws, &mut events);
+    power_up(ws, &mut s.ws);
     let (mut deepest, mut excursion, mut force) = (f64::MIN, 0.0f64, 0.0f64);
     let after = |t: f64| fault.is_none_or(|f| t >= f.at);
     for _ in 0..total {
@@ -372,7 +372,7 @@ pub fn press(base: &SafeWorkstation, model: fulcrum_plant::tissue::ContactModel,
     let mut s = sw.initial_state(3, None);
     let mut events = Vec::new();
     let rest = crate::experiments::resting_hand(ws);
-    power_up(ws, &mut s.ws, &mut events);
+    power_up(ws, &mut s.ws);
     // Homing, bounded: a monitor that stopped the slave would leave it unhomed.
     for _ in 0..((ws.control.homing_duration / ws.dt) as usize + 10) {
         if s.ws.slave.machine.is_homed {

@@ -7,6 +7,7 @@
 //! - [`mod@run`]: a session (enable, home, engage, motion) and its summary, as in Sec. V;
 //! - [`metrics`]: RMS tracking error and latency per joint, eq. (44);
 //! - [`record`]: the MCAP log of every servo cycle;
+//! - [`remote`]: each side's cycle as a process of its own, when the link is a network;
 //! - [`safety`]: the workstation with its heartbeat watchdog, safety monitor, force limiter, tissue
 //!   contact and injected faults; [`campaign`]: the fault campaign.
 
@@ -15,6 +16,7 @@ pub mod experiments;
 pub mod jigsaws;
 pub mod metrics;
 pub mod record;
+pub mod remote;
 pub mod run;
 pub mod safety;
 pub mod scenario;

@@ -8,8 +8,8 @@
 
 use std::collections::BTreeMap;
 
-use fulcrum_control::Command;
 use fulcrum_kinematics::se3::{Se3, exp3, log3};
+use fulcrum_link::StateCommand;
 use fulcrum_plant::master_device::HandIntent;
 use nalgebra::Matrix3;
 use serde::Serialize;
@@ -255,10 +255,11 @@ pub fn operator_input(ws: &Workstation, scenario: &Scenario, t: f64) -> Operator
     }
 }
 
-/// The operator powers the slave and homes it, as at the start of every run; refusals are events.
-pub fn power_up(ws: &Workstation, s: &mut WorkstationState, events: &mut Vec<TimedEvent>) {
-    let _ = ws.command(s, Command::Enable, events);
-    let _ = ws.command(s, Command::Home, events);
+/// The operator powers the slave and homes it from the console, as at the start of every run:
+/// the two presses cross the link; refusals are the slave's events.
+pub fn power_up(ws: &Workstation, s: &mut WorkstationState) {
+    ws.request(s, StateCommand::Enable);
+    ws.request(s, StateCommand::Home);
 }
 
 /// Runs a scenario, recording every cycle; `progress(done, total)` is called every 1000 cycles.
@@ -270,8 +271,8 @@ pub fn run<R: Recorder>(
     progress: impl FnMut(u64, u64),
 ) -> Result<RunOutput, RecordError> {
     let mut s = ws.initial_state(opts.seed);
-    let mut events = Vec::with_capacity(64);
-    power_up(ws, &mut s, &mut events);
+    let events = Vec::with_capacity(64);
+    power_up(ws, &mut s);
     let cycle = |s: &mut _, input: &_, ev: &mut _| ws.cycle(s, input, ev);
     let (events, trace, wall) = drive(ws, scenario, opts, &mut s, events, |s| (s, &[]), cycle, recorder, progress)?;
     let mut summary = summarise(ws, scenario, opts, &s, &trace, events);
@@ -291,8 +292,8 @@ pub fn run_safe<R: Recorder>(
 ) -> Result<RunOutput, RecordError> {
     let ws = &sw.ws;
     let mut s = sw.initial_state(opts.seed, fault);
-    let mut events = Vec::with_capacity(64);
-    power_up(ws, &mut s.ws, &mut events);
+    let events = Vec::with_capacity(64);
+    power_up(ws, &mut s.ws);
     let cycle = |s: &mut _, input: &_, ev: &mut _| sw.cycle(s, input, ev);
     let (events, trace, wall) =
         drive(ws, scenario, opts, &mut s, events, |s| (&s.ws, &s.events), cycle, recorder, progress)?;

@@ -343,14 +343,25 @@ impl SafeWorkstation {
         }
     }
 
-    /// One servo cycle of the workstation and its safety system.
+    /// One servo cycle of the workstation and its safety system: the master side, the slave side
+    /// ([`SafeWorkstation::slave_cycle`]), the master device.
     pub fn cycle(&self, s: &mut SafeState, input: &OperatorInput, events: &mut Vec<TimedEvent>) {
+        // The console runs on its own computer: a hung slave controller does not stop it.
+        self.ws.master_side(&mut s.ws, input);
+        self.slave_cycle(s, events);
+        self.ws.step_master_device(&mut s.ws, input);
+        s.ws.cycle += 1;
+    }
+
+    /// The slave side's servo cycle, as the robot's computers run it (the whole of the
+    /// `fulcrum slave` process's cycle): the control program (the link's commands, states,
+    /// mapping, IK), the force limiter, the monitor on its own sensors, the servos, the feedback,
+    /// and the plant's steps under the watchdog. It does not advance the cycle count.
+    pub fn slave_cycle(&self, s: &mut SafeState, events: &mut Vec<TimedEvent>) {
         let ws = &self.ws;
         let t = ws.time(&s.ws);
         self.inject(s, t);
         let hung = self.active(s, FaultKind::ControllerHang, t, f64::INFINITY);
-        // The console runs on its own computer: a hung slave controller does not stop it.
-        ws.master_side(&mut s.ws, input);
         // The slave's control program: plans and beats, unless it hangs.
         if !hung {
             ws.plan(&mut s.ws, events);
@@ -474,18 +485,16 @@ impl SafeWorkstation {
             }
             ws.plant.step(&mut s.ws.slave.plant, &pi);
         }
-        ws.step_master_device(&mut s.ws, input);
         if self.tissue.is_none() {
             // The true tip, once a cycle, for the excursion past the boundary.
             let _ = self.contact(s);
         }
-        s.ws.cycle += 1;
     }
 
     /// The slave's link supervision paused or faulted it: a safety event of its own.
     fn report_link(&self, s: &mut SafeState, t: f64) {
         let d = &self.ws.link_description;
-        let silence = s.ws.slave.receiver.silence(t);
+        let silence = s.ws.slave.receiver.silence(self.ws.link_time(&s.ws));
         let (pauses, faults) = (s.ws.slave.link_pauses, s.ws.slave.link_faults);
         for (check, limit, response, new) in [
             (Check::LinkSilent, d.pause_after, Response::Pause, pauses > s.link_reported.0),

@@ -28,7 +28,8 @@ use fulcrum_kinematics::{KinematicsError, Robot, SlaveJoints};
 use fulcrum_link::auth::Key;
 use fulcrum_link::sim::{SimLink, SimLinkState, SimTransport};
 use fulcrum_link::{
-    Direction, Feedback, Frame, LinkDescription, LinkDescriptionError, MasterCommand, Message, Receiver, Transport,
+    Direction, Feedback, Frame, LinkDescription, LinkDescriptionError, MasterCommand, Message, Receiver, StateCommand,
+    StateRequest, Transport,
 };
 use fulcrum_plant::master_device::HandIntent;
 use fulcrum_plant::master_device::MasterState;
@@ -216,6 +217,10 @@ pub struct OperatorInput {
 pub struct WorkstationState {
     /// Servo cycles done.
     pub cycle: u64,
+    /// The link's clock less the cycle's time (s): 0 in process, where the link runs on simulated
+    /// time; in the two-process mode each side sets it every cycle so that the link's clock is
+    /// the wall clock (Unix time) that both sides share.
+    pub link_epoch: f64,
     /// The surgeon's console.
     pub master: MasterSideState,
     /// The robot.
@@ -242,6 +247,12 @@ pub struct MasterSideState {
     pub receiver: Receiver,
     /// The slave as the console last heard of it.
     pub feedback: Option<Feedback>,
+    /// The operator's presses not yet sent, in order.
+    pub requests: std::collections::VecDeque<StateCommand>,
+    /// The press being sent, repeated in every command until the feedback says it was applied.
+    pub request: Option<StateRequest>,
+    /// Presses sent in this session (the last one's number).
+    pub requests_sent: u64,
 }
 
 /// What the slave side (the robot's controller) holds: its plant, servos, mapping, states, and
@@ -298,6 +309,10 @@ pub struct SlaveSideState {
     pub link_pauses: u64,
     /// Times the link's silence put the slave in FAULT.
     pub link_faults: u64,
+    /// The last operator request number applied, in the master side's current session.
+    pub request_applied: u64,
+    /// The session that number belongs to.
+    pub request_session: Option<u64>,
 }
 
 /// Faults on the sensor lines between the plant and the computers that read them: what a broken
@@ -427,6 +442,7 @@ impl Workstation {
             .unwrap_or_else(|_| self.robot.slave.cold_start());
         WorkstationState {
             cycle: 0,
+            link_epoch: 0.0,
             master: MasterSideState {
                 device: MasterState::default(),
                 master_cp: self.handle_home,
@@ -435,6 +451,9 @@ impl Workstation {
                 session: seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x5E55_1011,
                 receiver: Receiver::default(),
                 feedback: None,
+                requests: std::collections::VecDeque::with_capacity(8),
+                request: None,
+                requests_sent: 0,
             },
             slave: SlaveSideState {
                 plant,
@@ -462,6 +481,8 @@ impl Workstation {
                 engage_refusals: 0,
                 link_pauses: 0,
                 link_faults: 0,
+                request_applied: 0,
+                request_session: None,
             },
             link: SimLinkState::new(seed),
         }
@@ -470,6 +491,17 @@ impl Workstation {
     /// Simulated time of a state (s).
     pub fn time(&self, s: &WorkstationState) -> f64 {
         s.cycle as f64 * self.dt
+    }
+
+    /// The link's clock (s): what messages are stamped with and judged stale by.
+    pub fn link_time(&self, s: &WorkstationState) -> f64 {
+        s.link_epoch + self.time(s)
+    }
+
+    /// The operator presses a button of the console: the master side sends it to the slave, after
+    /// the presses before it have been applied.
+    pub fn request(&self, s: &mut WorkstationState, c: StateCommand) {
+        s.master.requests.push_back(c);
     }
 
     /// The true joint positions of the plant, `l0 l1 l2 theta0 theta1 theta2 gripper`: what the
@@ -622,13 +654,19 @@ impl Workstation {
     /// 3. the slave's plant and the master device integrate, each with its own inputs.
     pub fn cycle(&self, s: &mut WorkstationState, input: &OperatorInput, events: &mut Vec<TimedEvent>) {
         self.master_side(s, input);
+        self.slave_cycle(s, events);
+        self.step_master_device(s, input);
+        s.cycle += 1;
+    }
+
+    /// The slave side's cycle without the safety system (the paper's Fig. 12 as built): its
+    /// control program, its feedback, its plant's steps. It does not advance the cycle count.
+    pub fn slave_cycle(&self, s: &mut WorkstationState, events: &mut Vec<TimedEvent>) {
         let u = self.control(s, events);
         self.send_feedback(s);
         for _ in 0..self.substeps {
             self.plant.step(&mut s.slave.plant, &u);
         }
-        self.step_master_device(s, input);
-        s.cycle += 1;
     }
 
     /// The slave side's control program (steps 1 to 6): sensors, the link, states, mapping,
@@ -648,11 +686,24 @@ impl Workstation {
     /// kinematics, the motor torques (the handle's weight compensated: the paper's master
     /// renders no force feedback, Fig. 12), the command to the slave, and the slave's feedback.
     pub fn master_side(&self, s: &mut WorkstationState, input: &OperatorInput) {
-        let t = self.time(s);
+        let t = self.link_time(s);
         let (handle, torques) = self.master_torques(&s.master.device.q);
         s.master.master_cp = handle;
         s.master.torques = torques;
         s.master.seq += 1;
+        // The press in flight is done once the slave says it applied it; then the next.
+        let m = &mut s.master;
+        if let (Some(r), Some(fb)) = (m.request, &m.feedback)
+            && fb.request_applied >= r.number
+        {
+            m.request = None;
+        }
+        if m.request.is_none()
+            && let Some(c) = m.requests.pop_front()
+        {
+            m.requests_sent += 1;
+            m.request = Some(StateRequest { command: c, number: m.requests_sent });
+        }
         let cmd = MasterCommand {
             seq: s.master.seq,
             time: t,
@@ -660,6 +711,7 @@ impl Workstation {
             grip: input.grip,
             engage: input.engage,
             session: s.master.session,
+            request: s.master.request,
         };
         let frame = self.seal(Frame::new(&cmd.encode()).expect("a command fits a frame"));
         self.transport(s).send(Direction::Command, &frame, t);
@@ -680,7 +732,7 @@ impl Workstation {
 
     /// The slave side's feedback: its state and poses, after the cycle's setpoint is final.
     pub fn send_feedback(&self, s: &mut WorkstationState) {
-        let t = self.time(s);
+        let t = self.link_time(s);
         let sl = &mut s.slave;
         sl.seq += 1;
         let m = &sl.machine;
@@ -695,6 +747,7 @@ impl Workstation {
             engage_refusals: sl.engage_refusals,
             measured_cp: sl.measured_cp,
             setpoint_cp: sl.setpoint_cp,
+            request_applied: sl.request_applied,
         };
         let frame = self.seal(Frame::new(&fb.encode()).expect("a feedback fits a frame"));
         self.transport(s).send(Direction::Feedback, &frame, t);
@@ -719,7 +772,7 @@ impl Workstation {
     /// link silent for `link.pause_after` pauses the slave (position held, teleoperation left);
     /// for `link.fault_after`, FAULT. Supervision starts with the first command accepted.
     fn receive_commands(&self, s: &mut WorkstationState, events: &mut Vec<TimedEvent>) {
-        let t = self.time(s);
+        let t = self.link_time(s);
         let mut latest = None;
         // A restarted master's new session is accepted only while teleoperation is disengaged.
         s.slave.receiver.new_session_allowed = !s.slave.machine.teleop_engaged;
@@ -731,6 +784,18 @@ impl Workstation {
         if let Some(c) = latest {
             s.slave.master_cp = c.servo_cp;
             s.slave.grip = c.grip;
+            // The operator's press, once per number; a new session numbers its presses anew.
+            if s.slave.request_session != Some(c.session) {
+                s.slave.request_session = Some(c.session);
+                s.slave.request_applied = 0;
+            }
+            if let Some(r) = c.request
+                && r.number > s.slave.request_applied
+            {
+                s.slave.request_applied = r.number;
+                // A refusal is an event; the feedback's state tells the console.
+                let _ = self.command(s, r.command.command(), events);
+            }
             if c.engage != s.slave.engage_level {
                 s.slave.engage_level = c.engage;
                 let cmd = if c.engage { Command::Engage } else { Command::Disengage };

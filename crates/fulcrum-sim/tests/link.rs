@@ -154,7 +154,7 @@ fn forged_tampered_replayed_and_flooding_frames_never_move_the_slave() {
     let run = |attack: bool| {
         let mut s = ws.initial_state(1);
         let mut events = Vec::new();
-        fulcrum_sim::run::power_up(&ws, &mut s, &mut events);
+        fulcrum_sim::run::power_up(&ws, &mut s);
         let mut captured: Vec<Frame> = Vec::new();
         for k in 0..3000u64 {
             let t = ws.time(&s);
@@ -168,6 +168,11 @@ fn forged_tampered_replayed_and_flooding_frames_never_move_the_slave() {
                     grip: 1.0,
                     engage: true,
                     session: 666,
+                    // A forged press of the console's buttons as well.
+                    request: Some(fulcrum_link::StateRequest {
+                        command: fulcrum_link::StateCommand::Disable,
+                        number: 1_000,
+                    }),
                 };
                 let plain = Frame::new(&far.encode()).unwrap();
                 let inject = |s: &mut fulcrum_sim::WorkstationState, f: &Frame| s.link.inject(Direction::Command, t, f);
@@ -198,6 +203,7 @@ fn forged_tampered_replayed_and_flooding_frames_never_move_the_slave() {
                             grip: input.grip,
                             engage: input.engage,
                             session: s.master.session,
+                            request: s.master.request,
                         }
                         .encode(),
                     )

@@ -1,0 +1,397 @@
+//! `fulcrum master` and `fulcrum slave`: the two sides of the workstation as two processes, joined
+//! by the link over Zenoh, each under the real-time runner on the wall clock.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use clap::Args;
+use fulcrum_control::OperatingState;
+use fulcrum_kinematics::Robot;
+use fulcrum_link::auth::Key;
+use fulcrum_link::net::{NetLink, NetOptions, wall_clock};
+use fulcrum_link::sim::{Impairment, SimLink};
+use fulcrum_link::{Direction, Frame};
+use fulcrum_sim::record::{McapRecorder, Recorder};
+use fulcrum_sim::remote::{ScriptedOperator, master_tick, quantile, slave_tick};
+use fulcrum_sim::safety::SafeWorkstation;
+use fulcrum_sim::scenario::{self, Scenario};
+use fulcrum_sim::workstation::OperatorInput;
+use fulcrum_sim::{Workstation, jigsaws::Hand};
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use crate::rt::{Runner, request_realtime, stop_flag};
+use crate::sim_cmd::{HandArg, ImpairmentArgs};
+
+/// How a side joins the network, and what both sides share.
+#[derive(Args, Clone, Debug)]
+pub struct SideArgs {
+    /// The arm: key expressions are `fulcrum/<ARM>/<name>`.
+    #[arg(long, default_value = "arm1", value_name = "NAME")]
+    arm: String,
+    /// Listen on a Zenoh endpoint, e.g. `tcp/0.0.0.0:7447` (repeatable).
+    #[arg(long, value_name = "ENDPOINT")]
+    listen: Vec<String>,
+    /// Connect to a Zenoh endpoint, e.g. `tcp/192.168.1.20:7447` (repeatable).
+    #[arg(long, value_name = "ENDPOINT")]
+    connect: Vec<String>,
+    /// A whole Zenoh configuration (JSON5): routers, TLS, ... (`--listen` and `--connect` are
+    /// added to it).
+    #[arg(long = "link", value_name = "FILE.json5")]
+    link_file: Option<PathBuf>,
+    /// The pairing secret both sides share (`fulcrum link pair --out FILE`); readable by its
+    /// owner only.
+    #[arg(long, value_name = "FILE")]
+    secret: PathBuf,
+    /// Stop after this many seconds of wall-clock time (default: the master, at the end of its
+    /// scenario; the slave, at Ctrl-C).
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
+    duration: Option<f64>,
+    /// Seed of the sensor noise and of the impairment.
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    seed: u64,
+    /// Print one JSON document on exit.
+    #[arg(long)]
+    json: bool,
+    /// Impairment of what this side sends (for experiments).
+    #[command(flatten)]
+    impairment: ImpairmentArgs,
+}
+
+/// `fulcrum slave`.
+#[derive(Args)]
+pub struct SlaveArgs {
+    #[command(flatten)]
+    side: SideArgs,
+    /// Write an MCAP log of every servo cycle.
+    #[arg(long, value_name = "OUT.mcap")]
+    log: Option<PathBuf>,
+}
+
+/// `fulcrum master`.
+#[derive(Args)]
+pub struct MasterArgs {
+    #[command(flatten)]
+    side: SideArgs,
+    /// A built-in scenario (suturing, knot-tying), a script (.toml) or a JIGSAWS recording (.txt).
+    #[arg(long, default_value = scenario::DEFAULT, value_name = "NAME|FILE")]
+    scenario: String,
+    /// Replay: which hand of the recording.
+    #[arg(long, value_enum, default_value = "right")]
+    hand: HandArg,
+}
+
+/// What both sides check before they open anything: the duration, the impairment, the secret, the
+/// network options.
+fn prepare(robot: &Robot, a: &SideArgs) -> Result<(Impairment, Key, NetOptions), String> {
+    if let Some(d) = a.duration
+        && !(d > 0.0 && d <= fulcrum_sim::run::MAX_MOTION_S)
+    {
+        return Err(format!("--duration {d}: must be longer than 0 and at most {} s", fulcrum_sim::run::MAX_MOTION_S));
+    }
+    let imp = a.impairment.impairment()?;
+    a.impairment.check_staleness(robot, &imp)?;
+    let key = Key::load(&a.secret)?;
+    if a.listen.is_empty() && a.connect.is_empty() && a.link_file.is_none() {
+        return Err(
+            "give --listen ENDPOINT, --connect ENDPOINT or --link FILE.json5 (e.g. the slave --listen tcp/127.0.0.1:7447, the master --connect tcp/127.0.0.1:7447)".into(),
+        );
+    }
+    let net = NetOptions { listen: a.listen.clone(), connect: a.connect.clone(), config_file: a.link_file.clone() };
+    Ok((imp, key, net))
+}
+
+/// The commands the slave counted, by what became of them.
+#[derive(Serialize)]
+struct Commands {
+    received: u64,
+    accepted: u64,
+    rejected: BTreeMap<&'static str, u64>,
+}
+
+#[derive(Serialize)]
+struct LinkReport {
+    pauses: u64,
+    faults: u64,
+    longest_gap_ms: f64,
+}
+
+/// `fulcrum slave --json`.
+#[derive(Serialize)]
+struct SlaveReport {
+    cycles: u64,
+    overruns: u64,
+    commands: Commands,
+    link: LinkReport,
+    state: OperatingState,
+    max_tip_motion_while_disengaged_mm: f64,
+    realtime: String,
+}
+
+/// `fulcrum slave`: the robot side, its plant the simulation on the wall clock.
+pub fn slave(robot: &Robot, a: &SlaveArgs) -> Result<(), String> {
+    let side = &a.side;
+    let (imp, key, net) = prepare(robot, side)?;
+    let mut sw = SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?;
+    sw.ws.link = SimLink { command: Impairment::default(), feedback: imp };
+    sw.ws.link_key = Some(key);
+    let mut log = match &a.log {
+        Some(p) => {
+            let file = File::create(p).map_err(|e| format!("--log {}: {e}", p.display()))?;
+            let meta = BTreeMap::from([
+                ("robot".to_string(), robot.description.robot.name.clone()),
+                ("side".to_string(), "slave".to_string()),
+                ("arm".to_string(), side.arm.clone()),
+            ]);
+            Some(McapRecorder::new(BufWriter::new(file), &meta).map_err(|e| e.to_string())?)
+        }
+        None => None,
+    };
+    let link = NetLink::open(&net, &side.arm, Direction::Feedback).map_err(|e| e.to_string())?;
+    let stop = stop_flag()?;
+    let rt = request_realtime();
+    eprintln!("slave {}: {rt}", side.arm);
+    eprintln!("slave {}: waiting for the master on fulcrum/{}/servo_cp", side.arm, side.arm);
+    let mut s = sw.initial_state(side.seed, None);
+    let mut events = Vec::with_capacity(256);
+    let (mut mark, mut safety_mark) = (0, 0);
+    let mut runner = Runner::new(Duration::from_secs_f64(sw.ws.dt));
+    let start = Instant::now();
+    let end = side.duration.map(Duration::from_secs_f64);
+    let (mut anchor, mut max_motion): (Option<Vector3<f64>>, f64) = (None, 0.0);
+    let mut was_engaged = false;
+    let mut shown = (s.ws.slave.machine.state, false);
+    while !stop.load(Ordering::Relaxed) && end.is_none_or(|e| start.elapsed() < e) {
+        slave_tick(
+            &sw,
+            &mut s,
+            wall_clock(),
+            &mut || link.try_receive().map(|a| a.frame),
+            &mut |f: &Frame| {
+                link.send(f);
+            },
+            &mut events,
+        );
+        // The tip's motion while teleoperation is off, once it has been on: what a killed master
+        // or a cut link can do to the patient.
+        let engaged = s.ws.slave.machine.teleop_engaged;
+        was_engaged |= engaged;
+        if engaged {
+            anchor = None;
+        } else if was_engaged {
+            let a = *anchor.get_or_insert(s.tip);
+            max_motion = max_motion.max((s.tip - a).norm());
+        }
+        let now = (s.ws.slave.machine.state, engaged);
+        if now != shown {
+            eprintln!("slave {}: {:?}{}", side.arm, now.0, if now.1 { ", teleoperation engaged" } else { "" });
+            shown = now;
+        }
+        if let Some(rec) = &mut log {
+            rec.record(&sw.ws, &s.ws, &events[mark..]).map_err(|e| e.to_string())?;
+            rec.record_safety(&s.events[safety_mark..]).map_err(|e| e.to_string())?;
+            mark = events.len();
+            safety_mark = s.events.len();
+        }
+        runner.wait();
+    }
+    if let Some(rec) = log {
+        rec.finish().map_err(|e| e.to_string())?;
+    }
+    let r = &s.ws.slave.receiver;
+    let d = &link.dropped;
+    let oversize = d.oversize.load(Ordering::Relaxed);
+    let report = SlaveReport {
+        cycles: s.ws.cycle,
+        overruns: runner.overruns,
+        commands: Commands {
+            received: r.received + oversize,
+            accepted: r.accepted,
+            rejected: BTreeMap::from([
+                ("authentication", r.rejected.authentication),
+                ("replayed", r.rejected.replayed),
+                ("reordered", r.rejected.reordered),
+                ("stale", r.rejected.stale),
+                ("malformed", r.rejected.malformed + oversize),
+                ("session", r.rejected.session),
+                ("overflow", d.overflow.load(Ordering::Relaxed)),
+            ]),
+        },
+        link: LinkReport {
+            pauses: s.ws.slave.link_pauses,
+            faults: s.ws.slave.link_faults,
+            longest_gap_ms: r.longest_gap * 1e3,
+        },
+        state: s.ws.slave.machine.state,
+        max_tip_motion_while_disengaged_mm: max_motion * 1e3,
+        realtime: rt,
+    };
+    print_report(&report, side.json, || {
+        format!(
+            "slave {}: {} cycles, {} overruns; commands {} received, {} accepted; link pauses {}, faults {}; state {:?}",
+            side.arm,
+            report.cycles,
+            report.overruns,
+            report.commands.received,
+            report.commands.accepted,
+            report.link.pauses,
+            report.link.faults,
+            report.state
+        )
+    })
+}
+
+fn print_report<T: Serialize>(r: &T, json: bool, text: impl FnOnce() -> String) -> Result<(), String> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(r).map_err(|e| e.to_string())?);
+    } else {
+        println!("{}", text());
+    }
+    Ok(())
+}
+
+#[derive(Serialize)]
+struct RoundTrip {
+    p50: f64,
+    p99: f64,
+    p999: f64,
+}
+
+/// `fulcrum master --json`.
+#[derive(Serialize)]
+struct MasterReport {
+    cycles: u64,
+    sent: u64,
+    feedback_received: u64,
+    round_trip_ms: RoundTrip,
+    overruns: u64,
+    /// The slave's state as the console last heard of it (`null`: never heard).
+    state: Option<OperatingState>,
+    teleop_engaged: bool,
+    realtime: String,
+}
+
+/// Commands whose send time the master keeps, to time the feedback that acknowledges them.
+const SENT_RING: usize = 4096;
+
+/// Cycles the master sends with the clutch released before it leaves (20 ms at 1 kHz).
+const RELEASE_CYCLES: u32 = 20;
+
+/// `fulcrum master`: the console, driven by a scenario as `fulcrum sim` is.
+pub fn master(robot: &Robot, a: &MasterArgs) -> Result<(), String> {
+    let side = &a.side;
+    let (imp, key, net) = prepare(robot, side)?;
+    let hand = match a.hand {
+        HandArg::Left => Hand::Left,
+        HandArg::Right => Hand::Right,
+    };
+    let sc: Scenario = Scenario::resolve(&a.scenario, hand, None, &robot.master).map_err(|e| e.to_string())?;
+    let ws = Workstation {
+        link: SimLink { command: imp, feedback: Impairment::default() },
+        link_key: Some(key),
+        ..Workstation::new(robot.clone()).map_err(|e| e.to_string())?
+    };
+    let link = NetLink::open(&net, &side.arm, Direction::Command).map_err(|e| e.to_string())?;
+    let stop = stop_flag()?;
+    let rt = request_realtime();
+    eprintln!("master {}: {rt}", side.arm);
+    let mut s = ws.initial_state(side.seed);
+    // A new session for every start of the console: a restarted master is a new one.
+    s.master.session = rand::random();
+    fulcrum_sim::run::power_up(&ws, &mut s);
+    let motion = side.duration.unwrap_or_else(|| fulcrum_sim::run::motion_start(&ws) + sc.duration());
+    let mut runner = Runner::new(Duration::from_secs_f64(ws.dt));
+    let start = Instant::now();
+    let mut operator = ScriptedOperator::default();
+    let mut sent_at = vec![f64::NAN; SENT_RING];
+    let mut sent = 0u64;
+    let mut last_ack = 0u64;
+    let mut rtts = Vec::with_capacity((motion / ws.dt) as usize + 1);
+    let mut shown = None;
+    while !stop.load(Ordering::Relaxed) && start.elapsed().as_secs_f64() < motion {
+        let t = ws.time(&s);
+        let mut input = fulcrum_sim::run::operator_input(&ws, &sc, t);
+        operator.operate(&ws, &mut s, &mut input, t);
+        let now = wall_clock();
+        let seq = s.master.seq + 1;
+        master_tick(&ws, &mut s, &input, now, &mut || link.try_receive().map(|a| a.frame), &mut |f: &Frame| {
+            if link.send(f) {
+                sent += 1;
+            }
+        });
+        sent_at[seq as usize % SENT_RING] = now;
+        if let Some(fb) = s.master.feedback {
+            if fb.acknowledged > last_ack && fb.acknowledged + (SENT_RING as u64) > seq {
+                let at = sent_at[fb.acknowledged as usize % SENT_RING];
+                if at.is_finite() {
+                    rtts.push((now - at) * 1e3);
+                }
+            }
+            last_ack = last_ack.max(fb.acknowledged);
+            let view = Some((fb.state, fb.is_homed, fb.teleop_engaged));
+            if view != shown {
+                eprintln!(
+                    "master {}: slave {:?}{}{}",
+                    side.arm,
+                    fb.state,
+                    if fb.is_homed { ", homed" } else { "" },
+                    if fb.teleop_engaged { ", teleoperation engaged" } else { "" }
+                );
+                shown = view;
+            }
+        }
+        runner.wait();
+    }
+    // The operator lets go of the clutch before leaving: the slave disengages as after a clutch,
+    // then finds the link silent.
+    for _ in 0..RELEASE_CYCLES {
+        let t = ws.time(&s);
+        let input = OperatorInput { engage: false, ..fulcrum_sim::run::operator_input(&ws, &sc, t) };
+        master_tick(
+            &ws,
+            &mut s,
+            &input,
+            wall_clock(),
+            &mut || link.try_receive().map(|a| a.frame),
+            &mut |f: &Frame| {
+                if link.send(f) {
+                    sent += 1;
+                }
+            },
+        );
+        runner.wait();
+    }
+    rtts.sort_by(f64::total_cmp);
+    let fb = s.master.feedback;
+    let report = MasterReport {
+        cycles: s.cycle,
+        sent,
+        feedback_received: s.master.receiver.accepted,
+        round_trip_ms: RoundTrip {
+            p50: quantile(&rtts, 0.5),
+            p99: quantile(&rtts, 0.99),
+            p999: quantile(&rtts, 0.999),
+        },
+        overruns: runner.overruns,
+        state: fb.map(|f| f.state),
+        teleop_engaged: fb.is_some_and(|f| f.teleop_engaged),
+        realtime: rt,
+    };
+    print_report(&report, side.json, || {
+        format!(
+            "master {}: {} commands sent, {} feedback received, round trip p50 {:.2} ms p99 {:.2} ms p99.9 {:.2} ms, {} overruns; slave {:?}",
+            side.arm,
+            report.sent,
+            report.feedback_received,
+            report.round_trip_ms.p50,
+            report.round_trip_ms.p99,
+            report.round_trip_ms.p999,
+            report.overruns,
+            report.state
+        )
+    })
+}

@@ -1,0 +1,220 @@
+//! The network transport: the link's frames over Zenoh, between two processes on one machine or
+//! on two.
+//!
+//! Each side publishes its frames on one key expression and subscribes to the other's:
+//!
+//! | key expression | from | frames |
+//! |---|---|---|
+//! | `fulcrum/<arm>/servo_cp` | master side | its commands ([`crate::MasterCommand`]), sealed |
+//! | `fulcrum/<arm>/measured_cp` | slave side | its feedback ([`crate::Feedback`]: `operating_state`, `measured_cp`, `setpoint_cp`), sealed |
+//!
+//! The frames are the same bytes as on the in-process link; the two streams, one frame a servo
+//! cycle each way, are each other's heartbeat.
+//!
+//! Settings chosen for latency (`docs/link.md` says why): a peer-to-peer session with multicast
+//! scouting off (the endpoints are given), Zenoh's low-latency unicast transport (so QoS off),
+//! express publication (no batching), `CongestionControl::Drop` (a late frame is worth less than
+//! the next one) and a callback subscriber: the frame is stamped with its arrival time on Zenoh's
+//! own receiving thread and put on a bounded channel, which the servo loop drains at its
+//! deadline. No thread wakes up to hand the frame on.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+
+use zenoh::Wait;
+use zenoh::qos::{CongestionControl, Priority};
+
+use crate::{Direction, Frame};
+
+/// Frames a direction holds between two drains before it drops: a second at 1 kHz, and the
+/// bound on what a flood can make the servo loop look at.
+pub const QUEUE: usize = 1024;
+
+/// Why the network link could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum NetError {
+    /// The Zenoh configuration was refused.
+    #[error("link configuration: {0}")]
+    Config(String),
+    /// The Zenoh session could not be opened.
+    #[error("could not open the Zenoh session: {0}")]
+    Open(String),
+    /// A publisher or subscriber could not be declared.
+    #[error("could not declare `{key}`: {reason}")]
+    Declare {
+        /// The key expression.
+        key: String,
+        /// Zenoh's reason.
+        reason: String,
+    },
+    /// The arm's name cannot be part of a key expression.
+    #[error("--arm `{0}`: an arm's name is letters, digits, `_` and `-`")]
+    Arm(String),
+}
+
+/// Where a side listens and whom it connects to, or a whole Zenoh configuration file.
+#[derive(Clone, Debug, Default)]
+pub struct NetOptions {
+    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447`.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to.
+    pub connect: Vec<String>,
+    /// A Zenoh configuration file (JSON5), taken whole; `listen` and `connect` are added to it.
+    pub config_file: Option<std::path::PathBuf>,
+}
+
+/// A frame as it arrived: its bytes and the wall clock at its arrival (Unix time, s).
+#[derive(Clone, Copy, Debug)]
+pub struct Arrival {
+    /// The frame.
+    pub frame: Frame,
+    /// When it arrived (s).
+    pub at: f64,
+}
+
+/// What a side's receiving end dropped before the servo loop saw it.
+#[derive(Debug, Default)]
+pub struct Dropped {
+    /// Longer than any frame of the link.
+    pub oversize: AtomicU64,
+    /// The queue was full (a flood, or a loop that stopped draining).
+    pub overflow: AtomicU64,
+}
+
+/// One side's end of the link over Zenoh.
+pub struct NetLink {
+    session: zenoh::Session,
+    publisher: zenoh::pubsub::Publisher<'static>,
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+    incoming: Receiver<Arrival>,
+    /// What was dropped on arrival.
+    pub dropped: Arc<Dropped>,
+}
+
+/// The wall clock (Unix time, s): the link's clock in the two-process mode.
+pub fn wall_clock() -> f64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64())
+}
+
+/// The key expression of one of an arm's names: `fulcrum/<arm>/<name>`.
+pub fn key(arm: &str, name: &str) -> String {
+    format!("fulcrum/{arm}/{name}")
+}
+
+/// The key expression a direction's frames travel on.
+pub fn key_of(arm: &str, d: Direction) -> String {
+    key(
+        arm,
+        match d {
+            Direction::Command => "servo_cp",
+            Direction::Feedback => "measured_cp",
+        },
+    )
+}
+
+/// The Zenoh configuration of a side: the file's if given, else a peer with the low-latency
+/// settings of this module; the endpoints added.
+pub fn config(o: &NetOptions) -> Result<zenoh::Config, NetError> {
+    let cfg = |e: zenoh::Error| NetError::Config(e.to_string());
+    let mut c = match &o.config_file {
+        Some(p) => zenoh::Config::from_file(p).map_err(|e| NetError::Config(format!("{}: {e}", p.display())))?,
+        None => {
+            let mut c = zenoh::Config::default();
+            for (k, v) in [
+                ("mode", r#""peer""#),
+                ("scouting/multicast/enabled", "false"),
+                ("transport/unicast/lowlatency", "true"),
+                ("transport/unicast/qos/enabled", "false"),
+            ] {
+                c.insert_json5(k, v).map_err(cfg)?;
+            }
+            c
+        }
+    };
+    let list = |v: &[String]| serde_json_list(v);
+    if !o.listen.is_empty() {
+        c.insert_json5("listen/endpoints", &list(&o.listen)).map_err(cfg)?;
+    }
+    if !o.connect.is_empty() {
+        c.insert_json5("connect/endpoints", &list(&o.connect)).map_err(cfg)?;
+    }
+    Ok(c)
+}
+
+/// `["a", "b"]`, each string escaped.
+fn serde_json_list(v: &[String]) -> String {
+    let items: Vec<String> = v.iter().map(|s| format!("{s:?}")).collect();
+    format!("[{}]", items.join(", "))
+}
+
+impl NetLink {
+    /// Opens a side's end: publishes `sends`' frames and receives the other direction's, on the
+    /// arm's key expressions.
+    pub fn open(o: &NetOptions, arm: &str, sends: Direction) -> Result<Self, NetError> {
+        if arm.is_empty() || !arm.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+            return Err(NetError::Arm(arm.to_string()));
+        }
+        let session = zenoh::open(config(o)?).wait().map_err(|e| NetError::Open(e.to_string()))?;
+        let receives = match sends {
+            Direction::Command => Direction::Feedback,
+            Direction::Feedback => Direction::Command,
+        };
+        Self::on(session, &key_of(arm, sends), &key_of(arm, receives))
+    }
+
+    /// An end on an open session that publishes on `out` and receives on `inn`: also what a
+    /// third party on the network uses to listen to or write on a link.
+    pub fn on(session: zenoh::Session, out: &str, inn: &str) -> Result<Self, NetError> {
+        let declare = |key: &str, e: zenoh::Error| NetError::Declare { key: key.to_string(), reason: e.to_string() };
+        let publisher = session
+            .declare_publisher(out.to_string())
+            .congestion_control(CongestionControl::Drop)
+            .priority(Priority::RealTime)
+            .express(true)
+            .wait()
+            .map_err(|e| declare(out, e))?;
+        let (tx, incoming): (SyncSender<Arrival>, _) = sync_channel(QUEUE);
+        let dropped = Arc::new(Dropped::default());
+        let d = dropped.clone();
+        let subscriber = session
+            .declare_subscriber(inn.to_string())
+            .callback(move |sample| {
+                let at = wall_clock();
+                let bytes = sample.payload().to_bytes();
+                match Frame::new(&bytes) {
+                    Some(frame) => {
+                        if let Err(TrySendError::Full(_)) = tx.try_send(Arrival { frame, at }) {
+                            d.overflow.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                    None => {
+                        d.oversize.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            })
+            .wait()
+            .map_err(|e| declare(inn, e))?;
+        Ok(Self { session, publisher, _subscriber: subscriber, incoming, dropped })
+    }
+
+    /// Puts a frame on the network; a frame Zenoh cannot send now is dropped, as a lost one.
+    pub fn send(&self, frame: &Frame) -> bool {
+        self.publisher.put(frame.as_bytes().to_vec()).wait().is_ok()
+    }
+
+    /// The next frame that arrived, if any, without waiting.
+    pub fn try_receive(&self) -> Option<Arrival> {
+        self.incoming.try_recv().ok()
+    }
+
+    /// The next frame, waiting at most `timeout`.
+    pub fn receive_timeout(&self, timeout: std::time::Duration) -> Option<Arrival> {
+        self.incoming.recv_timeout(timeout).ok()
+    }
+
+    /// The session (for its identity, or to close it).
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
+    }
+}

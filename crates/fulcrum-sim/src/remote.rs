@@ -1,0 +1,120 @@
+//! The two sides as two processes: the cycle each runs when the link between them is a network
+//! (`fulcrum master`, `fulcrum slave`), on the wall clock.
+//!
+//! Each side runs the same code as in process ([`Workstation::master_side`],
+//! [`SafeWorkstation::slave_cycle`]); the link's in-process queues are its boundary with the
+//! network. Frames that arrived from the network are put on the queue of their direction, stamped
+//! with the link's clock at the cycle that takes them; what a side sends goes through its own
+//! direction's impairment (`--delay-ms` and the rest, for experiments) and leaves for the network
+//! when its arrival time comes. The link's clock is the wall clock, which the two sides share
+//! (one machine, or two with synchronised clocks: the staleness bound is also a bound on their
+//! offset).
+
+use fulcrum_control::OperatingState;
+use fulcrum_link::sim::SimTransport;
+use fulcrum_link::{Direction, Frame, StateCommand, Transport};
+
+use crate::safety::{SafeState, SafeWorkstation};
+use crate::workstation::{OperatorInput, TimedEvent, Workstation, WorkstationState};
+
+/// Frames the slave takes from the network in one cycle, at most: a flood costs the servo loop
+/// this many openings a cycle, and at worst crowds out the master's command (a safe pause).
+pub const MAX_FRAMES_PER_CYCLE: usize = 64;
+
+/// One servo cycle of the slave process: the frames that arrived, the slave side's cycle with its
+/// safety system, and the feedback to send. `now` is the wall clock (s).
+pub fn slave_tick(
+    sw: &SafeWorkstation,
+    s: &mut SafeState,
+    now: f64,
+    incoming: &mut dyn FnMut() -> Option<Frame>,
+    send: &mut dyn FnMut(&Frame),
+    events: &mut Vec<TimedEvent>,
+) {
+    let ws = &sw.ws;
+    s.ws.link_epoch = now - ws.time(&s.ws);
+    let t = ws.link_time(&s.ws);
+    for _ in 0..MAX_FRAMES_PER_CYCLE {
+        let Some(f) = incoming() else { break };
+        s.ws.link.inject(Direction::Command, t, &f);
+    }
+    sw.slave_cycle(s, events);
+    let mut out = SimTransport { link: &ws.link, state: &mut s.ws.link };
+    while let Some(f) = out.receive(Direction::Feedback, t) {
+        send(&f);
+    }
+    s.ws.cycle += 1;
+}
+
+/// One servo cycle of the master process: the feedback that arrived, the master side's cycle,
+/// the command to send, and the master device's steps. `now` is the wall clock (s).
+pub fn master_tick(
+    ws: &Workstation,
+    s: &mut WorkstationState,
+    input: &OperatorInput,
+    now: f64,
+    incoming: &mut dyn FnMut() -> Option<Frame>,
+    send: &mut dyn FnMut(&Frame),
+) {
+    s.link_epoch = now - ws.time(s);
+    let t = ws.link_time(s);
+    while let Some(f) = incoming() {
+        s.link.inject(Direction::Feedback, t, &f);
+    }
+    ws.master_side(s, input);
+    let mut out = SimTransport { link: &ws.link, state: &mut s.link };
+    while let Some(f) = out.receive(Direction::Command, t) {
+        send(&f);
+    }
+    ws.step_master_device(s, input);
+    s.cycle += 1;
+}
+
+/// The operator at a console that a scenario drives: what a surgeon does when the slave pauses
+/// under them. When the slave reports PAUSED (the link was silent, or its monitor paused it), the
+/// operator presses resume once; when the slave is ready but not engaged while the scenario holds
+/// the clutch (after a pause, or a refused engagement), the operator releases the clutch for a
+/// cycle and presses it again, as after a clutch: the slave re-anchors and nothing jumps.
+#[derive(Clone, Debug, Default)]
+pub struct ScriptedOperator {
+    resumed: bool,
+    waiting_since: Option<f64>,
+}
+
+/// How long the operator waits for an engagement to show in the feedback before pressing the
+/// clutch again (s): more than a round trip of any link the robot file allows.
+pub const REPRESS_AFTER_S: f64 = 0.25;
+
+impl ScriptedOperator {
+    /// Adjusts the scenario's input for what the console shows; `t` is the master side's time (s).
+    pub fn operate(&mut self, ws: &Workstation, s: &mut WorkstationState, input: &mut OperatorInput, t: f64) {
+        let Some(fb) = s.master.feedback else { return };
+        if fb.state == OperatingState::Paused {
+            if !self.resumed {
+                ws.request(s, StateCommand::Resume);
+                self.resumed = true;
+            }
+        } else {
+            self.resumed = false;
+        }
+        let ready = fb.state == OperatingState::Enabled && fb.is_homed && !fb.is_busy;
+        if input.engage && ready && !fb.teleop_engaged {
+            let since = *self.waiting_since.get_or_insert(t);
+            if t - since > REPRESS_AFTER_S {
+                input.engage = false;
+                self.waiting_since = None;
+            }
+        } else {
+            self.waiting_since = None;
+        }
+    }
+}
+
+/// The `p`-quantile of samples (nearest rank), 0 when there are none.
+pub fn quantile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    let k = ((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
+    sorted[k - 1]
+}
