@@ -129,6 +129,9 @@ struct SlaveReport {
     link: LinkReport,
     state: OperatingState,
     max_tip_motion_while_disengaged_mm: f64,
+    /// The largest change of the pose setpoint's position from one cycle to the next (mm): a
+    /// jump (an accepted forged command, an engagement without re-anchoring) shows here.
+    max_setpoint_step_mm: f64,
     realtime: String,
 }
 
@@ -164,6 +167,8 @@ pub fn slave(robot: &Robot, a: &SlaveArgs) -> Result<(), String> {
     let end = side.duration.map(Duration::from_secs_f64);
     let (mut anchor, mut max_motion): (Option<Vector3<f64>>, f64) = (None, 0.0);
     let mut was_engaged = false;
+    let mut last_setpoint = s.ws.slave.setpoint_cp.p;
+    let mut max_step: f64 = 0.0;
     let mut shown = (s.ws.slave.machine.state, false);
     while !stop.load(Ordering::Relaxed) && end.is_none_or(|e| start.elapsed() < e) {
         slave_tick(
@@ -186,9 +191,17 @@ pub fn slave(robot: &Robot, a: &SlaveArgs) -> Result<(), String> {
             let a = *anchor.get_or_insert(s.tip);
             max_motion = max_motion.max((s.tip - a).norm());
         }
+        max_step = max_step.max((s.ws.slave.setpoint_cp.p - last_setpoint).norm());
+        last_setpoint = s.ws.slave.setpoint_cp.p;
         let now = (s.ws.slave.machine.state, engaged);
         if now != shown {
-            eprintln!("slave {}: {:?}{}", side.arm, now.0, if now.1 { ", teleoperation engaged" } else { "" });
+            eprintln!(
+                "slave {}: {:.3} s: {:?}{}",
+                side.arm,
+                start.elapsed().as_secs_f64(),
+                now.0,
+                if now.1 { ", teleoperation engaged" } else { "" }
+            );
             shown = now;
         }
         if let Some(rec) = &mut log {
@@ -228,6 +241,7 @@ pub fn slave(robot: &Robot, a: &SlaveArgs) -> Result<(), String> {
         },
         state: s.ws.slave.machine.state,
         max_tip_motion_while_disengaged_mm: max_motion * 1e3,
+        max_setpoint_step_mm: max_step * 1e3,
         realtime: rt,
     };
     print_report(&report, side.json, || {
