@@ -117,6 +117,12 @@ impl End {
         }
     }
 
+    fn close(self) {
+        if let Self::Zenoh(l) = self {
+            l.close();
+        }
+    }
+
     fn try_receive(&self) -> Option<Arrival> {
         match self {
             Self::Zenoh(l) => l.try_receive(),
@@ -240,6 +246,7 @@ fn peer(a: &LinkBenchArgs, transport: &str) -> Result<(), String> {
             }
         }
     }
+    end.close();
     println!("{}", serde_json::to_string(&out).map_err(|e| e.to_string())?);
     Ok(())
 }
@@ -307,6 +314,7 @@ fn measure(a: &LinkBenchArgs, key_file: &std::path::Path, transport: &str) -> Re
         take(&end, &mut feedback);
         std::thread::sleep(Duration::from_millis(1));
     }
+    end.close();
     let out = child.wait_with_output().map_err(|e| e.to_string())?;
     if !out.status.success() {
         return Err(format!("{transport}: the bench's second process failed ({})", out.status));

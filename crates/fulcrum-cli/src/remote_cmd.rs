@@ -216,7 +216,8 @@ pub fn slave(robot: &Robot, a: &SlaveArgs) -> Result<(), String> {
         rec.finish().map_err(|e| e.to_string())?;
     }
     let r = &s.ws.slave.receiver;
-    let d = &link.dropped;
+    let d = link.dropped.clone();
+    link.close();
     let oversize = d.oversize.load(Ordering::Relaxed);
     let report = SlaveReport {
         cycles: s.ws.cycle,
@@ -379,6 +380,7 @@ pub fn master(robot: &Robot, a: &MasterArgs) -> Result<(), String> {
         );
         runner.wait();
     }
+    link.close();
     rtts.sort_by(f64::total_cmp);
     let fb = s.master.feedback;
     let report = MasterReport {

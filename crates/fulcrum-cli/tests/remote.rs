@@ -335,3 +335,124 @@ fn attacks_from_a_third_process_never_move_the_slave() {
     assert_ne!(sr["state"], "DISABLED", "{sr} {said:?}");
     assert!(n(&sr, "max_setpoint_step_mm") < 1.0, "{sr}");
 }
+
+#[test]
+fn a_secret_readable_by_others_is_refused_with_its_path() {
+    let _one = one_at_a_time();
+    use std::os::unix::fs::PermissionsExt;
+    let dir = Dir::new("perm");
+    std::fs::set_permissions(dir.secret(), std::fs::Permissions::from_mode(0o644)).unwrap();
+    for side in ["slave", "master"] {
+        let out = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+            .args([side, "--listen", "tcp/127.0.0.1:1", "--secret"])
+            .arg(dir.secret())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{side}");
+        assert!(err.contains(&dir.secret().display().to_string()) && err.contains("group or others"), "{side}: {err}");
+    }
+}
+
+#[test]
+fn impairment_on_each_side_matches_its_settings() {
+    let _one = one_at_a_time();
+    let dir = Dir::new("impair");
+    let ep = format!("tcp/127.0.0.1:{}", port());
+    let s = slave(&ep, &dir, &["--duration", "5", "--delay-ms", "15"]);
+    let (mr, _) =
+        master(&ep, &dir, &["--duration", "4", "--loss", "0.1", "--duplicate", "0.1", "--delay-ms", "10"]).report();
+    let (sr, _) = s.report();
+    // The master's own direction: a tenth lost before it reached the network, a tenth of the
+    // rest sent twice (the slave drops the second copy as a replay).
+    let (cycles, sent) = (n(&mr, "cycles"), n(&mr, "sent"));
+    let kept = 0.9 * 1.1;
+    assert!((sent / cycles - kept).abs() < 0.04, "{sent} of {cycles}");
+    assert_eq!(n(&sr, "commands.received"), sent, "{sr}");
+    let replayed = n(&sr, "commands.rejected.replayed");
+    assert!((replayed / sent - 0.1 / 1.1).abs() < 0.03, "{replayed} of {sent}");
+    // Both delays in the round trip: 25 ms and up to two servo periods of waiting.
+    let rtt = n(&mr, "round_trip_ms.p50");
+    assert!((25.0..30.0).contains(&rtt), "{mr}");
+}
+
+/// A certificate authority and a certificate for `localhost` signed by it, written as PEM files.
+fn certificates(dir: &Path) {
+    use rcgen::{BasicConstraints, CertificateParams, CertifiedIssuer, IsCa, KeyPair};
+    let mut ca = CertificateParams::new(Vec::<String>::new()).unwrap();
+    ca.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+    let ca = CertifiedIssuer::self_signed(ca, KeyPair::generate().unwrap()).unwrap();
+    let key = KeyPair::generate().unwrap();
+    let cert = CertificateParams::new(vec!["localhost".to_string()]).unwrap().signed_by(&key, &ca).unwrap();
+    std::fs::write(dir.join("ca.pem"), ca.pem()).unwrap();
+    std::fs::write(dir.join("cert.pem"), cert.pem()).unwrap();
+    std::fs::write(dir.join("key.pem"), key.serialize_pem()).unwrap();
+}
+
+#[test]
+fn the_link_runs_over_zenoh_s_tls_with_certificates_the_test_makes() {
+    let _one = one_at_a_time();
+    let dir = Dir::new("tls");
+    certificates(&dir.0);
+    let port = port();
+    let file = |name: &str, endpoints: &str, tls: &str| {
+        let p = dir.0.join(name);
+        std::fs::write(
+            &p,
+            format!(
+                r#"{{
+  mode: "peer",
+  {endpoints},
+  scouting: {{ multicast: {{ enabled: false }} }},
+  transport: {{
+    unicast: {{ lowlatency: true, qos: {{ enabled: false }} }},
+    link: {{ tls: {{ {tls} }} }},
+  }},
+}}"#
+            ),
+        )
+        .unwrap();
+        p
+    };
+    let d = dir.0.display();
+    let slave_cfg = file(
+        "slave.json5",
+        &format!(r#"listen: {{ endpoints: ["tls/localhost:{port}"] }}"#),
+        &format!(r#"listen_certificate: "{d}/cert.pem", listen_private_key: "{d}/key.pem""#),
+    );
+    let master_cfg = file(
+        "master.json5",
+        &format!(r#"connect: {{ endpoints: ["tls/localhost:{port}"] }}"#),
+        &format!(r#"root_ca_certificate: "{d}/ca.pem""#),
+    );
+    let mut s = start(&["slave", "--duration", "4", "--link", slave_cfg.to_str().unwrap()], &dir.secret());
+    s.wait_for("waiting for the master", Duration::from_secs(20));
+    let mut m = start(&["master", "--duration", "3", "--link", master_cfg.to_str().unwrap()], &dir.secret());
+    m.wait_for("teleoperation engaged", Duration::from_secs(10));
+    let (mr, _) = m.report();
+    let (sr, _) = s.report();
+    assert!(n(&mr, "feedback_received") > 2500.0, "{mr}");
+    assert_eq!(n(&sr, "commands.accepted"), n(&mr, "sent"), "{sr}");
+}
+
+#[test]
+fn link_bench_measures_both_transports_each_way_and_reports_the_ratio() {
+    let _one = one_at_a_time();
+    let out = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args(["link", "bench", "--count", "300", "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    for t in ["zenoh", "udp"] {
+        for k in ["p50_us", "p99_us", "p999_us"] {
+            assert!(n(&v, &format!("{t}.{k}")) > 0.0, "{v}");
+        }
+        // Nothing is lost on loopback at 1 kHz; each direction measured its 300 frames.
+        assert_eq!(n(&v, &format!("{t}.lost")), 0.0, "{v}");
+        assert_eq!(n(&v, &format!("{t}.commands.received")), 300.0, "{v}");
+        assert_eq!(n(&v, &format!("{t}.feedback.received")), 300.0, "{v}");
+    }
+    let ratio = n(&v, "zenoh.p99_us") / n(&v, "udp.p99_us");
+    assert!((n(&v, "p99_ratio") - ratio).abs() < 1e-9, "{v}");
+}

@@ -86,7 +86,7 @@ pub struct Dropped {
 pub struct NetLink {
     session: zenoh::Session,
     publisher: zenoh::pubsub::Publisher<'static>,
-    _subscriber: zenoh::pubsub::Subscriber<()>,
+    subscriber: zenoh::pubsub::Subscriber<()>,
     incoming: Receiver<Arrival>,
     /// What was dropped on arrival.
     pub dropped: Arc<Dropped>,
@@ -195,7 +195,7 @@ impl NetLink {
             })
             .wait()
             .map_err(|e| declare(inn, e))?;
-        Ok(Self { session, publisher, _subscriber: subscriber, incoming, dropped })
+        Ok(Self { session, publisher, subscriber, incoming, dropped })
     }
 
     /// Puts a frame on the network; a frame Zenoh cannot send now is dropped, as a lost one.
@@ -213,8 +213,16 @@ impl NetLink {
         self.incoming.recv_timeout(timeout).ok()
     }
 
-    /// The session (for its identity, or to close it).
+    /// The session (for its identity).
     pub fn session(&self) -> &zenoh::Session {
         &self.session
+    }
+
+    /// Closes the session, its links and its tasks: before the process exits, so that none of
+    /// Zenoh's threads is still at work while the process tears down.
+    pub fn close(self) {
+        let _ = self.subscriber.undeclare().wait();
+        let _ = self.publisher.undeclare().wait();
+        let _ = self.session.close().wait();
     }
 }
