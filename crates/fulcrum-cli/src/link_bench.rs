@@ -336,9 +336,13 @@ fn measure(a: &LinkBenchArgs, key_file: &std::path::Path, transport: &str) -> Re
 }
 
 pub fn run(a: &LinkBenchArgs) -> Result<(), String> {
+    // As `fulcrum master` and `fulcrum slave` run: real time asked for before any transport's
+    // threads start, so that they inherit it.
+    let rt = crate::rt::request_realtime();
     if let Some(t) = &a.peer {
         return peer(a, t);
     }
+    eprintln!("link bench: {rt}");
     if !(a.rate > 0.0 && a.rate <= 20_000.0) {
         return Err(format!("--rate {}: must be within (0, 20000] Hz", a.rate));
     }

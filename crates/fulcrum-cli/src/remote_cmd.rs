@@ -154,9 +154,10 @@ pub fn slave(robot: &Robot, a: &SlaveArgs) -> Result<(), String> {
         }
         None => None,
     };
+    // Real time first: Zenoh's threads, started with the session, take this thread's scheduling.
+    let rt = request_realtime();
     let link = NetLink::open(&net, &side.arm, Direction::Feedback).map_err(|e| e.to_string())?;
     let stop = stop_flag()?;
-    let rt = request_realtime();
     eprintln!("slave {}: {rt}", side.arm);
     eprintln!("slave {}: waiting for the master on fulcrum/{}/servo_cp", side.arm, side.arm);
     let mut s = sw.initial_state(side.seed, None);
@@ -310,9 +311,9 @@ pub fn master(robot: &Robot, a: &MasterArgs) -> Result<(), String> {
         link_key: Some(key),
         ..Workstation::new(robot.clone()).map_err(|e| e.to_string())?
     };
+    let rt = request_realtime();
     let link = NetLink::open(&net, &side.arm, Direction::Command).map_err(|e| e.to_string())?;
     let stop = stop_flag()?;
-    let rt = request_realtime();
     eprintln!("master {}: {rt}", side.arm);
     let mut s = ws.initial_state(side.seed);
     // A new session for every start of the console: a restarted master is a new one.

@@ -41,8 +41,9 @@ impl Runner {
     }
 }
 
-/// Asks for the real-time scheduling class (`SCHED_FIFO`) for the calling thread and for all of
-/// the process's memory to be locked; says in one line what was granted.
+/// Asks for the real-time scheduling class (`SCHED_FIFO`) for the calling thread (and so for the
+/// threads it starts after, which inherit it) and for the process's memory to be locked; says in
+/// one line what was granted.
 pub fn request_realtime() -> String {
     use thread_priority::{
         RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
@@ -58,9 +59,10 @@ pub fn request_realtime() -> String {
         .map_err(|e| format!("{e:?}")),
         Err(e) => Err(e.to_string()),
     };
-    let lock = nix::sys::mman::mlockall(
-        nix::sys::mman::MlockAllFlags::MCL_CURRENT | nix::sys::mman::MlockAllFlags::MCL_FUTURE,
-    );
+    // What is mapped now (code, data, the heap so far), not what is mapped later: with
+    // `MCL_FUTURE` every later mapping (each new thread's whole stack, the transport's buffers)
+    // is faulted in at once, and the link's latency tail measured several times longer.
+    let lock = nix::sys::mman::mlockall(nix::sys::mman::MlockAllFlags::MCL_CURRENT);
     let sched = match fifo {
         Ok(()) => "real-time scheduling (SCHED_FIFO) granted".to_string(),
         Err(e) => format!(

@@ -11,6 +11,9 @@
 //! The frames are the same bytes as on the in-process link; the two streams, one frame a servo
 //! cycle each way, are each other's heartbeat.
 //!
+//! Encryption of the transport itself is QUIC's TLS 1.3 (`quic/` endpoints, certificates under
+//! `transport/link/tls`); `tls/` endpoints are refused (see [`config`]).
+//!
 //! Settings chosen for latency (`docs/link.md` says why): a peer-to-peer session with multicast
 //! scouting off (the endpoints are given), Zenoh's low-latency unicast transport (so QoS off),
 //! express publication (no batching), `CongestionControl::Drop` (a late frame is worth less than
@@ -114,7 +117,9 @@ pub fn key_of(arm: &str, d: Direction) -> String {
 }
 
 /// The Zenoh configuration of a side: the file's if given, else a peer with the low-latency
-/// settings of this module; the endpoints added.
+/// settings of this module; the endpoints added. A `tls/` endpoint is refused: Zenoh 1.10's
+/// TCP-TLS link is unsound (eclipse-zenoh/zenoh#2557) and crashed the slave when its master
+/// left; `quic/` carries TLS 1.3 with the same certificates.
 pub fn config(o: &NetOptions) -> Result<zenoh::Config, NetError> {
     let cfg = |e: zenoh::Error| NetError::Config(e.to_string());
     let mut c = match &o.config_file {
@@ -138,6 +143,14 @@ pub fn config(o: &NetOptions) -> Result<zenoh::Config, NetError> {
     }
     if !o.connect.is_empty() {
         c.insert_json5("connect/endpoints", &list(&o.connect)).map_err(cfg)?;
+    }
+    for key in ["listen/endpoints", "connect/endpoints"] {
+        let endpoints = c.get_json(key).unwrap_or_default();
+        if endpoints.contains("\"tls/") {
+            return Err(NetError::Config(format!(
+                "{key} {endpoints}: a `tls/` endpoint is not taken; use `quic/` (TLS 1.3 inside QUIC, with the same `transport/link/tls` certificates): Zenoh's TCP-TLS link reads and writes one TLS stream from two threads (eclipse-zenoh/zenoh#2557), which crashed this project's processes when a peer left"
+            )));
+        }
     }
     Ok(c)
 }
