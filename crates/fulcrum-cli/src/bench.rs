@@ -314,6 +314,7 @@ fn safety_cycle(robot: &Robot, timer: &mut Timer, n: usize, joints: &[SlaveJoint
                 controller_cycle: dt,
                 force_limiter_failed: false,
                 plant_failed: false,
+                powered: true,
             }
         })
         .collect();

@@ -220,6 +220,9 @@ pub struct MonitorInput {
     /// The simulated plant could not compute a physical quantity in the last cycle (the tissue's
     /// contact force); always false on hardware.
     pub plant_failed: bool,
+    /// Whether the slave's actuators are powered (ENABLED or PAUSED): unpowered, the setpoint is
+    /// not judged.
+    pub powered: bool,
 }
 
 /// The monitor's model.
@@ -507,54 +510,57 @@ impl SafetyMonitor {
         // The controller's setpoint: in range (else clamped to it), no faster than the spike
         // bound (else rate-limited), its pose computable, its passive joints and tip inside the
         // allowed region (else the last safe one). Each reason is a check of its own, logged when
-        // it starts.
-        let base = s.safe_setpoint.unwrap_or(u.primary);
+        // it starts. Unpowered, the setpoint follows the measurements (with their noise) and moves
+        // nothing: it is not judged, and power returns from where the slave is.
         let mut setpoint = u.setpoint;
-        for k in 0..7 {
-            let [lo, hi] = d.joint_limits[k];
-            let x = u.setpoint[k];
-            if !x.is_finite() {
-                setpoint[k] = base[k];
-                trip(Check::SetpointRange, JOINTS[k], x, hi);
-            } else if !(x >= lo && x <= hi) {
-                setpoint[k] = x.clamp(lo, hi);
-                trip(Check::SetpointRange, JOINTS[k], x, if x < lo { lo } else { hi });
+        if u.powered {
+            let base = s.safe_setpoint.unwrap_or(u.primary);
+            for k in 0..7 {
+                let [lo, hi] = d.joint_limits[k];
+                let x = u.setpoint[k];
+                if !x.is_finite() {
+                    setpoint[k] = base[k];
+                    trip(Check::SetpointRange, JOINTS[k], x, hi);
+                } else if !(x >= lo && x <= hi) {
+                    setpoint[k] = x.clamp(lo, hi);
+                    trip(Check::SetpointRange, JOINTS[k], x, if x < lo { lo } else { hi });
+                }
+                let step = setpoint[k] - base[k];
+                if !(step.abs() <= d.setpoint_step_max[k]) {
+                    setpoint[k] = base[k] + step.clamp(-d.setpoint_step_max[k], d.setpoint_step_max[k]);
+                    trip(Check::SetpointSpike, JOINTS[k], step.abs(), d.setpoint_step_max[k]);
+                }
             }
-            let step = setpoint[k] - base[k];
-            if !(step.abs() <= d.setpoint_step_max[k]) {
-                setpoint[k] = base[k] + step.clamp(-d.setpoint_step_max[k], d.setpoint_step_max[k]);
-                trip(Check::SetpointSpike, JOINTS[k], step.abs(), d.setpoint_step_max[k]);
-            }
-        }
-        // The setpoint's pose: one that cannot be computed, or that puts a passive joint past its
-        // limit, is not passed on.
-        match self.tip(&setpoint, s.theta_f.as_ref()) {
-            Ok((tip, _)) => {
-                let ex = self.workspace_excess(&tip);
-                let (depth, i) = self.forbidden_depth(&tip);
-                if !(ex <= 0.0 && depth <= 0.0) {
+            // The setpoint's pose: one that cannot be computed, or that puts a passive joint past its
+            // limit, is not passed on.
+            match self.tip(&setpoint, s.theta_f.as_ref()) {
+                Ok((tip, _)) => {
+                    let ex = self.workspace_excess(&tip);
+                    let (depth, i) = self.forbidden_depth(&tip);
+                    if !(ex <= 0.0 && depth <= 0.0) {
+                        setpoint = base;
+                        let c = if !(ex <= 0.0) {
+                            (Check::SetpointWorkspace, "tip", ex, 0.0)
+                        } else {
+                            let name = d.forbidden.get(i).map_or("forbidden region", |f| f.name.as_str());
+                            (Check::SetpointForbidden, name, depth, 0.0)
+                        };
+                        trip(c.0, c.1, c.2, c.3);
+                    }
+                }
+                Err(e) => {
                     setpoint = base;
-                    let c = if !(ex <= 0.0) {
-                        (Check::SetpointWorkspace, "tip", ex, 0.0)
-                    } else {
-                        let name = d.forbidden.get(i).map_or("forbidden region", |f| f.name.as_str());
-                        (Check::SetpointForbidden, name, depth, 0.0)
+                    let c = match e {
+                        KinematicsError::OutOfLimit { joint, value, min, max } => {
+                            (Check::SetpointKinematics, joint, value, if value < min { min } else { max })
+                        }
+                        e => {
+                            let (value, limit) = kinematics_values(&e);
+                            (Check::SetpointKinematics, "setpoint pose", value, limit)
+                        }
                     };
                     trip(c.0, c.1, c.2, c.3);
                 }
-            }
-            Err(e) => {
-                setpoint = base;
-                let c = match e {
-                    KinematicsError::OutOfLimit { joint, value, min, max } => {
-                        (Check::SetpointKinematics, joint, value, if value < min { min } else { max })
-                    }
-                    e => {
-                        let (value, limit) = kinematics_values(&e);
-                        (Check::SetpointKinematics, "setpoint pose", value, limit)
-                    }
-                };
-                trip(c.0, c.1, c.2, c.3);
             }
         }
         s.safe_setpoint = Some(setpoint);

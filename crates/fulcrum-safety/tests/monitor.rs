@@ -56,6 +56,7 @@ fn nominal(t: f64) -> MonitorInput {
         controller_cycle: DT,
         force_limiter_failed: false,
         plant_failed: false,
+        powered: true,
     }
 }
 
@@ -151,6 +152,32 @@ fn a_setpoint_spike_is_rate_limited() {
         }
     });
     assert!(!has(&e, Check::SetpointSpike), "{e:?}");
+}
+
+#[test]
+fn an_unpowered_slave_s_setpoint_is_not_judged_and_power_returns_from_there() {
+    let m = monitor();
+    let step = m.d.setpoint_step_max[4];
+    // Unpowered, the setpoint follows the noisy measurements: steps past the spike bound, and
+    // nothing trips.
+    let (e, r, _) = run(&m, 200, |i, u| {
+        u.powered = i >= 100;
+        // Power returns with the setpoint where the last measurement put it.
+        if i < 99 {
+            let jitter = if i % 2 == 0 { 1.5 * step } else { -1.5 * step };
+            u.setpoint[4] += jitter;
+            u.primary[4] += jitter;
+        }
+    });
+    assert!(!has(&e, Check::SetpointSpike), "{e:?}");
+    assert_eq!(r, Response::None);
+    // Powered, the same step is a spike.
+    let (e, _, _) = run(&m, 200, |i, u| {
+        if i == 150 {
+            u.setpoint[4] += 1.5 * step;
+        }
+    });
+    assert!(has(&e, Check::SetpointSpike), "{e:?}");
 }
 
 #[test]

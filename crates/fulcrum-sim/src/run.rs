@@ -1,8 +1,9 @@
 //! A session on the workstation, as the paper's experiments ran it (Sec. V): power on, home,
 //! engage, the surgeon's motion, and the measurements of eq. (44).
 //!
-//! Timeline: at `t = 0` the operator enables and homes the slave; homing takes
-//! `control.homing_duration`; after [`SETTLE_S`] more the scenario's motion starts and the clutch
+//! Timeline: at `t = 0` the operator presses enable and home on the console; homing takes
+//! `control.homing_duration`; after [`SETTLE_S`] more (and the time the presses take to cross an
+//! impaired link, [`motion_start`]) the scenario's motion starts and the clutch
 //! follows the scenario. A replay's first pose is reached during this prelude along a
 //! minimum-jerk move from the master's zero configuration.
 
@@ -181,9 +182,12 @@ pub fn total_cycles(ws: &Workstation, scenario: &Scenario, opts: &RunOptions) ->
     ((motion_start(ws) + motion) / ws.dt).round() as u64
 }
 
-/// When the motion starts (s).
+/// When the motion starts (s): after homing and [`SETTLE_S`], and after the console's two presses
+/// (enable, then home once enable is acknowledged) have crossed an impaired link: twice the
+/// command direction's worst delay and once the feedback's.
 pub fn motion_start(ws: &Workstation) -> f64 {
-    ws.control.homing_duration + SETTLE_S
+    let worst = |i: &fulcrum_link::sim::Impairment| i.delay + i.jitter;
+    ws.control.homing_duration + SETTLE_S + 2.0 * worst(&ws.link.command) + worst(&ws.link.feedback)
 }
 
 /// The hand at time `t` of the run.

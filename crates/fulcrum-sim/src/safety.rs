@@ -417,6 +417,7 @@ impl SafeWorkstation {
             controller_cycle: t - s.last_control + ws.dt,
             force_limiter_failed: s.limiter_failed,
             plant_failed: s.plant_failed,
+            powered: s.ws.slave.machine.powered(),
         };
         let verdict = self.monitor.step(&mut s.monitor, &u, &mut s.events);
         match verdict.response {

@@ -121,17 +121,19 @@ fn a_delayed_link_delays_the_slave_by_its_delay_and_runs_repeat_with_the_seed() 
     let delay = Impairment { delay: 0.05, ..Default::default() };
     let delayed_ws = Workstation { link: SimLink { command: delay, feedback: delay }, ..ws() };
     let delayed = run(&delayed_ws);
-    // The slave engages one delay later, and tracks the delayed commands as well as the direct
-    // ones (tracking is judged at the slave).
+    // The slave engages four delays later: the prelude waits for enable, its acknowledgement and
+    // home to cross (three), then the clutch crosses (one); it tracks the delayed commands as well
+    // as the direct ones (tracking is judged at the slave).
     let engaged = |o: &fulcrum_sim::RunOutput| {
         o.summary.events.iter().find(|e| matches!(e.event, Event::Engaged)).map(|e| e.time_s).unwrap()
     };
-    assert!((engaged(&delayed) - engaged(&direct) - 0.05).abs() < 1.5e-3, "{} {}", engaged(&delayed), engaged(&direct));
+    assert!((engaged(&delayed) - engaged(&direct) - 0.2).abs() < 1.5e-3, "{} {}", engaged(&delayed), engaged(&direct));
     for (k, j) in &direct.summary.joints {
         let dj = delayed.summary.joints[k];
         assert!((dj.rms_error - j.rms_error).abs() <= 0.1 * j.rms_error, "{k}: {} vs {}", dj.rms_error, j.rms_error);
     }
-    assert_eq!(delayed.summary.link.commands_accepted, direct.summary.link.commands_accepted - 50);
+    // The run is longer by the prelude's 150 ms, and its last 50 ms of commands are in flight.
+    assert_eq!(delayed.summary.link.commands_accepted, direct.summary.link.commands_accepted + 150 - 50);
     // An impaired link is repeatable: the same seed, the same run.
     let lossy = Impairment { delay: 0.02, jitter: 0.005, loss: 0.2, reorder: 0.05, reorder_by: 0.005, duplicate: 0.05 };
     let lossy_ws = Workstation { link: SimLink { command: lossy, feedback: lossy }, ..ws() };
