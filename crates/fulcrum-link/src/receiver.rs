@@ -47,6 +47,20 @@ pub struct Rejected {
     pub session: u64,
 }
 
+impl Rejected {
+    /// Each reason's name and count, in a fixed order.
+    pub fn by_reason(&self) -> [(&'static str, u64); 6] {
+        [
+            ("authentication", self.authentication),
+            ("malformed", self.malformed),
+            ("replayed", self.replayed),
+            ("reordered", self.reordered),
+            ("stale", self.stale),
+            ("session", self.session),
+        ]
+    }
+}
+
 /// A receiving end's state: a plain value.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Receiver {

@@ -38,6 +38,9 @@ use fulcrum_plant::{Plant, PlantError, PlantInput, PlantReadings, PlantState};
 use nalgebra::{Matrix3, Vector3, Vector6};
 use serde::Serialize;
 
+/// A spell of refused frames of one kind ends after this long without one (s).
+pub const REJECTION_QUIET_S: f64 = 1.0;
+
 /// Why the workstation could not be assembled.
 #[derive(Debug, thiserror::Error)]
 pub enum WorkstationError {
@@ -152,6 +155,16 @@ pub enum Event {
     MeasuredPoseFailed {
         /// Why.
         reason: String,
+    },
+    /// The slave's receiver began, or stopped, refusing frames of one kind: a spell of refusals is
+    /// logged when it begins and when a second has passed without one.
+    FramesRejected {
+        /// Why: authentication, malformed, replayed, reordered, stale, session.
+        reason: &'static str,
+        /// Refused: in the spell's first cycle, or (when it ends) in the whole spell.
+        count: u64,
+        /// Whether the spell has ended.
+        ended: bool,
     },
     /// No valid command arrived for longer than the link's bound: the slave paused or faulted.
     LinkLost {
@@ -313,6 +326,9 @@ pub struct SlaveSideState {
     pub request_applied: u64,
     /// The session that number belongs to.
     pub request_session: Option<u64>,
+    /// The receiver's counts at the last cycle, and each reason's current spell of refusals (its
+    /// count when the spell began, and the last time one was refused), for the log.
+    pub rejected_seen: (fulcrum_link::receiver::Rejected, [Option<(u64, f64)>; 6]),
 }
 
 /// Faults on the sensor lines between the plant and the computers that read them: what a broken
@@ -483,6 +499,7 @@ impl Workstation {
                 link_faults: 0,
                 request_applied: 0,
                 request_session: None,
+                rejected_seen: Default::default(),
             },
             link: SimLinkState::new(seed),
         }
@@ -781,6 +798,7 @@ impl Workstation {
                 latest = Some(c);
             }
         }
+        self.log_rejections(s, events);
         if let Some(c) = latest {
             s.slave.master_cp = c.servo_cp;
             s.slave.grip = c.grip;
@@ -818,6 +836,33 @@ impl Workstation {
             self.event(s, events, Event::LinkLost { silence_s: silence, response: OperatingState::Paused });
             let _ = self.command(s, Command::Pause, events);
         }
+    }
+
+    /// Logs where a spell of refusing frames of one kind begins, and where it ends (after
+    /// [`REJECTION_QUIET_S`] without one) with its count: an attack or a failing link shows in
+    /// the log once, not once a frame.
+    fn log_rejections(&self, s: &mut WorkstationState, events: &mut Vec<TimedEvent>) {
+        let t = self.time(s);
+        let now = s.slave.receiver.rejected.by_reason();
+        let (before, mut spells) = s.slave.rejected_seen;
+        let before = before.by_reason();
+        for k in 0..now.len() {
+            let (reason, n) = now[k];
+            let more = n > before[k].1;
+            match spells[k] {
+                None if more => {
+                    spells[k] = Some((before[k].1, t));
+                    self.event(s, events, Event::FramesRejected { reason, count: n - before[k].1, ended: false });
+                }
+                Some((from, _)) if more => spells[k] = Some((from, t)),
+                Some((from, last)) if t - last > REJECTION_QUIET_S => {
+                    spells[k] = None;
+                    self.event(s, events, Event::FramesRejected { reason, count: n - from, ended: true });
+                }
+                _ => {}
+            }
+        }
+        s.slave.rejected_seen = (s.slave.receiver.rejected, spells);
     }
 
     /// Steps 1 to 5 of the slave side: sensors, the link's commands, states, mapping, slave IK,

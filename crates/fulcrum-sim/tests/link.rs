@@ -213,9 +213,9 @@ fn forged_tampered_replayed_and_flooding_frames_never_move_the_slave() {
                 ),
             );
         }
-        s
+        (s, events)
     };
-    let (quiet, attacked) = (run(false), run(true));
+    let ((quiet, _), (attacked, events)) = (run(false), run(true));
     // The slave did exactly what it did without the attacker.
     assert_eq!(attacked.slave.plant, quiet.slave.plant);
     assert_eq!(attacked.slave.setpoint, quiet.slave.setpoint);
@@ -225,6 +225,15 @@ fn forged_tampered_replayed_and_flooding_frames_never_move_the_slave() {
     assert_eq!(r.authentication, 2000 * 53, "forged, unsealed, tampered, flooded: {r:?}");
     assert_eq!(r.reordered, 2000, "the replays: {r:?}");
     assert_eq!(attacked.slave.receiver.accepted, quiet.slave.receiver.accepted);
+    // Logged once each, where the refusals began (the attack lasts to the end of the run).
+    let logged: Vec<_> = events
+        .iter()
+        .filter_map(|e| match e.event {
+            Event::FramesRejected { reason, ended, .. } => Some((e.time_s, reason, ended)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(logged, [(1.0, "authentication", false), (1.0, "reordered", false)], "{logged:?}");
 }
 
 #[test]
@@ -248,4 +257,17 @@ fn a_restarted_master_is_accepted_only_once_teleoperation_is_disengaged() {
     assert_eq!(s.slave.machine.state, OperatingState::Paused);
     assert!(!s.slave.machine.teleop_engaged);
     assert!(held.iter().zip(s.slave.setpoint).all(|(a, b)| (a - b).abs() < 1e-3));
+    // The spell of refused sessions is logged where it began and, a second after it ended, with
+    // its count.
+    for _ in 0..1100 {
+        ws.cycle(&mut s, &input, &mut events);
+    }
+    let spells: Vec<_> = events
+        .iter()
+        .filter_map(|e| match e.event {
+            Event::FramesRejected { reason: "session", count, ended } => Some((count, ended)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(spells, [(1, false), (51, true)], "{spells:?}");
 }
