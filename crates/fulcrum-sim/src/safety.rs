@@ -21,7 +21,7 @@ use rand::SeedableRng;
 use rand_pcg::Pcg64;
 use serde::Serialize;
 
-use crate::workstation::{OperatorInput, TimedEvent, Workstation, WorkstationError, WorkstationState};
+use crate::workstation::{OperatorInput, SlaveStage, TimedEvent, Workstation, WorkstationError, WorkstationState};
 
 /// A fault a campaign injects.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, serde::Deserialize)]
@@ -344,152 +344,15 @@ impl SafeWorkstation {
     }
 
     /// One servo cycle of the workstation and its safety system: the master side, the slave side
-    /// ([`SafeWorkstation::slave_cycle`]), the master device.
+    /// with the safety system as its stage ([`Workstation::cycle_with`]), the master device.
     pub fn cycle(&self, s: &mut SafeState, input: &OperatorInput, events: &mut Vec<TimedEvent>) {
-        // The console runs on its own computer: a hung slave controller does not stop it.
-        self.ws.master_side(&mut s.ws, input);
-        self.slave_cycle(s, events);
-        self.ws.step_master_device(&mut s.ws, input);
-        s.ws.cycle += 1;
+        self.ws.cycle_with(self, s, input, events);
     }
 
-    /// The slave side's servo cycle, as the robot's computers run it (the whole of the
-    /// `fulcrum slave` process's cycle): the control program (the link's commands, states,
-    /// mapping, IK), the force limiter, the monitor on its own sensors, the servos, the feedback,
-    /// and the plant's steps under the watchdog. It does not advance the cycle count.
+    /// The slave side's servo cycle with the safety system (the whole of the `fulcrum slave`
+    /// process's cycle; [`Workstation::slave_cycle_with`]). It does not advance the cycle count.
     pub fn slave_cycle(&self, s: &mut SafeState, events: &mut Vec<TimedEvent>) {
-        let ws = &self.ws;
-        let t = ws.time(&s.ws);
-        self.inject(s, t);
-        let hung = self.active(s, FaultKind::ControllerHang, t, f64::INFINITY);
-        // The slave's control program: plans and beats, unless it hangs.
-        if !hung {
-            ws.plan(&mut s.ws, events);
-            self.report_link(s, t);
-            s.last_control = t;
-            if !self.active(s, FaultKind::HeartbeatLoss, t, f64::INFINITY) {
-                self.watchdog.beat(&mut s.watchdog, t);
-            }
-            if self.active(s, FaultKind::CommandSpike, t, ws.dt) {
-                s.ws.slave.setpoint[0] += 5e-3;
-            }
-            if self.active(s, FaultKind::OutOfRangeSetpoint, t, 0.5) {
-                s.ws.slave.setpoint[4] = 1.2;
-            }
-            // The local force limiter: a setpoint pressing the tissue past its bound moves back.
-            s.limiter_failed = false;
-            if let (Some(lim), Some(tissue)) = (&self.limiter, &self.tissue) {
-                self.limit_force(s, lim, tissue);
-            }
-        } else {
-            // A hung controller reads nothing: its lines are still read by the monitor.
-            let _ = ws.measure(&mut s.ws);
-        }
-        // A FAULT from any path (the link's supervision among them) is a stop: power cut and
-        // latched, as the monitor's own.
-        if s.ws.slave.machine.state == OperatingState::Fault && s.monitor.latched != Response::Stop {
-            s.monitor.latched = Response::Stop;
-            s.power_cut_at.get_or_insert(t);
-        }
-        // The monitor, on its own sensors.
-        let redundant = self.redundant(s, t);
-        let p = &s.ws.slave.plant;
-        let u = MonitorInput {
-            t,
-            dt: ws.dt,
-            primary: self.primary(&s.ws),
-            redundant,
-            analog_volts: [s.ws.slave.readings.roll_volts, s.ws.slave.readings.gripper_volts],
-            analog_range: ws.plant.description.sensors.roll_sensor.adc_range,
-            currents: [
-                p.linear[0].current,
-                p.linear[1].current,
-                p.linear[2].current,
-                p.tool_roll.current,
-                p.wrist_yaw.current,
-            ],
-            pressure_command: [s.ws.slave.command[4], s.ws.slave.command[6]],
-            pressure_measured: [p.roll.bladder_differential(), p.gripper.bladder_differential()],
-            // The gross stage holds the arm on the fulcrum by construction (its kinematics are
-            // exact), so the port feels no lateral force in this model.
-            trocar_force: 0.0,
-            setpoint: s.ws.slave.setpoint,
-            controller_cycle: t - s.last_control + ws.dt,
-            force_limiter_failed: s.limiter_failed,
-            plant_failed: s.plant_failed,
-            powered: s.ws.slave.machine.powered(),
-        };
-        let verdict = self.monitor.step(&mut s.monitor, &u, &mut s.events);
-        match verdict.response {
-            Response::None => {}
-            Response::Clamp => s.ws.slave.setpoint = verdict.setpoint,
-            Response::Pause => {
-                if s.ws.slave.machine.state == OperatingState::Enabled {
-                    let _ = ws.command(&mut s.ws, Command::Pause, events);
-                    s.paused_at.get_or_insert(t);
-                }
-                // Hold where it is.
-                s.ws.slave.setpoint = u.primary;
-            }
-            Response::Stop => {
-                if s.ws.slave.machine.state != OperatingState::Fault {
-                    ws.fault(&mut s.ws, events);
-                    s.power_cut_at.get_or_insert(t);
-                }
-            }
-        }
-        // The servos and the power stage.
-        let mut plant_input = if hung {
-            s.held.unwrap_or_else(|| ws.servo(&mut s.ws))
-        } else {
-            let mut pi = ws.servo(&mut s.ws);
-            // The grasp bound: the jaws' pressure never exceeds what gives the bound's force.
-            pi.gripper_pressure = pi.gripper_pressure.clamp(-self.grip_pressure_max, self.grip_pressure_max);
-            s.held = Some(pi);
-            // The feedback carries the setpoint the monitor passed on.
-            ws.send_feedback(&mut s.ws);
-            pi
-        };
-        if self.active(s, FaultKind::ActuatorRunaway, t, f64::INFINITY) {
-            plant_input.voltages[2] = 24.0;
-        }
-        if self.active(s, FaultKind::ActuatorSaturation, t, f64::INFINITY) {
-            plant_input.voltages[1] = plant_input.voltages[1].clamp(-0.3, 0.3);
-        }
-        for i in 0..ws.substeps {
-            let tp = t + i as f64 * ws.plant.description.dt;
-            let on = self.watchdog.powered(&mut s.watchdog, tp) && s.monitor.latched != Response::Stop;
-            if !on && s.watchdog.tripped_at.is_some() && s.power_cut_at.is_none() {
-                s.power_cut_at = Some(tp);
-                ws.fault(&mut s.ws, events);
-                let last = s.watchdog.last_beat.unwrap_or(0.0);
-                s.events.push(SafetyEvent {
-                    time_s: tp,
-                    check: Check::Heartbeat,
-                    what: "watchdog".into(),
-                    value: tp - last,
-                    limit: self.watchdog.timeout,
-                    response: Response::Stop,
-                });
-            }
-            s.powered = on;
-            let mut pi = plant_input;
-            if !on {
-                pi.voltages = [0.0; 5];
-                pi.roll_pressure = 0.0;
-                pi.gripper_pressure = 0.0;
-            }
-            // With tissue, its force is felt at every plant step; without, no forward kinematics
-            // runs inside the plant's loop.
-            if self.tissue.is_some() {
-                pi.external = self.contact(s);
-            }
-            ws.plant.step(&mut s.ws.slave.plant, &pi);
-        }
-        if self.tissue.is_none() {
-            // The true tip, once a cycle, for the excursion past the boundary.
-            let _ = self.contact(s);
-        }
+        self.ws.slave_cycle_with(self, s, events);
     }
 
     /// The slave's link supervision paused or faulted it: a safety event of its own.
@@ -595,5 +458,156 @@ impl SafeWorkstation {
         let ex = self.monitor.workspace_excess(&s.tip);
         let (depth, _) = self.monitor.forbidden_depth(&s.tip);
         ex.max(depth).max(0.0)
+    }
+}
+
+/// The safety system as the slave side's stage (Fig. 11): the control program's beats and the
+/// force limiter after it plans, the monitor on its own sensors, the grasp bound on the servos'
+/// commands, and the power stage under the watchdog at every plant step; the faults of a campaign
+/// strike where they would on the robot.
+impl SlaveStage for SafeWorkstation {
+    type State = SafeState;
+
+    fn workstation(s: &mut SafeState) -> &mut WorkstationState {
+        &mut s.ws
+    }
+
+    fn begin(&self, s: &mut SafeState, t: f64) -> bool {
+        self.inject(s, t);
+        !self.active(s, FaultKind::ControllerHang, t, f64::INFINITY)
+    }
+
+    fn judge(&self, s: &mut SafeState, t: f64, ran: bool, events: &mut Vec<TimedEvent>) {
+        let ws = &self.ws;
+        // The slave's control program beats, unless it hangs.
+        if ran {
+            self.report_link(s, t);
+            s.last_control = t;
+            if !self.active(s, FaultKind::HeartbeatLoss, t, f64::INFINITY) {
+                self.watchdog.beat(&mut s.watchdog, t);
+            }
+            if self.active(s, FaultKind::CommandSpike, t, ws.dt) {
+                s.ws.slave.setpoint[0] += 5e-3;
+            }
+            if self.active(s, FaultKind::OutOfRangeSetpoint, t, 0.5) {
+                s.ws.slave.setpoint[4] = 1.2;
+            }
+            // The local force limiter: a setpoint pressing the tissue past its bound moves back.
+            s.limiter_failed = false;
+            if let (Some(lim), Some(tissue)) = (&self.limiter, &self.tissue) {
+                self.limit_force(s, lim, tissue);
+            }
+        }
+        // A FAULT from any path (the link's supervision among them) is a stop: power cut and
+        // latched, as the monitor's own.
+        if s.ws.slave.machine.state == OperatingState::Fault && s.monitor.latched != Response::Stop {
+            s.monitor.latched = Response::Stop;
+            s.power_cut_at.get_or_insert(t);
+        }
+        // The monitor, on its own sensors.
+        let redundant = self.redundant(s, t);
+        let p = &s.ws.slave.plant;
+        let u = MonitorInput {
+            t,
+            dt: ws.dt,
+            primary: self.primary(&s.ws),
+            redundant,
+            analog_volts: [s.ws.slave.readings.roll_volts, s.ws.slave.readings.gripper_volts],
+            analog_range: ws.plant.description.sensors.roll_sensor.adc_range,
+            currents: [
+                p.linear[0].current,
+                p.linear[1].current,
+                p.linear[2].current,
+                p.tool_roll.current,
+                p.wrist_yaw.current,
+            ],
+            pressure_command: [s.ws.slave.command[4], s.ws.slave.command[6]],
+            pressure_measured: [p.roll.bladder_differential(), p.gripper.bladder_differential()],
+            // The gross stage holds the arm on the fulcrum by construction (its kinematics are
+            // exact), so the port feels no lateral force in this model.
+            trocar_force: 0.0,
+            setpoint: s.ws.slave.setpoint,
+            controller_cycle: t - s.last_control + ws.dt,
+            force_limiter_failed: s.limiter_failed,
+            plant_failed: s.plant_failed,
+            powered: s.ws.slave.machine.powered(),
+        };
+        let verdict = self.monitor.step(&mut s.monitor, &u, &mut s.events);
+        match verdict.response {
+            Response::None => {}
+            Response::Clamp => s.ws.slave.setpoint = verdict.setpoint,
+            Response::Pause => {
+                if s.ws.slave.machine.state == OperatingState::Enabled {
+                    let _ = ws.command(&mut s.ws, Command::Pause, events);
+                    s.paused_at.get_or_insert(t);
+                }
+                // Hold where it is.
+                s.ws.slave.setpoint = u.primary;
+            }
+            Response::Stop => {
+                if s.ws.slave.machine.state != OperatingState::Fault {
+                    ws.fault(&mut s.ws, events);
+                    s.power_cut_at.get_or_insert(t);
+                }
+            }
+        }
+    }
+
+    fn shape(&self, s: &mut SafeState, mut u: PlantInput) -> PlantInput {
+        // The grasp bound: the jaws' pressure never exceeds what gives the bound's force.
+        u.gripper_pressure = u.gripper_pressure.clamp(-self.grip_pressure_max, self.grip_pressure_max);
+        s.held = Some(u);
+        u
+    }
+
+    fn held(&self, s: &mut SafeState) -> Option<PlantInput> {
+        s.held
+    }
+
+    fn actuate(&self, s: &mut SafeState, t: f64, mut u: PlantInput) -> PlantInput {
+        if self.active(s, FaultKind::ActuatorRunaway, t, f64::INFINITY) {
+            u.voltages[2] = 24.0;
+        }
+        if self.active(s, FaultKind::ActuatorSaturation, t, f64::INFINITY) {
+            u.voltages[1] = u.voltages[1].clamp(-0.3, 0.3);
+        }
+        u
+    }
+
+    fn substep(&self, s: &mut SafeState, tp: f64, u: &mut PlantInput, events: &mut Vec<TimedEvent>) {
+        // The power stage passes the commands only while the watchdog sees beats and the monitor
+        // has not stopped.
+        let on = self.watchdog.powered(&mut s.watchdog, tp) && s.monitor.latched != Response::Stop;
+        if !on && s.watchdog.tripped_at.is_some() && s.power_cut_at.is_none() {
+            s.power_cut_at = Some(tp);
+            self.ws.fault(&mut s.ws, events);
+            let last = s.watchdog.last_beat.unwrap_or(0.0);
+            s.events.push(SafetyEvent {
+                time_s: tp,
+                check: Check::Heartbeat,
+                what: "watchdog".into(),
+                value: tp - last,
+                limit: self.watchdog.timeout,
+                response: Response::Stop,
+            });
+        }
+        s.powered = on;
+        if !on {
+            u.voltages = [0.0; 5];
+            u.roll_pressure = 0.0;
+            u.gripper_pressure = 0.0;
+        }
+        // With tissue, its force is felt at every plant step; without, no forward kinematics
+        // runs inside the plant's loop.
+        if self.tissue.is_some() {
+            u.external = self.contact(s);
+        }
+    }
+
+    fn end(&self, s: &mut SafeState) {
+        if self.tissue.is_none() {
+            // The true tip, once a cycle, for the excursion past the boundary.
+            let _ = self.contact(s);
+        }
     }
 }

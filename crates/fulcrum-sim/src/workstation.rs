@@ -381,6 +381,64 @@ impl LineFault {
     }
 }
 
+/// A stage of the slave side's cycle between its control program and its plant (Fig. 11): it
+/// judges the setpoints, shapes the servos' commands and gates the power stage at every plant
+/// step. The safety system is one ([`crate::safety::SafeWorkstation`]); [`NoSafety`], the paper's
+/// Fig. 12 as built, passes everything through. The cycle, and its one loop of plant steps, is
+/// [`Workstation::slave_cycle_with`]; every method but [`SlaveStage::workstation`] passes through
+/// by default.
+pub trait SlaveStage {
+    /// The slave side's whole state: the workstation's and the stage's own.
+    type State;
+
+    /// The workstation's part of the state.
+    fn workstation(s: &mut Self::State) -> &mut WorkstationState;
+
+    /// The cycle begins at `t` (s): faults strike here. Whether the control program runs (a hung
+    /// one does not).
+    fn begin(&self, _s: &mut Self::State, _t: f64) -> bool {
+        true
+    }
+
+    /// The control program planned (`ran`), or only the lines were read: the stage may change
+    /// the setpoints and the operating state before the servos act.
+    fn judge(&self, _s: &mut Self::State, _t: f64, _ran: bool, _events: &mut Vec<TimedEvent>) {}
+
+    /// The servos' commands for the cycle, as the stage passes them on.
+    fn shape(&self, _s: &mut Self::State, u: PlantInput) -> PlantInput {
+        u
+    }
+
+    /// The input the power stage holds when the control program did not run (`None`: the servos
+    /// compute one).
+    fn held(&self, _s: &mut Self::State) -> Option<PlantInput> {
+        None
+    }
+
+    /// The cycle's input as the amplifiers deliver it (a failed amplifier changes it).
+    fn actuate(&self, _s: &mut Self::State, _t: f64, u: PlantInput) -> PlantInput {
+        u
+    }
+
+    /// One plant step at `tp` (s): the stage may cut the power stage or add external forces.
+    fn substep(&self, _s: &mut Self::State, _tp: f64, _u: &mut PlantInput, _events: &mut Vec<TimedEvent>) {}
+
+    /// The cycle's plant steps are done.
+    fn end(&self, _s: &mut Self::State) {}
+}
+
+/// The slave side without a safety system: the paper's Fig. 12 as built.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NoSafety;
+
+impl SlaveStage for NoSafety {
+    type State = WorkstationState;
+
+    fn workstation(s: &mut WorkstationState) -> &mut WorkstationState {
+        s
+    }
+}
+
 impl Workstation {
     /// Assembles the workstation from a robot, refusing a bad `[plant]` or `[control]` section.
     pub fn new(robot: Robot) -> Result<Self, WorkstationError> {
@@ -670,20 +728,75 @@ impl Workstation {
     ///    feedback;
     /// 3. the slave's plant and the master device integrate, each with its own inputs.
     pub fn cycle(&self, s: &mut WorkstationState, input: &OperatorInput, events: &mut Vec<TimedEvent>) {
-        self.master_side(s, input);
-        self.slave_cycle(s, events);
-        self.step_master_device(s, input);
-        s.cycle += 1;
+        self.cycle_with(&NoSafety, s, input, events);
+    }
+
+    /// [`Workstation::cycle`] with a stage between the slave's control program and its plant
+    /// (the safety system: [`crate::safety::SafeWorkstation`]).
+    pub fn cycle_with<G: SlaveStage>(
+        &self,
+        stage: &G,
+        s: &mut G::State,
+        input: &OperatorInput,
+        events: &mut Vec<TimedEvent>,
+    ) {
+        // The console runs on its own computer: a hung slave controller does not stop it.
+        self.master_side(G::workstation(s), input);
+        self.slave_cycle_with(stage, s, events);
+        let ws = G::workstation(s);
+        self.step_master_device(ws, input);
+        ws.cycle += 1;
     }
 
     /// The slave side's cycle without the safety system (the paper's Fig. 12 as built): its
     /// control program, its feedback, its plant's steps. It does not advance the cycle count.
     pub fn slave_cycle(&self, s: &mut WorkstationState, events: &mut Vec<TimedEvent>) {
-        let u = self.control(s, events);
-        self.send_feedback(s);
-        for _ in 0..self.substeps {
-            self.plant.step(&mut s.slave.plant, &u);
+        self.slave_cycle_with(&NoSafety, s, events);
+    }
+
+    /// The slave side's servo cycle, as the robot's computers run it (the whole of the
+    /// `fulcrum slave` process's cycle), with `stage` in it:
+    ///
+    /// 1. the stage begins the cycle ([`SlaveStage::begin`]) and says whether the control program
+    ///    runs;
+    /// 2. the control program plans ([`Workstation::plan`]: sensors, the link's commands, states,
+    ///    mapping, IK), or, when it does not run, only the lines are read;
+    /// 3. the stage judges the setpoints ([`SlaveStage::judge`]);
+    /// 4. the servos act on them ([`Workstation::servo`]) and the stage shapes their commands, and
+    ///    the feedback is sent; a control program that did not run leaves the stage's held input;
+    /// 5. the plant steps `substeps` times, the stage gating each step's input
+    ///    ([`SlaveStage::substep`]).
+    ///
+    /// It does not advance the cycle count.
+    pub fn slave_cycle_with<G: SlaveStage>(&self, stage: &G, s: &mut G::State, events: &mut Vec<TimedEvent>) {
+        let t = self.time(G::workstation(s));
+        let runs = stage.begin(s, t);
+        if runs {
+            self.plan(G::workstation(s), events);
+        } else {
+            let _ = self.measure(G::workstation(s));
         }
+        stage.judge(s, t, runs, events);
+        let u = if runs {
+            let u = self.servo(G::workstation(s));
+            let u = stage.shape(s, u);
+            // The feedback carries the setpoint the stage passed on.
+            self.send_feedback(G::workstation(s));
+            u
+        } else {
+            match stage.held(s) {
+                Some(u) => u,
+                None => self.servo(G::workstation(s)),
+            }
+        };
+        let u = stage.actuate(s, t, u);
+        let dt = self.plant.description.dt;
+        for i in 0..self.substeps {
+            let mut pi = u;
+            stage.substep(s, t + i as f64 * dt, &mut pi, events);
+            self.plant.step(&mut G::workstation(s).slave.plant, &pi);
+        }
+        stage.end(s);
     }
 
     /// The slave side's control program (steps 1 to 6): sensors, the link, states, mapping,
