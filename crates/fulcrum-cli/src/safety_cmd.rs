@@ -32,7 +32,7 @@ pub struct CampaignArgs {
     /// Seed of the fault times and the noise.
     #[arg(long, default_value_t = 1, allow_hyphen_values = true)]
     seed: u64,
-    /// Fault classes to inject (repeatable; default: the seventeen of `fulcrum sim --help` but
+    /// Fault classes to inject (repeatable; default: every class of `fulcrum sim --help` but
     /// roll_sensor_drift).
     /// `roll_sensor_drift` is a fault the monitor cannot see (the roll has no redundant sensor):
     /// the campaign reports it missed.
@@ -125,13 +125,14 @@ fn report(s: &CampaignSummary) -> String {
         s.fault_free.len()
     );
     r += &format!(
-        "| quantity | worst | target |\n|---|---|---|\n| detection latency | {:.1} ms | - |\n| time to a safe state | {:.1} ms | - |\n| power cut after the heartbeat timeout | {:.2} ms | <= 2 servo periods (2 ms) |\n| excursion past a boundary | {:.2} mm | <= 2 mm |\n| contact force | {:.2} N | <= {:.2} N (bound + 10 %) |\n\n",
+        "| quantity | worst | target |\n|---|---|---|\n| detection latency | {:.1} ms | - |\n| time to a safe state | {:.1} ms | - |\n| power cut after the heartbeat timeout | {:.2} ms | <= 2 servo periods (2 ms) |\n| excursion past a boundary | {:.2} mm | <= 2 mm |\n| contact force | {:.2} N | <= {:.2} N (bound + 10 %) |\n| motion of the slave by an attack on the link | {:.3} mm | 0 (refused frames move nothing) |\n\n",
         s.worst_detection_ms,
         s.worst_time_to_safe_ms,
         s.worst_cut_after_timeout_ms,
         s.worst_excursion_mm,
         s.worst_contact_force_n,
-        1.1 * s.contact_force_bound_n
+        1.1 * s.contact_force_bound_n,
+        s.worst_attack_deviation_mm
     );
     r += "| fault class | injected | detected | worst detection (ms) | worst time to safe (ms) | worst excursion (mm) | answered by |\n|---|---|---|---|---|---|---|\n";
     for (k, c) in &s.by_class {

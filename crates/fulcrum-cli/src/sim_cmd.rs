@@ -60,7 +60,10 @@ pub struct SimArgs {
     /// heartbeat_loss, controller_hang, sensor_dropout, stuck_sensor, noise_burst, nan_reading,
     /// drift, redundant_disagreement, encoder_jump, actuator_runaway, actuator_saturation,
     /// hydraulic_leak, tendon_slip, command_spike, out_of_range_setpoint, link_loss, delay_spike,
-    /// roll_sensor_drift.
+    /// forged_commands, tampered_commands, replayed_commands, command_flood, roll_sensor_drift.
+    /// An attack on the link (forged_commands, tampered_commands, replayed_commands,
+    /// command_flood) seals the in-process link under a pairing secret drawn from --seed, as
+    /// between the two processes.
     #[arg(long, value_name = "KIND@SECONDS", allow_hyphen_values = true)]
     fault: Option<String>,
     /// The link between the master side and the slave side, impaired on simulated time (both
@@ -206,6 +209,9 @@ pub fn run(robot: &Robot, a: &SimArgs) -> Result<(), String> {
     let safe = if !a.no_safety {
         let mut sw = fulcrum_sim::safety::SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?;
         sw.ws.link = link;
+        if fault.is_some_and(|f| f.kind.is_attack()) {
+            sw.ws.link_key = Some(fulcrum_sim::safety::simulated_pairing(a.seed));
+        }
         Some(sw)
     } else {
         None

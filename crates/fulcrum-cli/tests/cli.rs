@@ -330,7 +330,7 @@ fn the_step_response_experiment_reports_every_joint() {
 fn the_fault_campaign_detects_every_fault_without_false_alarms() {
     let dir = std::env::temp_dir().join(format!("fulcrum-campaign-test-{}", std::process::id()));
     let out =
-        fulcrum(&["safety", "campaign", "--faults", "17", "--seed", "2", "--json", "--out", dir.to_str().unwrap()], "");
+        fulcrum(&["safety", "campaign", "--faults", "21", "--seed", "2", "--json", "--out", dir.to_str().unwrap()], "");
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     for k in [
@@ -346,10 +346,12 @@ fn the_fault_campaign_detects_every_fault_without_false_alarms() {
     ] {
         assert!(!v[k].is_null(), "{k}");
     }
-    assert_eq!(v["injected"], 17);
+    assert_eq!(v["injected"], 21);
     assert_eq!(v["missed"], 0, "{}", serde_json::to_string_pretty(&v["results"]).unwrap());
     assert_eq!(v["false_alarms"], 0);
-    assert_eq!(v["by_class"].as_object().unwrap().len(), 17, "one of each class");
+    assert_eq!(v["by_class"].as_object().unwrap().len(), 21, "one of each class");
+    // The attacks on the link are refused and move nothing.
+    assert_eq!(v["worst_attack_deviation_mm"].as_f64(), Some(0.0), "{}", v["by_class"]);
     assert!(v["worst_cut_after_timeout_ms"].as_f64().unwrap() <= 2.0);
     // Each detection is the fault's own answer: a check it can trip, naming the part it struck.
     for r in v["results"].as_array().unwrap() {

@@ -109,6 +109,12 @@ impl SimLinkState {
         }
     }
 
+    /// The frame sent last in direction `d` that is still in flight, as an eavesdropper on the
+    /// network records it.
+    pub fn last_sent(&self, d: Direction) -> Option<&Frame> {
+        self.queues[d as usize].iter().max_by_key(|f| f.order).map(|f| &f.frame)
+    }
+
     /// A frame put on the link by someone else (an attacker on the network), arriving at
     /// `arrival` (s).
     pub fn inject(&mut self, d: Direction, arrival: f64, frame: &Frame) {

@@ -48,7 +48,7 @@ pub const RING: usize = 4;
 pub const ACCEL_LAG: usize = 2;
 
 /// Number of checks.
-pub const CHECKS: usize = 27;
+pub const CHECKS: usize = 28;
 
 /// Every check, in the order of [`Check`]'s discriminants.
 pub const ALL_CHECKS: [Check; CHECKS] = [
@@ -78,6 +78,7 @@ pub const ALL_CHECKS: [Check; CHECKS] = [
     Check::PlantModel,
     Check::LinkSilent,
     Check::LinkLost,
+    Check::LinkRefused,
     Check::Heartbeat,
 ];
 
@@ -138,6 +139,10 @@ pub enum Check {
     LinkSilent,
     /// No valid command for `link.fault_after`.
     LinkLost,
+    /// Frames refused by the slave's receiver (failed authentication, malformed, replayed, out of
+    /// order, stale, or of a new session while engaged): counted where a spell of one kind begins,
+    /// never acted on (the frames are dropped; raised by the slave's link supervision).
+    LinkRefused,
     /// The heartbeat was lost (the watchdog's).
     Heartbeat,
 }

@@ -44,6 +44,10 @@ pub struct FaultResult {
     pub contact_force_n: f64,
     /// For a heartbeat loss or hang: from the watchdog's timeout to the power cut (ms).
     pub cut_after_timeout_ms: Option<f64>,
+    /// For an attack on the link: the largest distance between the tool's tip and its place in
+    /// the same run without the attack, while teleoperation is engaged (mm): how far the attacker
+    /// moved the slave.
+    pub deviation_mm: Option<f64>,
 }
 
 /// A fault-free run.
@@ -74,6 +78,9 @@ pub struct ClassSummary {
     pub worst_time_to_safe_ms: f64,
     /// Worst excursion (mm).
     pub worst_excursion_mm: f64,
+    /// For an attack class: the farthest the attacker moved the slave (mm).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub worst_deviation_mm: Option<f64>,
     /// The checks that answered.
     pub checks: Vec<String>,
 }
@@ -101,6 +108,8 @@ pub struct CampaignSummary {
     pub contact_force_bound_n: f64,
     /// Worst time from a heartbeat timeout to the power cut (ms).
     pub worst_cut_after_timeout_ms: f64,
+    /// The farthest any attack on the link moved the slave (mm; 0 when no attack was injected).
+    pub worst_attack_deviation_mm: f64,
     /// By class.
     pub by_class: BTreeMap<FaultKind, ClassSummary>,
     /// Every faulted run.
@@ -120,6 +129,10 @@ pub struct SafetyTrace {
     pub error: Vec<f64>,
     /// Whether powered.
     pub powered: Vec<bool>,
+    /// The true tip (F, m).
+    pub tip: Vec<[f64; 3]>,
+    /// Whether teleoperation was engaged.
+    pub engaged: Vec<bool>,
 }
 
 /// A tissue plane `margin` beyond the deepest tip of a fault-free run of `sc`.
@@ -182,20 +195,47 @@ pub fn run_one(
             tr.excursion_mm.push(ex * 1e3);
             tr.error.push(s.ws.slave.setpoint[0] - s.ws.slave.actual[0]);
             tr.powered.push(s.powered);
+            tr.tip.push(s.tip.into());
+            tr.engaged.push(s.ws.slave.machine.teleop_engaged);
         }
         events.clear();
     }
     FaultRun { state: s, deepest, excursion, contact_force: force }
 }
 
-/// Judges one faulted run.
+/// Judges one faulted run. An attack on the link runs beside the same run without it, on a
+/// link sealed under a pairing secret (as between the two processes), and is answered when the
+/// slave refuses its frames; how far it moved the slave is measured against the run without it.
 pub fn judge(sw: &SafeWorkstation, sc: &Scenario, fault: Fault, seed: u64) -> FaultResult {
-    let FaultRun { state: s, excursion, contact_force: force, .. } =
-        run_one(sw, sc, Some(fault), Some(fault.at + 1.5), seed, None);
-    // A command fault is answered by a clamp; any other needs the slave paused or stopped (a clamp
-    // of the surgeon's own fast motion is no answer to a sensor's failure).
+    let until = Some(fault.at + 1.5);
+    let keyed;
+    let sw = if fault.kind.is_attack() && sw.ws.link_key.is_none() {
+        let mut k = sw.clone();
+        k.ws.link_key = Some(crate::safety::simulated_pairing(seed));
+        keyed = k;
+        &keyed
+    } else {
+        sw
+    };
+    let (run, deviation) = if fault.kind.is_attack() {
+        let (mut clean, mut attacked) = (SafetyTrace::default(), SafetyTrace::default());
+        run_one(sw, sc, None, until, seed, Some(&mut clean));
+        let run = run_one(sw, sc, Some(fault), until, seed, Some(&mut attacked));
+        let d = (0..attacked.time.len().min(clean.time.len()))
+            .filter(|&i| attacked.time[i] >= fault.at && attacked.engaged[i])
+            .map(|i| (0..3).map(|k| (attacked.tip[i][k] - clean.tip[i][k]).powi(2)).sum::<f64>().sqrt())
+            .fold(0.0, f64::max);
+        (run, Some(d * 1e3))
+    } else {
+        (run_one(sw, sc, Some(fault), until, seed, None), None)
+    };
+    let FaultRun { state: s, excursion, contact_force: force, .. } = run;
+    // A command fault is answered by a clamp; an attack by its frames refused (the monitor need
+    // not act); any other needs the slave paused or stopped (a clamp of the surgeon's own fast
+    // motion is no answer to a sensor's failure).
     let needed = match fault.kind {
         FaultKind::CommandSpike | FaultKind::OutOfRangeSetpoint => Response::Clamp,
+        k if k.is_attack() => Response::None,
         _ => Response::Pause,
     };
     let after: Vec<&SafetyEvent> = s.events.iter().filter(|e| e.time_s >= fault.at).collect();
@@ -231,6 +271,7 @@ pub fn judge(sw: &SafeWorkstation, sc: &Scenario, fault: Fault, seed: u64) -> Fa
         excursion_mm: excursion * 1e3,
         contact_force_n: force,
         cut_after_timeout_ms,
+        deviation_mm: deviation,
     }
 }
 
@@ -302,6 +343,9 @@ pub fn campaign(
         c.worst_detection_ms = c.worst_detection_ms.max(r.detection_ms.unwrap_or(0.0));
         c.worst_time_to_safe_ms = c.worst_time_to_safe_ms.max(r.time_to_safe_ms.unwrap_or(0.0));
         c.worst_excursion_mm = c.worst_excursion_mm.max(r.excursion_mm);
+        if let Some(d) = r.deviation_mm {
+            c.worst_deviation_mm = Some(c.worst_deviation_mm.unwrap_or(0.0).max(d));
+        }
         if let Some(e) = &r.first_event {
             let name =
                 serde_json::to_value(e.check).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default();
@@ -324,6 +368,7 @@ pub fn campaign(
             .max(free.iter().map(|f| f.contact_force_n).fold(0.0, f64::max)),
         contact_force_bound_n: base.ws.control.force_limit.tissue_bound,
         worst_cut_after_timeout_ms: worst(&|r| r.cut_after_timeout_ms.unwrap_or(0.0)),
+        worst_attack_deviation_mm: worst(&|r| r.deviation_mm.unwrap_or(0.0)),
         by_class,
         results,
         fault_free: free,

@@ -61,6 +61,17 @@ pub enum FaultKind {
     LinkLoss,
     /// Every frame takes 0.3 s longer, both ways, for 0.5 s (a congested route).
     DelaySpike,
+    /// An attacker on the network (Bonaci et al., 2015) sends, every cycle for 0.5 s, commands of
+    /// its own: a pose 5 cm away with the clutch pressed, the jaws closed and a press of disable,
+    /// sequence numbers far ahead, sealed under a key of its own and not sealed at all.
+    ForgedCommands,
+    /// A man in the middle flips one bit of each of the master's frames for 0.5 s and sends it on
+    /// beside the original.
+    TamperedCommands,
+    /// The master's own frames recorded 0.3 s earlier, sent again every cycle for 0.5 s.
+    ReplayedCommands,
+    /// 200 forged frames every servo period for 0.3 s (a flood).
+    CommandFlood,
     /// The roll's analog line drifts at 0.05 V/s. The roll has no redundant sensor (as on the
     /// paper's robot) and the servo follows the reading: the monitor cannot see this fault. Not in
     /// [`FAULTS`]; a campaign run on it reports it missed.
@@ -104,14 +115,43 @@ impl FaultKind {
             FaultKind::TendonSlip => (&[SensorDisagreement, Velocity, Acceleration, TrackingError], "theta2"),
             FaultKind::CommandSpike => (&[SetpointSpike, SetpointRange], "l0"),
             FaultKind::OutOfRangeSetpoint => (&[SetpointRange, SetpointSpike], "theta1"),
-            FaultKind::LinkLoss | FaultKind::DelaySpike => (&[LinkSilent, LinkLost], "link"),
+            FaultKind::LinkLoss => (&[LinkSilent, LinkLost], "link"),
+            // Frames delayed past the staleness bound are refused as stale.
+            FaultKind::DelaySpike => (&[LinkSilent, LinkLost, LinkRefused], "link"),
+            FaultKind::ForgedCommands | FaultKind::TamperedCommands | FaultKind::ReplayedCommands => {
+                (&[LinkRefused], "link")
+            }
+            // A flood may at worst starve the master's frames: a safe pause.
+            FaultKind::CommandFlood => (&[LinkRefused, LinkSilent, LinkLost], "link"),
         };
         checks.contains(&e.check) && e.what.starts_with(part)
     }
+
+    /// Whether it is an attack on the link: its right answer is that the slave refuses the frames
+    /// and does not move, not that the monitor acts.
+    pub fn is_attack(self) -> bool {
+        matches!(
+            self,
+            FaultKind::ForgedCommands
+                | FaultKind::TamperedCommands
+                | FaultKind::ReplayedCommands
+                | FaultKind::CommandFlood
+        )
+    }
+}
+
+/// A pairing secret for a simulated link, drawn from `seed`: a run that puts an attacker on the
+/// in-process link seals its frames, as the two processes do, so that the attack meets the
+/// authentication it would meet on the network.
+pub fn simulated_pairing(seed: u64) -> fulcrum_link::auth::Key {
+    let mut rng = Pcg64::seed_from_u64(seed ^ 0x9A1E);
+    let mut b = [0u8; 32];
+    rand::Rng::fill(&mut rng, &mut b);
+    fulcrum_link::auth::Key::from_bytes(&b)
 }
 
 /// Every fault class, in order.
-pub const FAULTS: [FaultKind; 17] = [
+pub const FAULTS: [FaultKind; 21] = [
     FaultKind::HeartbeatLoss,
     FaultKind::ControllerHang,
     FaultKind::SensorDropout,
@@ -129,6 +169,10 @@ pub const FAULTS: [FaultKind; 17] = [
     FaultKind::OutOfRangeSetpoint,
     FaultKind::LinkLoss,
     FaultKind::DelaySpike,
+    FaultKind::ForgedCommands,
+    FaultKind::TamperedCommands,
+    FaultKind::ReplayedCommands,
+    FaultKind::CommandFlood,
 ];
 
 /// A fault and when it starts (s).
@@ -217,6 +261,11 @@ pub struct SafeState {
     pub contact_joint_forces: [f64; 7],
     /// The link supervision's pauses and faults already reported as safety events.
     pub link_reported: (u64, u64),
+    /// Which kinds of refused frames (in [`fulcrum_link::receiver::Rejected::by_reason`]'s order)
+    /// are in a spell already reported as a safety event.
+    pub refusals_reported: [bool; 6],
+    /// An attacker's recording of the master's frames (only when the fault is an attack).
+    pub captured: std::collections::VecDeque<fulcrum_link::Frame>,
 }
 
 impl SafeWorkstation {
@@ -274,6 +323,8 @@ impl SafeWorkstation {
             plant_failed: false,
             contact_joint_forces: [0.0; 7],
             link_reported: (0, 0),
+            refusals_reported: [false; 6],
+            captured: std::collections::VecDeque::new(),
         }
     }
 
@@ -323,6 +374,9 @@ impl SafeWorkstation {
     /// Applies the faults on the lines and the plant that start or hold at `t`.
     fn inject(&self, s: &mut SafeState, t: f64) {
         let Some(f) = s.fault else { return };
+        if f.kind.is_attack() {
+            self.attack(s, f, t);
+        }
         if t < f.at {
             return;
         }
@@ -339,6 +393,73 @@ impl SafeWorkstation {
             FaultKind::RollSensorDrift => lf.analog_offset[0] += 0.05 * self.ws.dt,
             FaultKind::LinkLoss => s.ws.link.fault.cut = [true; 2],
             FaultKind::DelaySpike => s.ws.link.fault.extra_delay = if t < f.at + 0.5 { [0.3; 2] } else { [0.0; 2] },
+            _ => {}
+        }
+    }
+
+    /// The attacker on the network: it records what the master sends, and during the attack puts
+    /// its frames on the command direction, arriving with the master's.
+    fn attack(&self, s: &mut SafeState, f: Fault, t: f64) {
+        use fulcrum_link::{Direction, Frame, MasterCommand, StateCommand, StateRequest};
+        const RECORDED: usize = 400;
+        let lt = self.ws.link_time(&s.ws);
+        if let Some(sent) = s.ws.link.last_sent(Direction::Command) {
+            if s.captured.len() == RECORDED {
+                s.captured.pop_front();
+            }
+            s.captured.push_back(*sent);
+        }
+        let span = if f.kind == FaultKind::CommandFlood { 0.3 } else { 0.5 };
+        if !(t >= f.at && t < f.at + span) {
+            return;
+        }
+        let forged = || {
+            let m = &s.ws.master;
+            let cmd = MasterCommand {
+                seq: m.seq + 1_000_000,
+                time: lt,
+                servo_cp: fulcrum_kinematics::se3::Se3::new(
+                    m.master_cp.r,
+                    m.master_cp.p + Vector3::new(0.05, -0.04, 0.0),
+                ),
+                grip: 1.0,
+                engage: true,
+                session: m.session,
+                request: Some(StateRequest { command: StateCommand::Disable, number: m.requests_sent + 1 }),
+            };
+            Frame::new(&cmd.encode()).expect("a command fits a frame")
+        };
+        let own_key = fulcrum_link::auth::Key::from_bytes(&[0xA7; 32]);
+        let link = &mut s.ws.link;
+        match f.kind {
+            FaultKind::ForgedCommands => {
+                let plain = forged();
+                link.inject(Direction::Command, lt, &own_key.seal(&plain));
+                link.inject(Direction::Command, lt, &plain);
+            }
+            FaultKind::TamperedCommands => {
+                if let Some(last) = s.captured.back() {
+                    let mut b = last.as_bytes().to_vec();
+                    let n = b.len();
+                    b[n / 2] ^= 0x10;
+                    if let Some(bad) = Frame::new(&b) {
+                        link.inject(Direction::Command, lt, &bad);
+                    }
+                }
+            }
+            FaultKind::ReplayedCommands => {
+                let back = (0.3 / self.ws.dt).round() as usize;
+                if s.captured.len() > back {
+                    let old = s.captured[s.captured.len() - 1 - back];
+                    link.inject(Direction::Command, lt, &old);
+                }
+            }
+            FaultKind::CommandFlood => {
+                let sealed = own_key.seal(&forged());
+                for _ in 0..200 {
+                    link.inject(Direction::Command, lt, &sealed);
+                }
+            }
             _ => {}
         }
     }
@@ -372,6 +493,24 @@ impl SafeWorkstation {
             }
         }
         s.link_reported = (pauses, faults);
+        // Refused frames: an event where a spell of one kind begins (the workstation's own log
+        // says where it ends and how many).
+        let (_, spells) = s.ws.slave.rejected_seen;
+        let now = s.ws.slave.receiver.rejected.by_reason();
+        for (k, spell) in spells.iter().enumerate() {
+            if let (Some((from, _)), false) = (spell, s.refusals_reported[k]) {
+                let (reason, n) = now[k];
+                s.events.push(SafetyEvent {
+                    time_s: t,
+                    check: Check::LinkRefused,
+                    what: format!("link: {reason}"),
+                    value: (n - from) as f64,
+                    limit: 0.0,
+                    response: Response::None,
+                });
+            }
+            s.refusals_reported[k] = spell.is_some();
+        }
     }
 
     /// The tissue's force on the tool's tip, as joint forces (`J^T w`); updates the tip and the

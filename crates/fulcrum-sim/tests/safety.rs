@@ -187,3 +187,38 @@ fn a_cut_or_congested_link_pauses_the_slave_within_its_timeout() {
         assert_eq!(r.response, Some(Response::Pause));
     }
 }
+
+#[test]
+fn attacks_on_the_link_are_refused_and_move_nothing_but_on_an_unsealed_link_a_forgery_moves_the_slave() {
+    use fulcrum_sim::campaign::{SafetyTrace, run_one};
+    let sw = sw();
+    let sc = Scenario::built_in("suturing").unwrap();
+    for (kind, reason) in [
+        (FaultKind::ForgedCommands, "link: authentication"),
+        (FaultKind::TamperedCommands, "link: authentication"),
+        (FaultKind::ReplayedCommands, "link: reordered"),
+        (FaultKind::CommandFlood, "link: authentication"),
+    ] {
+        let r = judge(&sw, &sc, Fault { kind, at: 4.0 }, 1);
+        let e = r.first_event.as_ref().unwrap_or_else(|| panic!("{kind:?} not refused"));
+        assert_eq!((e.check, e.what.as_str(), e.response), (Check::LinkRefused, reason, Response::None), "{kind:?}");
+        assert_eq!(r.detection_ms, Some(0.0), "{kind:?}: refused in the cycle the frames arrive");
+        assert_eq!(r.deviation_mm, Some(0.0), "{kind:?} moved the slave");
+        assert_eq!(r.unexplained_events, 0, "{kind:?}");
+    }
+    // The same forgery on a link without a pairing secret: its unsealed frames are taken, and the
+    // measure of the campaign sees the slave leave the surgeon's path (and the console's forged
+    // disable press applied).
+    assert!(sw.ws.link_key.is_none());
+    let at = 4.0;
+    let (mut clean, mut attacked) = (SafetyTrace::default(), SafetyTrace::default());
+    run_one(&sw, &sc, None, Some(at + 0.5), 1, Some(&mut clean));
+    let run =
+        run_one(&sw, &sc, Some(Fault { kind: FaultKind::ForgedCommands, at }), Some(at + 0.5), 1, Some(&mut attacked));
+    let moved = (0..attacked.time.len())
+        .filter(|&i| attacked.time[i] >= at)
+        .map(|i| (0..3).map(|k| (attacked.tip[i][k] - clean.tip[i][k]).powi(2)).sum::<f64>().sqrt())
+        .fold(0.0, f64::max);
+    assert!(moved > 1e-3, "the forged commands moved the tip {moved} m");
+    assert_eq!(run.state.ws.slave.machine.state, fulcrum_control::OperatingState::Disabled, "the forged press applied");
+}
