@@ -89,11 +89,16 @@ enum LinkCommand {
     /// One-way latency of commands and feedback between two processes on loopback, through
     /// Zenoh with the encoding and authentication in place, beside raw UDP measured the same way.
     Bench(link_bench::LinkBenchArgs),
+    /// Prints the messages of one of an arm's key expressions as JSON lines, opened with the
+    /// pairing secret: the slave's CRTK reports (`measured_js`, `setpoint_cp`, `operating_state`),
+    /// its feedback (`measured_cp`) or the master's commands (`servo_cp`).
+    Echo(remote_cmd::EchoArgs),
 }
 
 fn link(command: LinkCommand) -> Result<(), String> {
     match command {
         LinkCommand::Bench(a) => link_bench::run(&a),
+        LinkCommand::Echo(a) => remote_cmd::echo(&a),
         LinkCommand::Pair { out, json } => {
             fulcrum_link::auth::pair(&out)?;
             if json {

@@ -16,7 +16,7 @@ use fulcrum_link::net::{NetLink, NetOptions, wall_clock};
 use fulcrum_link::sim::{Impairment, SimLink};
 use fulcrum_link::{Direction, Frame};
 use fulcrum_sim::record::{McapRecorder, Recorder};
-use fulcrum_sim::remote::{ScriptedOperator, master_tick, quantile, slave_tick};
+use fulcrum_sim::remote::{REPORTS, Reporter, ScriptedOperator, master_tick, quantile, slave_tick};
 use fulcrum_sim::safety::SafeWorkstation;
 use fulcrum_sim::scenario::{self, Scenario};
 use fulcrum_sim::workstation::OperatorInput;
@@ -27,9 +27,9 @@ use serde::Serialize;
 use crate::rt::{Runner, request_realtime, stop_flag};
 use crate::sim_cmd::{HandArg, ImpairmentArgs};
 
-/// How a side joins the network, and what both sides share.
+/// How an end joins the network: the arm, the endpoints, the pairing secret.
 #[derive(Args, Clone, Debug)]
-pub struct SideArgs {
+pub struct NetArgs {
     /// The arm: key expressions are `fulcrum/<ARM>/<name>`.
     #[arg(long, default_value = "arm1", value_name = "NAME")]
     arm: String,
@@ -47,6 +47,31 @@ pub struct SideArgs {
     /// owner only.
     #[arg(long, value_name = "FILE")]
     secret: PathBuf,
+}
+
+impl NetArgs {
+    /// The secret and the network options, checked.
+    fn open(&self) -> Result<(Key, NetOptions), String> {
+        let key = Key::load(&self.secret)?;
+        if self.listen.is_empty() && self.connect.is_empty() && self.link_file.is_none() {
+            return Err(
+                "give --listen ENDPOINT, --connect ENDPOINT or --link FILE.json5 (e.g. the slave --listen tcp/127.0.0.1:7447, the master --connect tcp/127.0.0.1:7447)".into(),
+            );
+        }
+        let net = NetOptions {
+            listen: self.listen.clone(),
+            connect: self.connect.clone(),
+            config_file: self.link_file.clone(),
+        };
+        Ok((key, net))
+    }
+}
+
+/// How a side joins the network, and what both sides share.
+#[derive(Args, Clone, Debug)]
+pub struct SideArgs {
+    #[command(flatten)]
+    net: NetArgs,
     /// Stop after this many seconds of wall-clock time (default: the master, at the end of its
     /// scenario; the slave, at Ctrl-C).
     #[arg(long, value_name = "S", allow_hyphen_values = true)]
@@ -95,13 +120,7 @@ fn prepare(robot: &Robot, a: &SideArgs) -> Result<(Impairment, Key, NetOptions),
     }
     let imp = a.impairment.impairment()?;
     a.impairment.check_staleness(robot, &imp)?;
-    let key = Key::load(&a.secret)?;
-    if a.listen.is_empty() && a.connect.is_empty() && a.link_file.is_none() {
-        return Err(
-            "give --listen ENDPOINT, --connect ENDPOINT or --link FILE.json5 (e.g. the slave --listen tcp/127.0.0.1:7447, the master --connect tcp/127.0.0.1:7447)".into(),
-        );
-    }
-    let net = NetOptions { listen: a.listen.clone(), connect: a.connect.clone(), config_file: a.link_file.clone() };
+    let (key, net) = a.net.open()?;
     Ok((imp, key, net))
 }
 
@@ -148,7 +167,7 @@ pub fn slave(robot: &Robot, a: &SlaveArgs) -> Result<(), String> {
             let meta = BTreeMap::from([
                 ("robot".to_string(), robot.description.robot.name.clone()),
                 ("side".to_string(), "slave".to_string()),
-                ("arm".to_string(), side.arm.clone()),
+                ("arm".to_string(), side.net.arm.clone()),
             ]);
             Some(McapRecorder::new(BufWriter::new(file), &meta).map_err(|e| e.to_string())?)
         }
@@ -156,10 +175,16 @@ pub fn slave(robot: &Robot, a: &SlaveArgs) -> Result<(), String> {
     };
     // Real time first: Zenoh's threads, started with the session, take this thread's scheduling.
     let rt = request_realtime();
-    let link = NetLink::open(&net, &side.arm, Direction::Feedback).map_err(|e| e.to_string())?;
+    let mut link = NetLink::open(&net, &side.net.arm, Direction::Feedback).map_err(|e| e.to_string())?;
+    let topics = REPORTS
+        .iter()
+        .map(|r| link.add_topic(&fulcrum_link::net::key(&side.net.arm, r)))
+        .collect::<Result<Vec<usize>, _>>()
+        .map_err(|e| e.to_string())?;
+    let mut reporter = Reporter::default();
     let stop = stop_flag()?;
-    eprintln!("slave {}: {rt}", side.arm);
-    eprintln!("slave {}: waiting for the master on fulcrum/{}/servo_cp", side.arm, side.arm);
+    eprintln!("slave {}: {rt}", side.net.arm);
+    eprintln!("slave {}: waiting for the master on fulcrum/{}/servo_cp", side.net.arm, side.net.arm);
     let mut s = sw.initial_state(side.seed, None);
     let mut events = Vec::with_capacity(256);
     let (mut mark, mut safety_mark) = (0, 0);
@@ -172,16 +197,20 @@ pub fn slave(robot: &Robot, a: &SlaveArgs) -> Result<(), String> {
     let mut max_step: f64 = 0.0;
     let mut shown = (s.ws.slave.machine.state, false);
     while !stop.load(Ordering::Relaxed) && end.is_none_or(|e| start.elapsed() < e) {
+        let now = wall_clock();
         slave_tick(
             &sw,
             &mut s,
-            wall_clock(),
+            now,
             &mut || link.try_receive().map(|a| a.frame),
             &mut |f: &Frame| {
                 link.send(f);
             },
             &mut events,
         );
+        reporter.reports(&sw.ws, &mut s.ws, now, &mut |k, f| {
+            link.send_on(topics[k], f);
+        });
         // The tip's motion while teleoperation is off, once it has been on: what a killed master
         // or a cut link can do to the patient.
         let engaged = s.ws.slave.machine.teleop_engaged;
@@ -198,7 +227,7 @@ pub fn slave(robot: &Robot, a: &SlaveArgs) -> Result<(), String> {
         if now != shown {
             eprintln!(
                 "slave {}: {:.3} s: {:?}{}",
-                side.arm,
+                side.net.arm,
                 start.elapsed().as_secs_f64(),
                 now.0,
                 if now.1 { ", teleoperation engaged" } else { "" }
@@ -249,7 +278,7 @@ pub fn slave(robot: &Robot, a: &SlaveArgs) -> Result<(), String> {
     print_report(&report, side.json, || {
         format!(
             "slave {}: {} cycles, {} overruns; commands {} received, {} accepted; link pauses {}, faults {}; state {:?}",
-            side.arm,
+            side.net.arm,
             report.cycles,
             report.overruns,
             report.commands.received,
@@ -312,9 +341,9 @@ pub fn master(robot: &Robot, a: &MasterArgs) -> Result<(), String> {
         ..Workstation::new(robot.clone()).map_err(|e| e.to_string())?
     };
     let rt = request_realtime();
-    let link = NetLink::open(&net, &side.arm, Direction::Command).map_err(|e| e.to_string())?;
+    let link = NetLink::open(&net, &side.net.arm, Direction::Command).map_err(|e| e.to_string())?;
     let stop = stop_flag()?;
-    eprintln!("master {}: {rt}", side.arm);
+    eprintln!("master {}: {rt}", side.net.arm);
     let mut s = ws.initial_state(side.seed);
     // A new session for every start of the console: a restarted master is a new one.
     s.master.session = rand::random();
@@ -352,7 +381,7 @@ pub fn master(robot: &Robot, a: &MasterArgs) -> Result<(), String> {
             if view != shown {
                 eprintln!(
                     "master {}: slave {:?}{}{}",
-                    side.arm,
+                    side.net.arm,
                     fb.state,
                     if fb.is_homed { ", homed" } else { "" },
                     if fb.teleop_engaged { ", teleoperation engaged" } else { "" }
@@ -401,7 +430,7 @@ pub fn master(robot: &Robot, a: &MasterArgs) -> Result<(), String> {
     print_report(&report, side.json, || {
         format!(
             "master {}: {} commands sent, {} feedback received, round trip p50 {:.2} ms p99 {:.2} ms p99.9 {:.2} ms, {} overruns; slave {:?}",
-            side.arm,
+            side.net.arm,
             report.sent,
             report.feedback_received,
             report.round_trip_ms.p50,
@@ -411,4 +440,89 @@ pub fn master(robot: &Robot, a: &MasterArgs) -> Result<(), String> {
             report.state
         )
     })
+}
+
+/// `fulcrum link echo`.
+#[derive(Args)]
+pub struct EchoArgs {
+    #[command(flatten)]
+    net: NetArgs,
+    /// What to print: a report of the slave (measured_js, setpoint_cp, operating_state), its
+    /// feedback (measured_cp) or the master's commands (servo_cp).
+    #[arg(long, default_value = "measured_js", value_name = "NAME")]
+    topic: String,
+    /// Stop after this many messages.
+    #[arg(long, value_name = "N")]
+    count: Option<u64>,
+    /// Stop after this many seconds (default: at Ctrl-C, or at --count).
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
+    duration: Option<f64>,
+}
+
+/// `fulcrum link echo`: opens every frame of one key expression with the pairing secret and
+/// prints it as a JSON line; frames that do not open or decode are counted, and the counts
+/// printed to stderr at the end.
+pub fn echo(a: &EchoArgs) -> Result<(), String> {
+    use fulcrum_link::Message;
+    use std::io::Write;
+    let names = ["measured_js", "setpoint_cp", "operating_state", "measured_cp", "servo_cp"];
+    if !names.contains(&a.topic.as_str()) {
+        return Err(format!("--topic {}: not one of {}", a.topic, names.join(", ")));
+    }
+    if let Some(d) = a.duration
+        && !(d > 0.0 && d.is_finite())
+    {
+        return Err(format!("--duration {d}: must be a positive number of seconds"));
+    }
+    let (key, net) = a.net.open()?;
+    let name = fulcrum_link::net::key(&a.net.arm, &a.topic);
+    let link = NetLink::open_listener(&net, &name).map_err(|e| e.to_string())?;
+    let stop = stop_flag()?;
+    eprintln!("echo: listening on {name}");
+    let (start, mut printed, mut refused) = (Instant::now(), 0u64, 0u64);
+    let mut out = std::io::stdout().lock();
+    let end = a.duration.map(Duration::from_secs_f64);
+    while !stop.load(Ordering::Relaxed)
+        && a.count.is_none_or(|n| printed < n)
+        && end.is_none_or(|e| start.elapsed() < e)
+    {
+        let Some(arr) = link.receive_timeout(Duration::from_millis(50)) else { continue };
+        let Some(m) = key.open(arr.frame.as_bytes()).ok().and_then(|f| Message::decode(f.as_bytes()).ok()) else {
+            refused += 1;
+            continue;
+        };
+        let age_ms = (arr.at - m.time()) * 1e3;
+        let pose = |g: &fulcrum_kinematics::se3::Se3| {
+            serde_json::json!({"position": [g.p.x, g.p.y, g.p.z], "rotation": [
+                [g.r[(0, 0)], g.r[(0, 1)], g.r[(0, 2)]],
+                [g.r[(1, 0)], g.r[(1, 1)], g.r[(1, 2)]],
+                [g.r[(2, 0)], g.r[(2, 1)], g.r[(2, 2)]]]})
+        };
+        // NaN (a failed sensor) is JSON's null.
+        let finite = |v: &[f64; 7]| v.map(|x| if x.is_finite() { Some(x) } else { None });
+        let body = match m {
+            Message::MeasuredJs(j) => {
+                serde_json::json!({"position": finite(&j.position), "velocity": finite(&j.velocity)})
+            }
+            Message::SetpointCp(p) => serde_json::json!({"setpoint_cp": pose(&p.setpoint_cp)}),
+            Message::OperatingState(o) => serde_json::json!({"operating_state": o.state, "is_homed": o.is_homed,
+                "is_busy": o.is_busy, "teleop_engaged": o.teleop_engaged}),
+            Message::Feedback(f) => serde_json::json!({"operating_state": f.state, "is_homed": f.is_homed,
+                "is_busy": f.is_busy, "teleop_engaged": f.teleop_engaged, "measured_cp": pose(&f.measured_cp),
+                "setpoint_cp": pose(&f.setpoint_cp)}),
+            Message::Command(c) => serde_json::json!({"servo_cp": pose(&c.servo_cp), "grip": c.grip,
+                "engage": c.engage}),
+        };
+        let mut line = serde_json::json!({"topic": a.topic, "seq": m.seq(), "time": m.time(), "age_ms": age_ms});
+        if let (Some(l), Some(b)) = (line.as_object_mut(), body.as_object()) {
+            l.extend(b.clone());
+        }
+        if writeln!(out, "{line}").is_err() {
+            break;
+        }
+        printed += 1;
+    }
+    eprintln!("echo: {printed} printed, {refused} refused (not sealed under the secret, or not a message)");
+    link.close();
+    Ok(())
 }

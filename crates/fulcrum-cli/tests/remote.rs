@@ -161,6 +161,89 @@ fn commands_and_feedback_flow_and_the_master_shows_the_slave_s_state() {
     assert!(n(&sr, "max_tip_motion_while_disengaged_mm") < 1.0, "{sr}");
 }
 
+/// `fulcrum link echo` on one of the arm's key expressions: its JSON lines and its standard error.
+fn echo(ep: &str, secret: &Path, extra: &[&str]) -> (Vec<Value>, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args(["link", "echo", "--connect", ep, "--secret"])
+        .arg(secret)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let lines = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+        .collect();
+    (lines, String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+#[test]
+fn another_tool_watches_the_slave_s_crtk_reports_with_the_secret_and_sees_nothing_without_it() {
+    let _one = one_at_a_time();
+    let dir = Dir::new("echo");
+    let ep = format!("tcp/127.0.0.1:{}", port());
+    let s = slave(&ep, &dir, &["--duration", "9"]);
+    let mut m = master(&ep, &dir, &["--duration", "7"]);
+    m.wait_for("slave Enabled, homed, teleoperation engaged", Duration::from_secs(10));
+    let secret = dir.secret();
+    // measured_js every cycle: seven joints, numbered in order, the linear joints at their
+    // lengths (m).
+    let (js, _) = echo(&ep, &secret, &["--topic", "measured_js", "--count", "200"]);
+    assert_eq!(js.len(), 200);
+    for w in js.windows(2) {
+        assert!(n(&w[1], "seq") > n(&w[0], "seq"), "{} then {}", w[0], w[1]);
+        assert!(n(&w[1], "time") - n(&w[0], "time") < 0.05, "{} then {}", w[0], w[1]);
+    }
+    for l in &js {
+        assert_eq!(l["topic"], "measured_js");
+        let p: Vec<f64> = l["position"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        assert_eq!((p.len(), l["velocity"].as_array().unwrap().len()), (7, 7), "{l}");
+        assert!(p[..3].iter().all(|x| (0.2..0.8).contains(x)), "{l}");
+        assert!(n(l, "age_ms").abs() < 100.0, "{l}");
+    }
+    // setpoint_cp: a pose, its rotation a rotation.
+    let (sp, _) = echo(&ep, &secret, &["--topic", "setpoint_cp", "--count", "20"]);
+    assert_eq!(sp.len(), 20);
+    for l in &sp {
+        let r: Vec<Vec<f64>> = serde_json::from_value(l["setpoint_cp"]["rotation"].clone()).unwrap();
+        for i in 0..3 {
+            for j in 0..3 {
+                let dot: f64 = (0..3).map(|k| r[i][k] * r[j][k]).sum();
+                assert!((dot - f64::from(u8::from(i == j))).abs() < 1e-6, "{l}");
+            }
+        }
+    }
+    // operating_state: the slave's heartbeat, every 100 ms while nothing changes.
+    let (st, _) = echo(&ep, &secret, &["--topic", "operating_state", "--duration", "1.5"]);
+    assert!((10..=18).contains(&st.len()), "{} reports in 1.5 s: {st:?}", st.len());
+    assert!(st.iter().all(|l| l["operating_state"] == "ENABLED" && l["teleop_engaged"] == true), "{st:?}");
+    // Under another secret nothing opens: every frame is counted refused, none printed.
+    let other = dir.0.join("other");
+    let out = Command::new(env!("CARGO_BIN_EXE_fulcrum")).args(["link", "pair", "--out"]).arg(&other).output().unwrap();
+    assert!(out.status.success());
+    let (none, err) = echo(&ep, &other, &["--topic", "measured_js", "--duration", "0.5"]);
+    assert!(none.is_empty(), "{none:?}");
+    let refused: u64 = err
+        .split("printed, ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|x| x.parse().ok())
+        .unwrap_or_else(|| panic!("{err}"));
+    assert!(refused > 100, "{err}");
+    // A topic the slave does not publish is refused by name.
+    let out = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args(["link", "echo", "--connect", &ep, "--topic", "measured_jp", "--secret"])
+        .arg(&secret)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--topic measured_jp"));
+    let (mr, _) = m.report();
+    let (sr, _) = s.report();
+    assert_eq!(mr["state"], "ENABLED");
+    assert_eq!(n(&sr, "commands.accepted"), n(&sr, "commands.received"), "{sr}");
+}
+
 #[test]
 fn a_master_killed_mid_run_leaves_the_slave_holding_still_then_in_fault() {
     let _one = one_at_a_time();

@@ -28,7 +28,10 @@ pub mod receiver;
 pub mod sim;
 
 pub use description::{LinkDescription, LinkDescriptionError};
-pub use message::{DecodeError, FRAME_MAX, Feedback, MasterCommand, Message, StateCommand, StateRequest};
+pub use message::{
+    DecodeError, FRAME_MAX, Feedback, MasterCommand, MeasuredJs, Message, OperatingStateReport, SetpointCp,
+    StateCommand, StateRequest,
+};
 pub use receiver::{Receiver, Rejection};
 
 /// Which way a frame travels.

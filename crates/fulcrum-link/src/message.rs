@@ -24,8 +24,18 @@
 //! | 124..132 | session (u64, drawn when the master side starts) | 32..128: `measured_cp`, 128..224: `setpoint_cp` (as the handle pose) |
 //! | 132..144 | 132: operator's request (0 none, 1 enable, 2 disable, 3 pause, 4 resume, 5 home, 6 unhome); 133..136 zero; 136..144: its number (u64) | 224..232: the last request number applied (u64) |
 //!
+//! The slave also publishes, for other tools, three CRTK reports (sealed as the feedback, on the
+//! slave's sequence numbers):
+//!
+//! | bytes | `measured_js` (kind `3`, 132 bytes) | `setpoint_cp` (kind `4`, 116 bytes) | `operating_state` (kind `5`, 24 bytes) |
+//! |---|---|---|---|
+//! | 0..4 | magic, version, kind, zero | magic, version, kind, zero | magic, version, kind, flags: bit 0 homed, 1 busy, 2 teleoperation engaged |
+//! | 4..20 | sequence number, send time | sequence number, send time | sequence number, send time |
+//! | 20.. | 20..76: position of `l0 l1 l2 theta0 theta1 theta2 gripper` (7 f64; m, rad; NaN where a sensor failed); 76..132: velocity (7 f64; m/s, rad/s) | 20..116: the tool's `setpoint_cp` (as the handle pose) | 20: operating state; 21..24: zero |
+//!
 //! Decoding refuses a wrong magic, version, kind or length, flags or reserved bytes that are not
-//! zero where they must be, numbers that are not finite, and a rotation that is not one.
+//! zero where they must be, numbers that are not finite (but a joint's NaN, a failed sensor's
+//! reading, in `measured_js`), and a rotation that is not one.
 
 use fulcrum_control::OperatingState;
 use fulcrum_kinematics::se3::Se3;
@@ -39,6 +49,18 @@ pub const VERSION: u8 = 1;
 pub const KIND_SERVO_CP: u8 = 1;
 /// The kind byte of the slave's feedback.
 pub const KIND_FEEDBACK: u8 = 2;
+/// The kind byte of the slave's `measured_js` report.
+pub const KIND_MEASURED_JS: u8 = 3;
+/// The kind byte of the slave's `setpoint_cp` report.
+pub const KIND_SETPOINT_CP: u8 = 4;
+/// The kind byte of the slave's `operating_state` report.
+pub const KIND_OPERATING_STATE: u8 = 5;
+/// Length of a `measured_js` frame.
+pub const MEASURED_JS_LEN: usize = 132;
+/// Length of a `setpoint_cp` frame.
+pub const SETPOINT_CP_LEN: usize = 116;
+/// Length of an `operating_state` frame.
+pub const OPERATING_STATE_LEN: usize = 24;
 /// Length of an encoded command.
 pub const COMMAND_LEN: usize = 144;
 /// Length of an encoded feedback.
@@ -147,6 +169,47 @@ pub struct Feedback {
     pub request_applied: u64,
 }
 
+/// CRTK `measured_js` of the slave: its joints as its own sensors measure them.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct MeasuredJs {
+    /// Sequence number (the slave side's, shared by all its frames).
+    pub seq: u64,
+    /// When it was sent, on the sender's clock (s).
+    pub time: f64,
+    /// `l0 l1 l2` (m), `theta0 theta1 theta2` (rad), gripper (m); NaN where a sensor failed.
+    pub position: [f64; 7],
+    /// Their rates, by the difference of successive measurements over the servo period.
+    pub velocity: [f64; 7],
+}
+
+/// CRTK `setpoint_cp` of the slave's tool (fulcrum frame).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SetpointCp {
+    /// Sequence number.
+    pub seq: u64,
+    /// Send time (s).
+    pub time: f64,
+    /// The pose the slave servos to.
+    pub setpoint_cp: Se3,
+}
+
+/// CRTK `operating_state` of the slave, with `is_homed` and `is_busy`.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct OperatingStateReport {
+    /// Sequence number.
+    pub seq: u64,
+    /// Send time (s).
+    pub time: f64,
+    /// `operating_state`.
+    pub state: OperatingState,
+    /// `is_homed`.
+    pub is_homed: bool,
+    /// `is_busy`.
+    pub is_busy: bool,
+    /// Whether teleoperation is engaged.
+    pub teleop_engaged: bool,
+}
+
 /// A decoded frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Message {
@@ -154,6 +217,12 @@ pub enum Message {
     Command(MasterCommand),
     /// From the slave side.
     Feedback(Feedback),
+    /// The slave's `measured_js` report.
+    MeasuredJs(MeasuredJs),
+    /// The slave's `setpoint_cp` report.
+    SetpointCp(SetpointCp),
+    /// The slave's `operating_state` report.
+    OperatingState(OperatingStateReport),
 }
 
 /// Why a frame could not be decoded.
@@ -227,6 +296,62 @@ fn pose_at(b: &[u8], at: usize) -> Result<Se3, DecodeError> {
         return Err(DecodeError::NotRotation(at + 24));
     }
     Ok(Se3::new(r, p))
+}
+
+fn head(b: &mut [u8], kind: u8, flags: u8, seq: u64, time: f64) {
+    b[..4].copy_from_slice(&[MAGIC, VERSION, kind, flags]);
+    b[4..12].copy_from_slice(&seq.to_le_bytes());
+    put_f64(b, 12, time);
+}
+
+/// A joint's reading: finite, or NaN (a failed sensor); never infinite.
+fn reading_at(b: &[u8], at: usize) -> Result<f64, DecodeError> {
+    let x = f64::from_bits(u64_at(b, at));
+    if x.is_infinite() { Err(DecodeError::NonFinite(at)) } else { Ok(x) }
+}
+
+fn state_of(code: u8, at: usize) -> Result<OperatingState, DecodeError> {
+    Ok(match code {
+        0 => OperatingState::Disabled,
+        1 => OperatingState::Enabled,
+        2 => OperatingState::Paused,
+        3 => OperatingState::Fault,
+        _ => return Err(DecodeError::Reserved(at)),
+    })
+}
+
+impl MeasuredJs {
+    /// The report's frame.
+    pub fn encode(&self) -> [u8; MEASURED_JS_LEN] {
+        let mut b = [0; MEASURED_JS_LEN];
+        head(&mut b, KIND_MEASURED_JS, 0, self.seq, self.time);
+        for k in 0..7 {
+            put_f64(&mut b, 20 + 8 * k, self.position[k]);
+            put_f64(&mut b, 76 + 8 * k, self.velocity[k]);
+        }
+        b
+    }
+}
+
+impl SetpointCp {
+    /// The report's frame.
+    pub fn encode(&self) -> [u8; SETPOINT_CP_LEN] {
+        let mut b = [0; SETPOINT_CP_LEN];
+        head(&mut b, KIND_SETPOINT_CP, 0, self.seq, self.time);
+        put_pose(&mut b, 20, &self.setpoint_cp);
+        b
+    }
+}
+
+impl OperatingStateReport {
+    /// The report's frame.
+    pub fn encode(&self) -> [u8; OPERATING_STATE_LEN] {
+        let mut b = [0; OPERATING_STATE_LEN];
+        let flags = u8::from(self.is_homed) | u8::from(self.is_busy) << 1 | u8::from(self.teleop_engaged) << 2;
+        head(&mut b, KIND_OPERATING_STATE, flags, self.seq, self.time);
+        b[20] = state_code(self.state);
+        b
+    }
 }
 
 fn state_code(s: OperatingState) -> u8 {
@@ -322,13 +447,7 @@ impl Message {
                 if b[3] > 7 {
                     return Err(DecodeError::Reserved(3));
                 }
-                let state = match b[28] {
-                    0 => OperatingState::Disabled,
-                    1 => OperatingState::Enabled,
-                    2 => OperatingState::Paused,
-                    3 => OperatingState::Fault,
-                    _ => return Err(DecodeError::Reserved(28)),
-                };
+                let state = state_of(b[28], 28)?;
                 if b[30] != 0 || b[31] != 0 {
                     return Err(DecodeError::Reserved(30));
                 }
@@ -346,7 +465,68 @@ impl Message {
                     request_applied: u64_at(b, 224),
                 }))
             }
+            KIND_MEASURED_JS => {
+                head(MEASURED_JS_LEN, "measured_js")?;
+                if b[3] != 0 {
+                    return Err(DecodeError::Reserved(3));
+                }
+                let mut position = [0.0; 7];
+                let mut velocity = [0.0; 7];
+                for k in 0..7 {
+                    position[k] = reading_at(b, 20 + 8 * k)?;
+                    velocity[k] = reading_at(b, 76 + 8 * k)?;
+                }
+                Ok(Self::MeasuredJs(MeasuredJs { seq: u64_at(b, 4), time: f64_at(b, 12)?, position, velocity }))
+            }
+            KIND_SETPOINT_CP => {
+                head(SETPOINT_CP_LEN, "setpoint_cp")?;
+                if b[3] != 0 {
+                    return Err(DecodeError::Reserved(3));
+                }
+                Ok(Self::SetpointCp(SetpointCp {
+                    seq: u64_at(b, 4),
+                    time: f64_at(b, 12)?,
+                    setpoint_cp: pose_at(b, 20)?,
+                }))
+            }
+            KIND_OPERATING_STATE => {
+                head(OPERATING_STATE_LEN, "operating_state")?;
+                if b[3] > 7 {
+                    return Err(DecodeError::Reserved(3));
+                }
+                if b[21..24] != [0; 3] {
+                    return Err(DecodeError::Reserved(21));
+                }
+                Ok(Self::OperatingState(OperatingStateReport {
+                    seq: u64_at(b, 4),
+                    time: f64_at(b, 12)?,
+                    state: state_of(b[20], 20)?,
+                    is_homed: b[3] & 1 != 0,
+                    is_busy: b[3] & 2 != 0,
+                    teleop_engaged: b[3] & 4 != 0,
+                }))
+            }
             k => Err(DecodeError::Kind(k)),
+        }
+    }
+
+    /// Its frame's bytes, as [`Message::decode`] reads them.
+    pub fn encode(&self) -> Vec<u8> {
+        match self {
+            Self::Command(c) => c.encode().to_vec(),
+            Self::Feedback(f) => f.encode().to_vec(),
+            Self::MeasuredJs(m) => m.encode().to_vec(),
+            Self::SetpointCp(p) => p.encode().to_vec(),
+            Self::OperatingState(o) => o.encode().to_vec(),
+        }
+    }
+
+    /// The direction its frames travel in: the master's commands, or the slave's feedback and
+    /// reports.
+    pub fn direction(&self) -> crate::Direction {
+        match self {
+            Self::Command(_) => crate::Direction::Command,
+            _ => crate::Direction::Feedback,
         }
     }
 
@@ -355,6 +535,9 @@ impl Message {
         match self {
             Self::Command(c) => c.seq,
             Self::Feedback(f) => f.seq,
+            Self::MeasuredJs(m) => m.seq,
+            Self::SetpointCp(p) => p.seq,
+            Self::OperatingState(o) => o.seq,
         }
     }
 
@@ -363,6 +546,9 @@ impl Message {
         match self {
             Self::Command(c) => c.time,
             Self::Feedback(f) => f.time,
+            Self::MeasuredJs(m) => m.time,
+            Self::SetpointCp(p) => p.time,
+            Self::OperatingState(o) => o.time,
         }
     }
 }

@@ -7,6 +7,12 @@
 //! |---|---|---|
 //! | `fulcrum/<arm>/servo_cp` | master side | its commands ([`crate::MasterCommand`]), sealed |
 //! | `fulcrum/<arm>/measured_cp` | slave side | its feedback ([`crate::Feedback`]: `operating_state`, `measured_cp`, `setpoint_cp`), sealed |
+//! | `fulcrum/<arm>/measured_js` | slave side | its joints ([`crate::MeasuredJs`]), every cycle, sealed |
+//! | `fulcrum/<arm>/setpoint_cp` | slave side | its tool's setpoint ([`crate::SetpointCp`]), every cycle, sealed |
+//! | `fulcrum/<arm>/operating_state` | slave side | its state ([`crate::OperatingStateReport`]) on every change and every 100 ms: the slave's heartbeat for a tool that watches it, sealed |
+//!
+//! The master takes only `measured_cp`; the three reports are for other tools (`fulcrum link
+//! echo` prints them).
 //!
 //! The frames are the same bytes as on the in-process link; the two streams, one frame a servo
 //! cycle each way, are each other's heartbeat.
@@ -88,7 +94,8 @@ pub struct Dropped {
 /// One side's end of the link over Zenoh.
 pub struct NetLink {
     session: zenoh::Session,
-    publisher: zenoh::pubsub::Publisher<'static>,
+    publisher: Option<zenoh::pubsub::Publisher<'static>>,
+    topics: Vec<zenoh::pubsub::Publisher<'static>>,
     subscriber: zenoh::pubsub::Subscriber<()>,
     incoming: Receiver<Arrival>,
     /// What was dropped on arrival.
@@ -179,14 +186,32 @@ impl NetLink {
     /// An end on an open session that publishes on `out` and receives on `inn`: also what a
     /// third party on the network uses to listen to or write on a link.
     pub fn on(session: zenoh::Session, out: &str, inn: &str) -> Result<Self, NetError> {
-        let declare = |key: &str, e: zenoh::Error| NetError::Declare { key: key.to_string(), reason: e.to_string() };
-        let publisher = session
+        let publisher = Self::publisher(&session, out)?;
+        let mut link = Self::listen(session, inn)?;
+        link.publisher = Some(publisher);
+        Ok(link)
+    }
+
+    fn publisher(session: &zenoh::Session, out: &str) -> Result<zenoh::pubsub::Publisher<'static>, NetError> {
+        session
             .declare_publisher(out.to_string())
             .congestion_control(CongestionControl::Drop)
             .priority(Priority::RealTime)
             .express(true)
             .wait()
-            .map_err(|e| declare(out, e))?;
+            .map_err(|e| NetError::Declare { key: out.to_string(), reason: e.to_string() })
+    }
+
+    /// Opens a session with the options and an end on it that only receives, on the key
+    /// expression `inn` (a tool that watches a link).
+    pub fn open_listener(o: &NetOptions, inn: &str) -> Result<Self, NetError> {
+        let session = zenoh::open(config(o)?).wait().map_err(|e| NetError::Open(e.to_string()))?;
+        Self::listen(session, inn)
+    }
+
+    /// An end on an open session that only receives, on `inn` (a tool that watches a link).
+    pub fn listen(session: zenoh::Session, inn: &str) -> Result<Self, NetError> {
+        let declare = |key: &str, e: zenoh::Error| NetError::Declare { key: key.to_string(), reason: e.to_string() };
         let (tx, incoming): (SyncSender<Arrival>, _) = sync_channel(QUEUE);
         let dropped = Arc::new(Dropped::default());
         let d = dropped.clone();
@@ -208,12 +233,26 @@ impl NetLink {
             })
             .wait()
             .map_err(|e| declare(inn, e))?;
-        Ok(Self { session, publisher, subscriber, incoming, dropped })
+        Ok(Self { session, publisher: None, topics: Vec::new(), subscriber, incoming, dropped })
     }
 
-    /// Puts a frame on the network; a frame Zenoh cannot send now is dropped, as a lost one.
+    /// Declares one more key expression this end publishes on, with the same settings; returns
+    /// its number for [`NetLink::send_on`].
+    pub fn add_topic(&mut self, key: &str) -> Result<usize, NetError> {
+        let p = Self::publisher(&self.session, key)?;
+        self.topics.push(p);
+        Ok(self.topics.len() - 1)
+    }
+
+    /// Puts a frame on the network; a frame Zenoh cannot send now is dropped, as a lost one (and
+    /// an end that only listens sends nothing).
     pub fn send(&self, frame: &Frame) -> bool {
-        self.publisher.put(frame.as_bytes().to_vec()).wait().is_ok()
+        self.publisher.as_ref().is_some_and(|p| p.put(frame.as_bytes().to_vec()).wait().is_ok())
+    }
+
+    /// Puts a frame on the topic `topic` of [`NetLink::add_topic`].
+    pub fn send_on(&self, topic: usize, frame: &Frame) -> bool {
+        self.topics.get(topic).is_some_and(|p| p.put(frame.as_bytes().to_vec()).wait().is_ok())
     }
 
     /// The next frame that arrived, if any, without waiting.
@@ -235,7 +274,12 @@ impl NetLink {
     /// Zenoh's threads is still at work while the process tears down.
     pub fn close(self) {
         let _ = self.subscriber.undeclare().wait();
-        let _ = self.publisher.undeclare().wait();
+        if let Some(p) = self.publisher {
+            let _ = p.undeclare().wait();
+        }
+        for p in self.topics {
+            let _ = p.undeclare().wait();
+        }
         let _ = self.session.close().wait();
     }
 }

@@ -130,11 +130,7 @@ impl Receiver {
 
     fn judge(&self, frame: &[u8], direction: Direction, now: f64, staleness: f64) -> Result<Message, Rejection> {
         let m = Message::decode(frame).map_err(|_| Rejection::Malformed)?;
-        let kind = match m {
-            Message::Command(_) => Direction::Command,
-            Message::Feedback(_) => Direction::Feedback,
-        };
-        if kind != direction {
+        if m.direction() != direction {
             return Err(Rejection::Malformed);
         }
         // A new session restarts the sequence, if one may start now; then it is judged as the

@@ -49,6 +49,56 @@ fn messages_round_trip_bit_for_bit_in_their_documented_sizes() {
     assert_eq!(Message::decode(&b), Ok(Message::Feedback(f)));
 }
 
+/// The slave's three CRTK reports, a failed sensor's NaN among the joints.
+fn reports() -> [Message; 3] {
+    let mut position = [0.1, 0.2, 0.3, -0.4, 0.5, 0.6, 0.007];
+    position[4] = f64::NAN;
+    [
+        Message::MeasuredJs(fulcrum_link::MeasuredJs {
+            seq: 11,
+            time: 2.5,
+            position,
+            velocity: [0.0, -1.0, 2.0, 0.5, 0.0, 1e-3, 0.0],
+        }),
+        Message::SetpointCp(fulcrum_link::SetpointCp { seq: 12, time: 2.5, setpoint_cp: pose(0.4) }),
+        Message::OperatingState(fulcrum_link::OperatingStateReport {
+            seq: 13,
+            time: 2.5,
+            state: OperatingState::Enabled,
+            is_homed: true,
+            is_busy: false,
+            teleop_engaged: true,
+        }),
+    ]
+}
+
+#[test]
+fn the_slave_s_reports_round_trip_in_their_documented_sizes_and_a_joint_may_read_nan() {
+    use fulcrum_link::message::{MEASURED_JS_LEN, OPERATING_STATE_LEN, SETPOINT_CP_LEN};
+    let r = reports();
+    for (m, len, kind) in [(&r[0], MEASURED_JS_LEN, 3), (&r[1], SETPOINT_CP_LEN, 4), (&r[2], OPERATING_STATE_LEN, 5)] {
+        let b = m.encode();
+        assert_eq!((b.len(), b[2]), (len, kind));
+        let back = Message::decode(&b).unwrap();
+        // NaN is not equal to itself: compare the bytes again.
+        assert_eq!(back.encode(), b);
+        assert_eq!((back.seq(), back.time(), back.direction()), (m.seq(), 2.5, Direction::Feedback));
+    }
+    let Ok(Message::MeasuredJs(js)) = Message::decode(&r[0].encode()) else { panic!() };
+    assert!(js.position[4].is_nan() && js.position[5] == 0.6);
+    assert_eq!(r[2].encode()[3], 0b101);
+    // An infinite joint reading is not one; a state code beyond FAULT is refused.
+    let mut b = r[0].encode();
+    b[20..28].copy_from_slice(&f64::INFINITY.to_le_bytes());
+    assert_eq!(Message::decode(&b), Err(DecodeError::NonFinite(20)));
+    let mut b = r[2].encode();
+    b[20] = 4;
+    assert_eq!(Message::decode(&b), Err(DecodeError::Reserved(20)));
+    // A report is the slave's: a command receiver refuses it as the wrong kind.
+    let mut rx = Receiver::default();
+    assert_eq!(rx.accept(&r[2].encode(), Direction::Command, 2.5, 0.1).unwrap_err(), Rejection::Malformed);
+}
+
 #[test]
 fn a_bad_frame_is_refused_with_its_reason() {
     let b = command(1, 0.0).encode();
@@ -76,14 +126,17 @@ fn a_bad_frame_is_refused_with_its_reason() {
 #[test]
 fn the_decoder_never_panics_on_a_million_arbitrary_or_corrupted_frames() {
     let mut rng = Pcg64::seed_from_u64(5);
-    let valid = [command(7, 1.0).encode().to_vec(), feedback().encode().to_vec()];
+    let valid: Vec<Vec<u8>> = [command(7, 1.0).encode().to_vec(), feedback().encode().to_vec()]
+        .into_iter()
+        .chain(reports().iter().map(Message::encode))
+        .collect();
     let mut decoded = 0;
     for i in 0..1_000_000 {
         let bytes: Vec<u8> = if i % 2 == 0 {
             (0..rng.random_range(0..300)).map(|_| rng.random()).collect()
         } else {
             // A valid frame with a few bytes flipped, cut or extended.
-            let mut b = valid[i % 4 / 2].clone();
+            let mut b = valid[(i / 2) % valid.len()].clone();
             for _ in 0..rng.random_range(1..4) {
                 let k = rng.random_range(0..b.len());
                 b[k] ^= 1 << rng.random_range(0..8);
@@ -96,11 +149,7 @@ fn the_decoder_never_panics_on_a_million_arbitrary_or_corrupted_frames() {
         if let Ok(m) = Message::decode(&bytes) {
             decoded += 1;
             // What decodes is finite and re-encodes to the same bytes.
-            let back = match m {
-                Message::Command(c) => c.encode().to_vec(),
-                Message::Feedback(f) => f.encode().to_vec(),
-            };
-            assert_eq!(back, bytes);
+            assert_eq!(m.encode(), bytes);
         }
     }
     // Flips in the sequence number or the time leave a valid frame: some decode.

@@ -46,6 +46,67 @@ pub fn slave_tick(
     s.ws.cycle += 1;
 }
 
+/// The slave's CRTK reports for other tools, by their names under `fulcrum/<arm>/`.
+pub const REPORTS: [&str; 3] = ["measured_js", "setpoint_cp", "operating_state"];
+
+/// How often the slave reports its `operating_state` when it does not change (s): its heartbeat
+/// for a tool that watches it.
+pub const STATE_REPORT_PERIOD: f64 = 0.1;
+
+/// What the slave process needs between cycles to make its reports.
+#[derive(Clone, Debug, Default)]
+pub struct Reporter {
+    previous: Option<[f64; 7]>,
+    state: Option<((OperatingState, bool, bool, bool), f64)>,
+}
+
+impl Reporter {
+    /// The cycle's reports, after the slave's cycle: `measured_js` and `setpoint_cp` every cycle,
+    /// `operating_state` when it changed or [`STATE_REPORT_PERIOD`] after the last; each sealed
+    /// as the feedback and numbered in the slave's sequence. Each with its index in [`REPORTS`].
+    /// `now` is the wall clock the cycle ran at (s), the reports' send time as the feedback's.
+    pub fn reports(
+        &mut self,
+        ws: &Workstation,
+        s: &mut WorkstationState,
+        now: f64,
+        out: &mut dyn FnMut(usize, &Frame),
+    ) {
+        use fulcrum_link::{MeasuredJs, OperatingStateReport, SetpointCp};
+        let t = now;
+        let sl = &mut s.slave;
+        let position = sl.measured;
+        let velocity = match self.previous {
+            Some(p) => std::array::from_fn(|k| {
+                let v = (position[k] - p[k]) / ws.dt;
+                if v.is_finite() { v } else { f64::NAN }
+            }),
+            None => [0.0; 7],
+        };
+        self.previous = Some(position);
+        let mut frames: [Option<Frame>; 3] = [None; 3];
+        sl.seq += 1;
+        frames[0] = Frame::new(&MeasuredJs { seq: sl.seq, time: t, position, velocity }.encode());
+        sl.seq += 1;
+        frames[1] = Frame::new(&SetpointCp { seq: sl.seq, time: t, setpoint_cp: sl.setpoint_cp }.encode());
+        let m = &sl.machine;
+        let now = (m.state, m.is_homed, m.is_busy, m.teleop_engaged);
+        if self.state.is_none_or(|(was, at)| was != now || t - at >= STATE_REPORT_PERIOD - 1e-9) {
+            self.state = Some((now, t));
+            sl.seq += 1;
+            let (state, is_homed, is_busy, teleop_engaged) = now;
+            frames[2] = Frame::new(
+                &OperatingStateReport { seq: sl.seq, time: t, state, is_homed, is_busy, teleop_engaged }.encode(),
+            );
+        }
+        for (k, f) in frames.into_iter().enumerate() {
+            if let Some(f) = f {
+                out(k, &ws.seal(f));
+            }
+        }
+    }
+}
+
 /// One servo cycle of the master process: the feedback that arrived, the master side's cycle,
 /// the command to send, and the master device's steps. `now` is the wall clock (s).
 pub fn master_tick(

@@ -884,7 +884,7 @@ impl Workstation {
     }
 
     /// A frame as it goes on the link: sealed when the link has a key.
-    fn seal(&self, frame: Frame) -> Frame {
+    pub(crate) fn seal(&self, frame: Frame) -> Frame {
         self.link_key.as_ref().map_or(frame, |k| k.seal(&frame))
     }
 
