@@ -465,8 +465,12 @@ pub struct EchoArgs {
 pub fn echo(a: &EchoArgs) -> Result<(), String> {
     use fulcrum_link::Message;
     use std::io::Write;
-    let names = ["measured_js", "setpoint_cp", "operating_state", "measured_cp", "servo_cp"];
-    if !names.contains(&a.topic.as_str()) {
+    let names: Vec<String> = REPORTS
+        .iter()
+        .map(|r| r.to_string())
+        .chain([Direction::Feedback, Direction::Command].map(|d| fulcrum_link::net::name_of(d).to_string()))
+        .collect();
+    if !names.contains(&a.topic) {
         return Err(format!("--topic {}: not one of {}", a.topic, names.join(", ")));
     }
     if let Some(d) = a.duration
@@ -491,31 +495,23 @@ pub fn echo(a: &EchoArgs) -> Result<(), String> {
             refused += 1;
             continue;
         };
-        let age_ms = (arr.at - m.time()) * 1e3;
-        let pose = |g: &fulcrum_kinematics::se3::Se3| {
-            serde_json::json!({"position": [g.p.x, g.p.y, g.p.z], "rotation": [
-                [g.r[(0, 0)], g.r[(0, 1)], g.r[(0, 2)]],
-                [g.r[(1, 0)], g.r[(1, 1)], g.r[(1, 2)]],
-                [g.r[(2, 0)], g.r[(2, 1)], g.r[(2, 2)]]]})
-        };
-        // NaN (a failed sensor) is JSON's null.
-        let finite = |v: &[f64; 7]| v.map(|x| if x.is_finite() { Some(x) } else { None });
+        // Poses as `fulcrum kin` writes them (the 4x4 homogeneous matrix, row by row); a failed
+        // sensor's NaN is JSON's null.
         let body = match m {
-            Message::MeasuredJs(j) => {
-                serde_json::json!({"position": finite(&j.position), "velocity": finite(&j.velocity)})
+            Message::MeasuredJs(j) => serde_json::to_value(j),
+            Message::OperatingState(o) => serde_json::to_value(o),
+            Message::SetpointCp(p) => Ok(serde_json::json!({"setpoint_cp": p.setpoint_cp.to_rows()})),
+            Message::Feedback(f) => Ok(serde_json::json!({"operating_state": f.state, "is_homed": f.is_homed,
+                "is_busy": f.is_busy, "teleop_engaged": f.teleop_engaged, "measured_cp": f.measured_cp.to_rows(),
+                "setpoint_cp": f.setpoint_cp.to_rows()})),
+            Message::Command(c) => {
+                Ok(serde_json::json!({"servo_cp": c.servo_cp.to_rows(), "grip": c.grip, "engage": c.engage}))
             }
-            Message::SetpointCp(p) => serde_json::json!({"setpoint_cp": pose(&p.setpoint_cp)}),
-            Message::OperatingState(o) => serde_json::json!({"operating_state": o.state, "is_homed": o.is_homed,
-                "is_busy": o.is_busy, "teleop_engaged": o.teleop_engaged}),
-            Message::Feedback(f) => serde_json::json!({"operating_state": f.state, "is_homed": f.is_homed,
-                "is_busy": f.is_busy, "teleop_engaged": f.teleop_engaged, "measured_cp": pose(&f.measured_cp),
-                "setpoint_cp": pose(&f.setpoint_cp)}),
-            Message::Command(c) => serde_json::json!({"servo_cp": pose(&c.servo_cp), "grip": c.grip,
-                "engage": c.engage}),
         };
-        let mut line = serde_json::json!({"topic": a.topic, "seq": m.seq(), "time": m.time(), "age_ms": age_ms});
-        if let (Some(l), Some(b)) = (line.as_object_mut(), body.as_object()) {
-            l.extend(b.clone());
+        let mut line = serde_json::json!({"topic": a.topic, "seq": m.seq(), "time": m.time(),
+            "age_ms": (arr.at - m.time()) * 1e3});
+        if let (Some(l), Ok(serde_json::Value::Object(b))) = (line.as_object_mut(), body) {
+            l.extend(b);
         }
         if writeln!(out, "{line}").is_err() {
             break;

@@ -205,7 +205,9 @@ fn another_tool_watches_the_slave_s_crtk_reports_with_the_secret_and_sees_nothin
     let (sp, _) = echo(&ep, &secret, &["--topic", "setpoint_cp", "--count", "20"]);
     assert_eq!(sp.len(), 20);
     for l in &sp {
-        let r: Vec<Vec<f64>> = serde_json::from_value(l["setpoint_cp"]["rotation"].clone()).unwrap();
+        let g: Vec<Vec<f64>> = serde_json::from_value(l["setpoint_cp"].clone()).unwrap();
+        assert_eq!(g[3], [0.0, 0.0, 0.0, 1.0], "{l}");
+        let r = &g[..3];
         for i in 0..3 {
             for j in 0..3 {
                 let dot: f64 = (0..3).map(|k| r[i][k] * r[j][k]).sum();

@@ -201,6 +201,7 @@ pub struct OperatingStateReport {
     /// Send time (s).
     pub time: f64,
     /// `operating_state`.
+    #[serde(rename = "operating_state")]
     pub state: OperatingState,
     /// `is_homed`.
     pub is_homed: bool,
@@ -298,6 +299,12 @@ fn pose_at(b: &[u8], at: usize) -> Result<Se3, DecodeError> {
     Ok(Se3::new(r, p))
 }
 
+/// The state flags of the feedback and of the `operating_state` report: bit 0 homed, 1 busy, 2
+/// teleoperation engaged.
+fn state_flags(is_homed: bool, is_busy: bool, teleop_engaged: bool) -> u8 {
+    u8::from(is_homed) | u8::from(is_busy) << 1 | u8::from(teleop_engaged) << 2
+}
+
 fn head(b: &mut [u8], kind: u8, flags: u8, seq: u64, time: f64) {
     b[..4].copy_from_slice(&[MAGIC, VERSION, kind, flags]);
     b[4..12].copy_from_slice(&seq.to_le_bytes());
@@ -347,8 +354,13 @@ impl OperatingStateReport {
     /// The report's frame.
     pub fn encode(&self) -> [u8; OPERATING_STATE_LEN] {
         let mut b = [0; OPERATING_STATE_LEN];
-        let flags = u8::from(self.is_homed) | u8::from(self.is_busy) << 1 | u8::from(self.teleop_engaged) << 2;
-        head(&mut b, KIND_OPERATING_STATE, flags, self.seq, self.time);
+        head(
+            &mut b,
+            KIND_OPERATING_STATE,
+            state_flags(self.is_homed, self.is_busy, self.teleop_engaged),
+            self.seq,
+            self.time,
+        );
         b[20] = state_code(self.state);
         b
     }
@@ -367,9 +379,7 @@ impl MasterCommand {
     /// The command's frame.
     pub fn encode(&self) -> [u8; COMMAND_LEN] {
         let mut b = [0; COMMAND_LEN];
-        b[..4].copy_from_slice(&[MAGIC, VERSION, KIND_SERVO_CP, u8::from(self.engage)]);
-        b[4..12].copy_from_slice(&self.seq.to_le_bytes());
-        put_f64(&mut b, 12, self.time);
+        head(&mut b, KIND_SERVO_CP, u8::from(self.engage), self.seq, self.time);
         put_pose(&mut b, 20, &self.servo_cp);
         put_f64(&mut b, 116, self.grip);
         b[124..132].copy_from_slice(&self.session.to_le_bytes());
@@ -385,10 +395,7 @@ impl Feedback {
     /// The feedback's frame.
     pub fn encode(&self) -> [u8; FEEDBACK_LEN] {
         let mut b = [0; FEEDBACK_LEN];
-        let flags = u8::from(self.is_homed) | u8::from(self.is_busy) << 1 | u8::from(self.teleop_engaged) << 2;
-        b[..4].copy_from_slice(&[MAGIC, VERSION, KIND_FEEDBACK, flags]);
-        b[4..12].copy_from_slice(&self.seq.to_le_bytes());
-        put_f64(&mut b, 12, self.time);
+        head(&mut b, KIND_FEEDBACK, state_flags(self.is_homed, self.is_busy, self.teleop_engaged), self.seq, self.time);
         b[20..28].copy_from_slice(&self.acknowledged.to_le_bytes());
         b[28] = state_code(self.state);
         b[29] = self.engage_refusals;

@@ -112,15 +112,17 @@ pub fn key(arm: &str, name: &str) -> String {
     format!("fulcrum/{arm}/{name}")
 }
 
+/// The CRTK name a direction's frames travel under.
+pub fn name_of(d: Direction) -> &'static str {
+    match d {
+        Direction::Command => "servo_cp",
+        Direction::Feedback => "measured_cp",
+    }
+}
+
 /// The key expression a direction's frames travel on.
 pub fn key_of(arm: &str, d: Direction) -> String {
-    key(
-        arm,
-        match d {
-            Direction::Command => "servo_cp",
-            Direction::Feedback => "measured_cp",
-        },
-    )
+    key(arm, name_of(d))
 }
 
 /// The Zenoh configuration of a side: the file's if given, else a peer with the low-latency

@@ -45,8 +45,8 @@ pub struct FaultResult {
     /// For a heartbeat loss or hang: from the watchdog's timeout to the power cut (ms).
     pub cut_after_timeout_ms: Option<f64>,
     /// For an attack on the link: the largest distance between the tool's tip and its place in
-    /// the same run without the attack, while teleoperation is engaged (mm): how far the attacker
-    /// moved the slave.
+    /// the same run without the attack, at any time after the attack began (mm): how far the
+    /// attacker moved the slave, or held it from where the surgeon moved it.
     pub deviation_mm: Option<f64>,
 }
 
@@ -131,8 +131,22 @@ pub struct SafetyTrace {
     pub powered: Vec<bool>,
     /// The true tip (F, m).
     pub tip: Vec<[f64; 3]>,
-    /// Whether teleoperation was engaged.
-    pub engaged: Vec<bool>,
+}
+
+impl SafetyTrace {
+    /// The largest distance between this run's tip and `other`'s at the same cycles from `from`
+    /// (s) on (m). A cycle one run does not have counts as infinitely far: two runs of different
+    /// lengths are not the same run.
+    pub fn farthest_from(&self, other: &SafetyTrace, from: f64) -> f64 {
+        if self.time.len() != other.time.len() {
+            return f64::INFINITY;
+        }
+        (0..self.time.len())
+            .filter(|&i| self.time[i] >= from)
+            .map(|i| (0..3).map(|k| (self.tip[i][k] - other.tip[i][k]).powi(2)).sum::<f64>().sqrt())
+            // NaN (a tip that could not be computed) is as far as can be.
+            .fold(0.0, |m, d| if d.is_nan() { f64::INFINITY } else { m.max(d) })
+    }
 }
 
 /// A tissue plane `margin` beyond the deepest tip of a fault-free run of `sc`.
@@ -196,7 +210,6 @@ pub fn run_one(
             tr.error.push(s.ws.slave.setpoint[0] - s.ws.slave.actual[0]);
             tr.powered.push(s.powered);
             tr.tip.push(s.tip.into());
-            tr.engaged.push(s.ws.slave.machine.teleop_engaged);
         }
         events.clear();
     }
@@ -221,11 +234,7 @@ pub fn judge(sw: &SafeWorkstation, sc: &Scenario, fault: Fault, seed: u64) -> Fa
         let (mut clean, mut attacked) = (SafetyTrace::default(), SafetyTrace::default());
         run_one(sw, sc, None, until, seed, Some(&mut clean));
         let run = run_one(sw, sc, Some(fault), until, seed, Some(&mut attacked));
-        let d = (0..attacked.time.len().min(clean.time.len()))
-            .filter(|&i| attacked.time[i] >= fault.at && attacked.engaged[i])
-            .map(|i| (0..3).map(|k| (attacked.tip[i][k] - clean.tip[i][k]).powi(2)).sum::<f64>().sqrt())
-            .fold(0.0, f64::max);
-        (run, Some(d * 1e3))
+        (run, Some(attacked.farthest_from(&clean, fault.at) * 1e3))
     } else {
         (run_one(sw, sc, Some(fault), until, seed, None), None)
     };

@@ -261,9 +261,6 @@ pub struct SafeState {
     pub contact_joint_forces: [f64; 7],
     /// The link supervision's pauses and faults already reported as safety events.
     pub link_reported: (u64, u64),
-    /// Which kinds of refused frames (in [`fulcrum_link::receiver::Rejected::by_reason`]'s order)
-    /// are in a spell already reported as a safety event.
-    pub refusals_reported: [bool; 6],
     /// An attacker's recording of the master's frames (only when the fault is an attack).
     pub captured: std::collections::VecDeque<fulcrum_link::Frame>,
 }
@@ -323,7 +320,6 @@ impl SafeWorkstation {
             plant_failed: false,
             contact_joint_forces: [0.0; 7],
             link_reported: (0, 0),
-            refusals_reported: [false; 6],
             captured: std::collections::VecDeque::new(),
         }
     }
@@ -497,19 +493,19 @@ impl SafeWorkstation {
         // says where it ends and how many).
         let (_, spells) = s.ws.slave.rejected_seen;
         let now = s.ws.slave.receiver.rejected.by_reason();
-        for (k, spell) in spells.iter().enumerate() {
-            if let (Some((from, _)), false) = (spell, s.refusals_reported[k]) {
-                let (reason, n) = now[k];
+        for (spell, (reason, n)) in spells.iter().zip(now) {
+            if let Some(spell) = spell
+                && spell.began == t
+            {
                 s.events.push(SafetyEvent {
                     time_s: t,
                     check: Check::LinkRefused,
                     what: format!("link: {reason}"),
-                    value: (n - from) as f64,
+                    value: (n - spell.from) as f64,
                     limit: 0.0,
                     response: Response::None,
                 });
             }
-            s.refusals_reported[k] = spell.is_some();
         }
     }
 

@@ -326,9 +326,20 @@ pub struct SlaveSideState {
     pub request_applied: u64,
     /// The session that number belongs to.
     pub request_session: Option<u64>,
-    /// The receiver's counts at the last cycle, and each reason's current spell of refusals (its
-    /// count when the spell began, and the last time one was refused), for the log.
-    pub rejected_seen: (fulcrum_link::receiver::Rejected, [Option<(u64, f64)>; 6]),
+    /// The receiver's counts at the last cycle, and each reason's current spell of refusals (in
+    /// [`fulcrum_link::receiver::Rejected::by_reason`]'s order), for the log.
+    pub rejected_seen: (fulcrum_link::receiver::Rejected, [Option<RefusalSpell>; 6]),
+}
+
+/// A spell of refusing frames of one kind.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RefusalSpell {
+    /// The receiver's count of the kind before the spell.
+    pub from: u64,
+    /// When it began (s).
+    pub began: f64,
+    /// When the last frame of the kind was refused (s).
+    pub last: f64,
 }
 
 /// Faults on the sensor lines between the plant and the computers that read them: what a broken
@@ -962,15 +973,16 @@ impl Workstation {
         for k in 0..now.len() {
             let (reason, n) = now[k];
             let more = n > before[k].1;
-            match spells[k] {
+            match &mut spells[k] {
                 None if more => {
-                    spells[k] = Some((before[k].1, t));
+                    spells[k] = Some(RefusalSpell { from: before[k].1, began: t, last: t });
                     self.event(s, events, Event::FramesRejected { reason, count: n - before[k].1, ended: false });
                 }
-                Some((from, _)) if more => spells[k] = Some((from, t)),
-                Some((from, last)) if t - last > REJECTION_QUIET_S => {
+                Some(spell) if more => spell.last = t,
+                Some(spell) if t - spell.last > REJECTION_QUIET_S => {
+                    let count = n - spell.from;
                     spells[k] = None;
-                    self.event(s, events, Event::FramesRejected { reason, count: n - from, ended: true });
+                    self.event(s, events, Event::FramesRejected { reason, count, ended: true });
                 }
                 _ => {}
             }

@@ -215,10 +215,16 @@ fn attacks_on_the_link_are_refused_and_move_nothing_but_on_an_unsealed_link_a_fo
     run_one(&sw, &sc, None, Some(at + 0.5), 1, Some(&mut clean));
     let run =
         run_one(&sw, &sc, Some(Fault { kind: FaultKind::ForgedCommands, at }), Some(at + 0.5), 1, Some(&mut attacked));
-    let moved = (0..attacked.time.len())
-        .filter(|&i| attacked.time[i] >= at)
-        .map(|i| (0..3).map(|k| (attacked.tip[i][k] - clean.tip[i][k]).powi(2)).sum::<f64>().sqrt())
-        .fold(0.0, f64::max);
+    let moved = attacked.farthest_from(&clean, at);
+    // The measure fails closed: a tip that could not be computed, or a run cut short, is as far
+    // as can be.
+    let mut lost = clean.clone();
+    lost.tip.last_mut().unwrap()[0] = f64::NAN;
+    assert_eq!(lost.farthest_from(&clean, at), f64::INFINITY);
+    let mut short = clean.clone();
+    short.time.pop();
+    short.tip.pop();
+    assert_eq!(short.farthest_from(&clean, at), f64::INFINITY);
     assert!(moved > 1e-3, "the forged commands moved the tip {moved} m");
     assert_eq!(run.state.ws.slave.machine.state, fulcrum_control::OperatingState::Disabled, "the forged press applied");
 }
