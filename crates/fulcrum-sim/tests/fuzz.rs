@@ -2,9 +2,10 @@
 //! recordings. Each case mutates a valid input (a number made absurd, NaN or infinite, a key
 //! removed, added or of the wrong type) or generates one; the reader must never panic, and every
 //! refusal must name the input: the key that was changed (or the table it is in), or the file and
-//! line (`file:line:column`). 100,000 cases a reader here; `FULCRUM_FUZZ_CASES=10000000 cargo test --release --test
-//! fuzz` runs a longer fuzz, and `FULCRUM_FUZZ_SEED` another stream. A failing case prints its
-//! input.
+//! line (`file:line:column`). By default 20,000 robot descriptions (each is built into a whole
+//! plant, about 3 ms), 50,000 scenario scripts and 100,000 recordings; `FULCRUM_FUZZ_CASES=10000000
+//! cargo test --release --test fuzz` runs a longer fuzz of each, and `FULCRUM_FUZZ_SEED` another
+//! stream. A failing case prints its input.
 
 use fulcrum_kinematics::RobotDescription;
 use fulcrum_kinematics::description::BERKELEY_UCSF_1999;
@@ -14,8 +15,9 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use toml::{Table, Value};
 
-fn cases() -> usize {
-    std::env::var("FULCRUM_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(100_000)
+/// `FULCRUM_FUZZ_CASES` if set, else the reader's default.
+fn cases(default: usize) -> usize {
+    std::env::var("FULCRUM_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(default)
 }
 
 fn rng(stream: u64) -> Pcg64 {
@@ -140,7 +142,7 @@ fn document(text: &str) -> (Value, Vec<Vec<Seg>>) {
 fn robot_descriptions_never_panic_and_every_refusal_names_its_key() {
     let (doc, leaves) = document(BERKELEY_UCSF_1999);
     let mut rng = rng(1);
-    let (mut refused, n) = (0, cases());
+    let (mut refused, n) = (0, cases(20_000));
     for _ in 0..n {
         let (label, names, text) = mutate(&mut rng, &doc, &leaves);
         let result = RobotDescription::from_toml_str(&text, "fuzz.toml")
@@ -163,7 +165,7 @@ fn scenario_scripts_never_panic_and_every_refusal_names_its_key() {
     let texts: Vec<String> = fulcrum_sim::scenario::BUILT_IN.iter().map(|(_, t)| t.to_string()).collect();
     let docs: Vec<_> = texts.iter().map(|t| document(t)).collect();
     let mut rng = rng(2);
-    let (mut refused, n) = (0, cases());
+    let (mut refused, n) = (0, cases(50_000));
     for _ in 0..n {
         let (doc, leaves) = &docs[rng.random_range(0..docs.len())];
         let (label, names, text) = mutate(&mut rng, doc, leaves);
@@ -204,7 +206,7 @@ fn token(rng: &mut Pcg64) -> String {
 fn jigsaws_recordings_never_panic_and_every_refusal_names_file_and_line() {
     let robot = fulcrum_kinematics::Robot::berkeley_ucsf_1999();
     let mut rng = rng(3);
-    let (mut refused, n) = (0, cases());
+    let (mut refused, n) = (0, cases(100_000));
     for case in 0..n {
         let lines = rng.random_range(1..4);
         let mut text = String::new();
