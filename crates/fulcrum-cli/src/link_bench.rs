@@ -164,6 +164,7 @@ fn command(seq: u64) -> Frame {
         engage: true,
         session: 1,
         request: None,
+        clock_offset: 0.0,
     };
     Frame::new(&c.encode()).expect("a command fits a frame")
 }
@@ -181,6 +182,8 @@ fn feedback(seq: u64, acknowledged: u64) -> Frame {
         measured_cp: Se3::identity(),
         setpoint_cp: Se3::identity(),
         request_applied: 0,
+        acknowledged_sent: 0.0,
+        acknowledged_received: 0.0,
     };
     Frame::new(&f.encode()).expect("a feedback fits a frame")
 }

@@ -16,7 +16,9 @@ use fulcrum_link::net::{NetLink, NetOptions, wall_clock};
 use fulcrum_link::sim::{Impairment, SimLink};
 use fulcrum_link::{Direction, Frame};
 use fulcrum_sim::record::{McapRecorder, Recorder};
-use fulcrum_sim::remote::{REPORTS, Reporter, ScriptedOperator, master_tick, quantile, slave_tick};
+use fulcrum_sim::remote::{
+    MAX_FRAMES_PER_CYCLE, REPORTS, Reporter, ScriptedOperator, master_tick, quantile, slave_tick, take_arrived,
+};
 use fulcrum_sim::safety::SafeWorkstation;
 use fulcrum_sim::scenario::{self, Scenario};
 use fulcrum_sim::workstation::OperatorInput;
@@ -85,6 +87,17 @@ pub struct SideArgs {
     /// Impairment of what this side sends (for experiments).
     #[command(flatten)]
     impairment: ImpairmentArgs,
+    /// Run this side's clock this far ahead of the machine's (ms; for experiments: two machines
+    /// whose clocks disagree, which the master measures and corrects for, `docs/link.md`).
+    #[arg(long, value_name = "MS", default_value_t = 0.0, allow_hyphen_values = true)]
+    clock_offset_ms: f64,
+}
+
+impl SideArgs {
+    /// This side's clock: the machine's wall clock, shifted by `--clock-offset-ms`.
+    fn clock(&self) -> f64 {
+        wall_clock() + self.clock_offset_ms * 1e-3
+    }
 }
 
 /// `fulcrum slave`.
@@ -117,6 +130,9 @@ fn prepare(robot: &Robot, a: &SideArgs) -> Result<(Impairment, Key, NetOptions),
         && !(d > 0.0 && d <= fulcrum_sim::run::MAX_MOTION_S)
     {
         return Err(format!("--duration {d}: must be longer than 0 and at most {} s", fulcrum_sim::run::MAX_MOTION_S));
+    }
+    if !(a.clock_offset_ms.abs() <= 3.6e6) {
+        return Err(format!("--clock-offset-ms {}: must be within [-3600000, 3600000] (an hour)", a.clock_offset_ms));
     }
     let imp = a.impairment.impairment()?;
     a.impairment.check_staleness(robot, &imp)?;
@@ -196,13 +212,15 @@ pub fn slave(robot: &Robot, a: &SlaveArgs) -> Result<(), String> {
     let mut last_setpoint = s.ws.slave.setpoint_cp.p;
     let mut max_step: f64 = 0.0;
     let mut shown = (s.ws.slave.machine.state, false);
+    let mut arrived = Vec::with_capacity(MAX_FRAMES_PER_CYCLE);
     while !stop.load(Ordering::Relaxed) && end.is_none_or(|e| start.elapsed() < e) {
-        let now = wall_clock();
+        take_arrived(&mut arrived, &mut || link.try_receive().map(|a| a.frame));
+        let now = side.clock();
         slave_tick(
             &sw,
             &mut s,
             now,
-            &mut || link.try_receive().map(|a| a.frame),
+            &arrived,
             &mut |f: &Frame| {
                 link.send(f);
             },
@@ -313,6 +331,7 @@ struct MasterReport {
     sent: u64,
     feedback_received: u64,
     round_trip_ms: RoundTrip,
+    clock: ClockReport,
     overruns: u64,
     /// The slave's state as the console last heard of it (`null`: never heard).
     state: Option<OperatingState>,
@@ -320,8 +339,16 @@ struct MasterReport {
     realtime: String,
 }
 
-/// Commands whose send time the master keeps, to time the feedback that acknowledges them.
-const SENT_RING: usize = 4096;
+/// The master's measure of the slave's clock (`fulcrum_link::clock`).
+#[derive(Serialize)]
+struct ClockReport {
+    /// The slave's clock less the master's, as the master corrects for it (ms).
+    offset_ms: f64,
+    /// What the exchanges prove about it (ms; `null` before any).
+    bounds_ms: Option<[f64; 2]>,
+    /// Exchanges measured.
+    samples: u64,
+}
 
 /// Cycles the master sends with the clutch released before it leaves (20 ms at 1 kHz).
 const RELEASE_CYCLES: u32 = 20;
@@ -352,31 +379,30 @@ pub fn master(robot: &Robot, a: &MasterArgs) -> Result<(), String> {
     let mut runner = Runner::new(Duration::from_secs_f64(ws.dt));
     let start = Instant::now();
     let mut operator = ScriptedOperator::default();
-    let mut sent_at = vec![f64::NAN; SENT_RING];
     let mut sent = 0u64;
-    let mut last_ack = 0u64;
+    let mut last_echo = f64::NEG_INFINITY;
     let mut rtts = Vec::with_capacity((motion / ws.dt) as usize + 1);
     let mut shown = None;
+    let mut arrived = Vec::with_capacity(MAX_FRAMES_PER_CYCLE);
     while !stop.load(Ordering::Relaxed) && start.elapsed().as_secs_f64() < motion {
         let t = ws.time(&s);
         let mut input = fulcrum_sim::run::operator_input(&ws, &sc, t);
         operator.operate(&ws, &mut s, &mut input, t);
-        let now = wall_clock();
-        let seq = s.master.seq + 1;
-        master_tick(&ws, &mut s, &input, now, &mut || link.try_receive().map(|a| a.frame), &mut |f: &Frame| {
+        take_arrived(&mut arrived, &mut || link.try_receive().map(|a| a.frame));
+        let now = side.clock();
+        master_tick(&ws, &mut s, &input, now, &arrived, &mut |f: &Frame| {
             if link.send(f) {
                 sent += 1;
             }
         });
-        sent_at[seq as usize % SENT_RING] = now;
         if let Some(fb) = s.master.feedback {
-            if fb.acknowledged > last_ack && fb.acknowledged + (SENT_RING as u64) > seq {
-                let at = sent_at[fb.acknowledged as usize % SENT_RING];
-                if at.is_finite() {
-                    rtts.push((now - at) * 1e3);
-                }
+            // The round trip of each command the slave took, from the send time its feedback
+            // echoes (this side's own: the master keeps its recent ones).
+            let t1 = fb.acknowledged_sent;
+            if t1 > last_echo && s.master.sent.binary_search_by(|x| x.total_cmp(&t1)).is_ok() {
+                rtts.push((now - t1) * 1e3);
+                last_echo = t1;
             }
-            last_ack = last_ack.max(fb.acknowledged);
             let view = Some((fb.state, fb.is_homed, fb.teleop_engaged));
             if view != shown {
                 eprintln!(
@@ -396,18 +422,12 @@ pub fn master(robot: &Robot, a: &MasterArgs) -> Result<(), String> {
     for _ in 0..RELEASE_CYCLES {
         let t = ws.time(&s);
         let input = OperatorInput { engage: false, ..fulcrum_sim::run::operator_input(&ws, &sc, t) };
-        master_tick(
-            &ws,
-            &mut s,
-            &input,
-            wall_clock(),
-            &mut || link.try_receive().map(|a| a.frame),
-            &mut |f: &Frame| {
-                if link.send(f) {
-                    sent += 1;
-                }
-            },
-        );
+        take_arrived(&mut arrived, &mut || link.try_receive().map(|a| a.frame));
+        master_tick(&ws, &mut s, &input, side.clock(), &arrived, &mut |f: &Frame| {
+            if link.send(f) {
+                sent += 1;
+            }
+        });
         runner.wait();
     }
     link.close();
@@ -422,6 +442,11 @@ pub fn master(robot: &Robot, a: &MasterArgs) -> Result<(), String> {
             p99: quantile(&rtts, 0.99),
             p999: quantile(&rtts, 0.999),
         },
+        clock: ClockReport {
+            offset_ms: s.master.clock.offset() * 1e3,
+            bounds_ms: s.master.clock.bounds().map(|(lo, hi)| [lo * 1e3, hi * 1e3]),
+            samples: s.master.clock.samples,
+        },
         overruns: runner.overruns,
         state: fb.map(|f| f.state),
         teleop_engaged: fb.is_some_and(|f| f.teleop_engaged),
@@ -429,13 +454,14 @@ pub fn master(robot: &Robot, a: &MasterArgs) -> Result<(), String> {
     };
     print_report(&report, side.json, || {
         format!(
-            "master {}: {} commands sent, {} feedback received, round trip p50 {:.2} ms p99 {:.2} ms p99.9 {:.2} ms, {} overruns; slave {:?}",
+            "master {}: {} commands sent, {} feedback received, round trip p50 {:.2} ms p99 {:.2} ms p99.9 {:.2} ms, slave clock {:+.3} ms from this one, {} overruns; slave {:?}",
             side.net.arm,
             report.sent,
             report.feedback_received,
             report.round_trip_ms.p50,
             report.round_trip_ms.p99,
             report.round_trip_ms.p999,
+            report.clock.offset_ms,
             report.overruns,
             report.state
         )
@@ -505,7 +531,8 @@ pub fn echo(a: &EchoArgs) -> Result<(), String> {
                 "is_busy": f.is_busy, "teleop_engaged": f.teleop_engaged, "measured_cp": f.measured_cp.to_rows(),
                 "setpoint_cp": f.setpoint_cp.to_rows()})),
             Message::Command(c) => {
-                Ok(serde_json::json!({"servo_cp": c.servo_cp.to_rows(), "grip": c.grip, "engage": c.engage}))
+                Ok(serde_json::json!({"servo_cp": c.servo_cp.to_rows(), "grip": c.grip, "engage": c.engage,
+                    "clock_offset": c.clock_offset}))
             }
         };
         let mut line = serde_json::json!({"topic": a.topic, "seq": m.seq(), "time": m.time(),

@@ -12,6 +12,8 @@
 //!   jitter, loss, reordering, duplication), whose state is a plain value of the workstation's;
 //! - [`auth`]: every frame authenticated (and encrypted) with an AEAD keyed from a pairing
 //!   secret, against injected, modified and forged frames;
+//! - [`clock`]: the offset between the two sides' clocks, measured from the exchanges as NTP
+//!   does, so that freshness is judged on one clock across two machines;
 //! - [`description`]: the `[link]` section of a robot file (supervision timeouts, staleness);
 //! - `net` (feature `zenoh`): the network transport, the same frames over Zenoh between two
 //!   processes.
@@ -20,6 +22,7 @@
 //! the master and slave code is the same over either.
 
 pub mod auth;
+pub mod clock;
 pub mod description;
 pub mod message;
 #[cfg(feature = "zenoh")]

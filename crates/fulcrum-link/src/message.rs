@@ -9,9 +9,9 @@
 //! repeats until the feedback says it was applied: a lost message delays a press, never loses it
 //! or applies it twice.
 //!
-//! Encoding, version 1, little-endian, fixed layout (`docs/link.md`):
+//! Encoding, version 2, little-endian, fixed layout (`docs/link.md`):
 //!
-//! | bytes | command (`servo_cp`, 144 bytes) | feedback (232 bytes) |
+//! | bytes | command (`servo_cp`, 152 bytes) | feedback (248 bytes) |
 //! |---|---|---|
 //! | 0 | magic `0xF1` | magic |
 //! | 1 | version `1` | version |
@@ -23,6 +23,7 @@
 //! | 116..124 | grip (f64, 0 open to 1 closed) | 28: operating state (0 DISABLED, 1 ENABLED, 2 PAUSED, 3 FAULT); 29: engagements refused (u8, wrapping); 30..32: zero |
 //! | 124..132 | session (u64, drawn when the master side starts) | 32..128: `measured_cp`, 128..224: `setpoint_cp` (as the handle pose) |
 //! | 132..144 | 132: operator's request (0 none, 1 enable, 2 disable, 3 pause, 4 resume, 5 home, 6 unhome); 133..136 zero; 136..144: its number (u64) | 224..232: the last request number applied (u64) |
+//! | 144.. | 144..152: the master's estimate of the slave's clock less its own (f64, s; [`crate::clock`]) | 232..240: the send time of the last command accepted, as it carried it; 240..248: when the slave took it, on its clock (f64, s; both 0 before any) |
 //!
 //! The slave also publishes, for other tools, three CRTK reports (sealed as the feedback, on the
 //! slave's sequence numbers):
@@ -44,7 +45,7 @@ use nalgebra::{Matrix3, Vector3};
 /// The first byte of every frame.
 pub const MAGIC: u8 = 0xF1;
 /// The encoding's version.
-pub const VERSION: u8 = 1;
+pub const VERSION: u8 = 2;
 /// The kind byte of a `servo_cp` command.
 pub const KIND_SERVO_CP: u8 = 1;
 /// The kind byte of the slave's feedback.
@@ -62,9 +63,9 @@ pub const SETPOINT_CP_LEN: usize = 116;
 /// Length of an `operating_state` frame.
 pub const OPERATING_STATE_LEN: usize = 24;
 /// Length of an encoded command.
-pub const COMMAND_LEN: usize = 144;
+pub const COMMAND_LEN: usize = 152;
 /// Length of an encoded feedback.
-pub const FEEDBACK_LEN: usize = 232;
+pub const FEEDBACK_LEN: usize = 248;
 /// The longest frame: a feedback frame sealed ([`crate::auth::OVERHEAD`] more), with room.
 pub const FRAME_MAX: usize = 320;
 /// How far from a rotation a decoded `R` may be (`|R^T R - I|`, largest entry).
@@ -88,6 +89,9 @@ pub struct MasterCommand {
     pub session: u64,
     /// The operator's latest request (a button of the console), repeated until applied.
     pub request: Option<StateRequest>,
+    /// The master's estimate of the slave's clock less its own (s; [`crate::clock`]): the
+    /// slave ages the command from `time + clock_offset`.
+    pub clock_offset: f64,
 }
 
 /// An operator's button on the console: a CRTK `state_command`.
@@ -167,6 +171,11 @@ pub struct Feedback {
     pub setpoint_cp: Se3,
     /// The last operator request number applied (0: none).
     pub request_applied: u64,
+    /// The send time the last accepted command carried (the master's clock, s; 0 before any):
+    /// with the next two, what the master measures the clocks' offset from ([`crate::clock`]).
+    pub acknowledged_sent: f64,
+    /// When the slave took that command (its clock, s; 0 before any).
+    pub acknowledged_received: f64,
 }
 
 /// CRTK `measured_js` of the slave: its joints as its own sensors measure them.
@@ -387,6 +396,7 @@ impl MasterCommand {
             b[132] = r.command.code();
             b[136..144].copy_from_slice(&r.number.to_le_bytes());
         }
+        put_f64(&mut b, 144, self.clock_offset);
         b
     }
 }
@@ -402,6 +412,8 @@ impl Feedback {
         put_pose(&mut b, 32, &self.measured_cp);
         put_pose(&mut b, 128, &self.setpoint_cp);
         b[224..232].copy_from_slice(&self.request_applied.to_le_bytes());
+        put_f64(&mut b, 232, self.acknowledged_sent);
+        put_f64(&mut b, 240, self.acknowledged_received);
         b
     }
 }
@@ -447,6 +459,7 @@ impl Message {
                     engage: b[3] == 1,
                     session: u64_at(b, 124),
                     request,
+                    clock_offset: f64_at(b, 144)?,
                 }))
             }
             KIND_FEEDBACK => {
@@ -470,6 +483,8 @@ impl Message {
                     measured_cp: pose_at(b, 32)?,
                     setpoint_cp: pose_at(b, 128)?,
                     request_applied: u64_at(b, 224),
+                    acknowledged_sent: f64_at(b, 232)?,
+                    acknowledged_received: f64_at(b, 240)?,
                 }))
             }
             KIND_MEASURED_JS => {

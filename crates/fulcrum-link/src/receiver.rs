@@ -3,8 +3,9 @@
 //! A frame is acted on only if it decodes ([`Message::decode`]), is newer than every frame
 //! accepted before it (its sequence number above the last accepted: a repeat is `replayed`, an
 //! older one `reordered`), and is fresh (sent no longer ago than the staleness bound, on a clock
-//! the two ends share). The last accepted sequence number only ever increases: no frame can roll
-//! it back.
+//! the two ends share: a command is aged from its send time plus the master's estimate of the
+//! offset between the clocks, [`crate::clock`]). The last accepted sequence number only ever
+//! increases: no frame can roll it back.
 
 use serde::Serialize;
 
@@ -84,6 +85,10 @@ pub struct Receiver {
     /// Whether a command of another session may start a new one: the slave allows it only while
     /// teleoperation is disengaged.
     pub new_session_allowed: bool,
+    /// The last frame that decoded (and, sealed, was authentic), accepted or not, with when it
+    /// was received: what the slave echoes for the master's measure of the clocks, which must
+    /// work while an offset larger than the staleness bound makes every command stale.
+    pub last_decoded: Option<(Message, f64)>,
 }
 
 impl Receiver {
@@ -128,11 +133,12 @@ impl Receiver {
         result
     }
 
-    fn judge(&self, frame: &[u8], direction: Direction, now: f64, staleness: f64) -> Result<Message, Rejection> {
+    fn judge(&mut self, frame: &[u8], direction: Direction, now: f64, staleness: f64) -> Result<Message, Rejection> {
         let m = Message::decode(frame).map_err(|_| Rejection::Malformed)?;
         if m.direction() != direction {
             return Err(Rejection::Malformed);
         }
+        self.last_decoded = Some((m, now));
         // A new session restarts the sequence, if one may start now; then it is judged as the
         // first frame of its session.
         let last_seq = match (m, self.session) {
@@ -149,7 +155,11 @@ impl Receiver {
             Some(last) if m.seq() < last => return Err(Rejection::Reordered),
             _ => {}
         }
-        let age = now - m.time();
+        let sent = match m {
+            Message::Command(c) => c.time + c.clock_offset,
+            _ => m.time(),
+        };
+        let age = now - sent;
         if !(age <= staleness && age >= -staleness) {
             return Err(Rejection::Stale);
         }

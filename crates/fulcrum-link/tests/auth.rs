@@ -7,7 +7,16 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
 fn frame(seq: u64, time: f64) -> Frame {
-    let c = MasterCommand { seq, time, servo_cp: Se3::identity(), grip: 0.5, engage: true, session: 1, request: None };
+    let c = MasterCommand {
+        seq,
+        time,
+        servo_cp: Se3::identity(),
+        grip: 0.5,
+        engage: true,
+        session: 1,
+        request: None,
+        clock_offset: 0.0,
+    };
     Frame::new(&c.encode()).unwrap()
 }
 

@@ -15,7 +15,16 @@ fn pose(a: f64) -> Se3 {
 }
 
 fn command(seq: u64, time: f64) -> MasterCommand {
-    MasterCommand { seq, time, servo_cp: pose(0.7), grip: 0.25, engage: true, session: 77, request: None }
+    MasterCommand {
+        seq,
+        time,
+        servo_cp: pose(0.7),
+        grip: 0.25,
+        engage: true,
+        session: 77,
+        request: None,
+        clock_offset: -0.25,
+    }
 }
 
 fn feedback() -> Feedback {
@@ -31,6 +40,8 @@ fn feedback() -> Feedback {
         measured_cp: pose(0.1),
         setpoint_cp: pose(-0.2),
         request_applied: 4,
+        acknowledged_sent: 1.25,
+        acknowledged_received: 1.375,
     }
 }
 
@@ -102,7 +113,7 @@ fn the_slave_s_reports_round_trip_in_their_documented_sizes_and_a_joint_may_read
 #[test]
 fn a_bad_frame_is_refused_with_its_reason() {
     let b = command(1, 0.0).encode();
-    assert_eq!(Message::decode(&b[..10]), Err(DecodeError::Length { kind: "servo_cp", expected: 144, found: 10 }));
+    assert_eq!(Message::decode(&b[..10]), Err(DecodeError::Length { kind: "servo_cp", expected: 152, found: 10 }));
     let mut x = b;
     x[0] = 0;
     assert_eq!(Message::decode(&x), Err(DecodeError::Magic(0)));
@@ -162,7 +173,7 @@ proptest! {
         use fulcrum_link::{StateCommand as B, StateRequest};
         let buttons = [B::Enable, B::Disable, B::Pause, B::Resume, B::Home, B::Unhome];
         let request = buttons.get(button).map(|&command| StateRequest { command, number });
-        let c = MasterCommand { seq, time, servo_cp: pose(a), grip, engage, session: seq ^ 5, request };
+        let c = MasterCommand { seq, time, servo_cp: pose(a), grip, engage, session: seq ^ 5, request, clock_offset: a };
         prop_assert_eq!(Message::decode(&c.encode()), Ok(Message::Command(c)));
     }
 }
@@ -266,4 +277,75 @@ fn a_new_session_starts_only_while_allowed_and_a_retired_one_never_returns() {
     assert_eq!(r.accept(&f(2, 1, 0.0), Direction::Command, 0.0, st), Err(Rejection::Replayed));
     assert!(r.accept(&f(2, 2, 0.0), Direction::Command, 0.0, st).is_ok());
     assert_eq!(r.rejected.session, 2);
+}
+
+/// One exchange between clocks `theta` apart (slave less master): the command leaves at `t1`
+/// (master clock), takes `d1` to arrive, is held `hold`, and the feedback takes `d2` back.
+fn exchange(c: &mut fulcrum_link::clock::ClockSync, theta: f64, t1: f64, d1: f64, hold: f64, d2: f64) {
+    let t2 = t1 + d1 + theta;
+    let t3 = t2 + hold;
+    let t4 = t3 + d2 - theta;
+    c.sample(t1, t2, t3, t4);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(2000))]
+    /// Whatever the delays, the bounds hold the true offset and the estimate is within the
+    /// fastest exchange's delays (its round trip less the slave's hold) of it.
+    #[test]
+    fn the_measured_offset_is_within_the_fastest_exchange_of_the_truth(
+        theta in -100.0f64..100.0,
+        delays in proptest::collection::vec((0.0f64..0.05, 0.0f64..0.002, 0.0f64..0.05), 1..200),
+    ) {
+        let mut c = fulcrum_link::clock::ClockSync::default();
+        let mut t1 = 1.0e9;
+        let mut fastest = f64::INFINITY;
+        for &(d1, hold, d2) in &delays {
+            exchange(&mut c, theta, t1, d1, hold, d2);
+            fastest = fastest.min(d1 + d2);
+            t1 += 1e-3;
+        }
+        let (lo, hi) = c.bounds().expect("an exchange was measured");
+        // The arithmetic of times near 1e9 s rounds to about 1e-7 s.
+        prop_assert!(lo <= theta + 1e-6 && theta - 1e-6 <= hi, "{theta} outside [{lo}, {hi}]");
+        prop_assert!((c.offset() - theta).abs() <= fastest + 1e-6, "{} for {theta}, fastest {fastest}", c.offset());
+    }
+}
+
+#[test]
+fn one_clock_measures_no_offset_and_drift_is_followed() {
+    use fulcrum_link::clock::ClockSync;
+    // One clock (one machine, or the in-process link): exactly zero, so nothing is corrected.
+    let mut c = ClockSync::default();
+    assert_eq!(c.offset(), 0.0, "before any exchange");
+    let mut rng = Pcg64::seed_from_u64(3);
+    for k in 0..5000 {
+        exchange(
+            &mut c,
+            0.0,
+            10.0 + 1e-3 * f64::from(k),
+            rng.random_range(0.0..0.01),
+            5e-4,
+            rng.random_range(0.0..0.01),
+        );
+    }
+    assert_eq!(c.offset(), 0.0);
+    assert_eq!(c.samples, 5000);
+    // Not an exchange: the feedback before the command, or not finite.
+    let before = c;
+    c.sample(5.0, 5.1, 5.2, 4.0);
+    c.sample(f64::NAN, 5.1, 5.2, 6.0);
+    assert_eq!(c, before);
+    // Clocks 2 s apart that drift 100 ppm for 100 s: the estimate follows within the window's
+    // drift (two windows of 10 s, 2 ms) and the exchanges' delays (1 ms here).
+    let mut c = ClockSync::default();
+    for k in 0..100_000 {
+        let t1 = 1.0e6 + 1e-3 * f64::from(k);
+        let theta = 2.0 + 1e-4 * (t1 - 1.0e6);
+        exchange(&mut c, theta, t1, 5e-4, 2e-4, 5e-4);
+        if k % 1000 == 999 {
+            let err = (c.offset() - theta).abs();
+            assert!(err <= 3.1e-3, "at {k}: offset {} for {theta}", c.offset());
+        }
+    }
 }

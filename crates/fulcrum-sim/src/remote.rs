@@ -6,9 +6,9 @@
 //! network. Frames that arrived from the network are put on the queue of their direction, stamped
 //! with the link's clock at the cycle that takes them; what a side sends goes through its own
 //! direction's impairment (`--delay-ms` and the rest, for experiments) and leaves for the network
-//! when its arrival time comes. The link's clock is the wall clock, which the two sides share
-//! (one machine, or two with synchronised clocks: the staleness bound is also a bound on their
-//! offset).
+//! when its arrival time comes. The link's clock is each machine's wall clock; across two
+//! machines the master measures the offset between them from the exchanges and corrects for it
+//! ([`fulcrum_link::clock`]).
 
 use fulcrum_control::OperatingState;
 use fulcrum_link::sim::SimTransport;
@@ -21,22 +21,35 @@ use crate::workstation::{OperatorInput, TimedEvent, Workstation, WorkstationStat
 /// this many openings a cycle, and at worst crowds out the master's command (a safe pause).
 pub const MAX_FRAMES_PER_CYCLE: usize = 64;
 
-/// One servo cycle of the slave process: the frames that arrived, the slave side's cycle with its
-/// safety system, and the feedback to send. `now` is the wall clock (s).
+/// Takes the frames that have arrived from the network, at most [`MAX_FRAMES_PER_CYCLE`], into
+/// `into` (cleared first): a cycle takes its frames before it reads its clock, so that every
+/// frame it acts on arrived before the cycle's time. The measure of the clocks' offset rests on
+/// that order ([`fulcrum_link::clock`]): a frame stamped with a time before its own arrival would
+/// make a bound false.
+pub fn take_arrived(into: &mut Vec<Frame>, incoming: &mut dyn FnMut() -> Option<Frame>) {
+    into.clear();
+    while into.len() < MAX_FRAMES_PER_CYCLE {
+        let Some(f) = incoming() else { break };
+        into.push(f);
+    }
+}
+
+/// One servo cycle of the slave process: the frames that arrived before `now` (taken by
+/// [`take_arrived`]), the slave side's cycle with its safety system, and the feedback to send.
+/// `now` is the wall clock (s).
 pub fn slave_tick(
     sw: &SafeWorkstation,
     s: &mut SafeState,
     now: f64,
-    incoming: &mut dyn FnMut() -> Option<Frame>,
+    arrived: &[Frame],
     send: &mut dyn FnMut(&Frame),
     events: &mut Vec<TimedEvent>,
 ) {
     let ws = &sw.ws;
     s.ws.link_epoch = now - ws.time(&s.ws);
     let t = ws.link_time(&s.ws);
-    for _ in 0..MAX_FRAMES_PER_CYCLE {
-        let Some(f) = incoming() else { break };
-        s.ws.link.inject(Direction::Command, t, &f);
+    for f in arrived {
+        s.ws.link.inject(Direction::Command, t, f);
     }
     sw.slave_cycle(s, events);
     let mut out = SimTransport { link: &ws.link, state: &mut s.ws.link };
@@ -107,20 +120,21 @@ impl Reporter {
     }
 }
 
-/// One servo cycle of the master process: the feedback that arrived, the master side's cycle,
-/// the command to send, and the master device's steps. `now` is the wall clock (s).
+/// One servo cycle of the master process: the feedback that arrived before `now` (taken by
+/// [`take_arrived`]), the master side's cycle, the command to send, and the master device's
+/// steps. `now` is the wall clock (s).
 pub fn master_tick(
     ws: &Workstation,
     s: &mut WorkstationState,
     input: &OperatorInput,
     now: f64,
-    incoming: &mut dyn FnMut() -> Option<Frame>,
+    arrived: &[Frame],
     send: &mut dyn FnMut(&Frame),
 ) {
     s.link_epoch = now - ws.time(s);
     let t = ws.link_time(s);
-    while let Some(f) = incoming() {
-        s.link.inject(Direction::Feedback, t, &f);
+    for f in arrived {
+        s.link.inject(Direction::Feedback, t, f);
     }
     ws.master_side(s, input);
     let mut out = SimTransport { link: &ws.link, state: &mut s.link };

@@ -422,6 +422,7 @@ impl SafeWorkstation {
                 engage: true,
                 session: m.session,
                 request: Some(StateRequest { command: StateCommand::Disable, number: m.requests_sent + 1 }),
+                clock_offset: m.clock.offset(),
             };
             Frame::new(&cmd.encode()).expect("a command fits a frame")
         };

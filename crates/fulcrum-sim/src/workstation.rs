@@ -26,10 +26,11 @@ use fulcrum_kinematics::se3::Se3;
 use fulcrum_kinematics::slave::NewtonOptions;
 use fulcrum_kinematics::{KinematicsError, Robot, SlaveJoints};
 use fulcrum_link::auth::Key;
+use fulcrum_link::clock::ClockSync;
 use fulcrum_link::sim::{SimLink, SimLinkState, SimTransport};
 use fulcrum_link::{
-    Direction, Feedback, Frame, LinkDescription, LinkDescriptionError, MasterCommand, Message, Receiver, StateCommand,
-    StateRequest, Transport,
+    Direction, Feedback, Frame, LinkDescription, LinkDescriptionError, MasterCommand, Message, Receiver, Rejection,
+    StateCommand, StateRequest, Transport,
 };
 use fulcrum_plant::master_device::HandIntent;
 use fulcrum_plant::master_device::MasterState;
@@ -266,7 +267,16 @@ pub struct MasterSideState {
     pub request: Option<StateRequest>,
     /// Presses sent in this session (the last one's number).
     pub requests_sent: u64,
+    /// The send times of the last [`SENT_TIMES`] commands, oldest first: a feedback's echo of a
+    /// send time is this side's own only if it is one of these.
+    pub sent: std::collections::VecDeque<f64>,
+    /// The measure of the slave's clock against this side's ([`fulcrum_link::clock`]).
+    pub clock: ClockSync,
 }
+
+/// How many of its commands' send times the master side remembers: two seconds at 1 kHz, longer
+/// than any round trip the robot file's staleness bound lets through.
+pub const SENT_TIMES: usize = 2048;
 
 /// What the slave side (the robot's controller) holds: its plant, servos, mapping, states, and
 /// what the link last delivered from the master.
@@ -539,6 +549,8 @@ impl Workstation {
                 requests: std::collections::VecDeque::with_capacity(8),
                 request: None,
                 requests_sent: 0,
+                sent: std::collections::VecDeque::with_capacity(SENT_TIMES),
+                clock: ClockSync::default(),
             },
             slave: SlaveSideState {
                 plant,
@@ -853,12 +865,29 @@ impl Workstation {
             engage: input.engage,
             session: s.master.session,
             request: s.master.request,
+            clock_offset: s.master.clock.offset(),
         };
         let frame = self.seal(Frame::new(&cmd.encode()).expect("a command fits a frame"));
         self.transport(s).send(Direction::Command, &frame, t);
+        let m = &mut s.master;
+        if m.sent.len() == SENT_TIMES {
+            m.sent.pop_front();
+        }
+        m.sent.push_back(t);
         while let Some(f) = self.transport(s).receive(Direction::Feedback, t) {
-            if let Ok(Message::Feedback(fb)) = self.take(&mut s.master.receiver, &f, Direction::Feedback, t) {
-                s.master.feedback = Some(fb);
+            let m = &mut s.master;
+            let taken = self.take(&mut m.receiver, &f, Direction::Feedback, t + m.clock.offset());
+            // Every authentic feedback that echoes one of this side's commands measures the
+            // clocks, fresh or not: an offset beyond the staleness bound makes them all stale
+            // until it is measured. The next frame is aged on the new measure.
+            let decoded = !matches!(taken, Err(Rejection::Malformed | Rejection::Authentication));
+            if let (true, Some((Message::Feedback(fb), _))) = (decoded, m.receiver.last_decoded)
+                && m.sent.binary_search_by(|x| x.total_cmp(&fb.acknowledged_sent)).is_ok()
+            {
+                m.clock.sample(fb.acknowledged_sent, fb.acknowledged_received, fb.time, t);
+            }
+            if let Ok(Message::Feedback(fb)) = taken {
+                m.feedback = Some(fb);
             }
         }
     }
@@ -877,6 +906,12 @@ impl Workstation {
         let sl = &mut s.slave;
         sl.seq += 1;
         let m = &sl.machine;
+        // The last command that was authentic, accepted or not, and when it was taken: the
+        // master's measure of the clocks (fulcrum_link::clock).
+        let echo = match sl.receiver.last_decoded {
+            Some((Message::Command(c), at)) => (c.time, at),
+            _ => (0.0, 0.0),
+        };
         let fb = Feedback {
             seq: sl.seq,
             time: t,
@@ -889,6 +924,8 @@ impl Workstation {
             measured_cp: sl.measured_cp,
             setpoint_cp: sl.setpoint_cp,
             request_applied: sl.request_applied,
+            acknowledged_sent: echo.0,
+            acknowledged_received: echo.1,
         };
         let frame = self.seal(Frame::new(&fb.encode()).expect("a feedback fits a frame"));
         self.transport(s).send(Direction::Feedback, &frame, t);
@@ -900,7 +937,7 @@ impl Workstation {
     }
 
     /// A frame taken off the link by a receiving end: opened first when the link has a key.
-    fn take(&self, r: &mut Receiver, f: &Frame, d: Direction, t: f64) -> Result<Message, fulcrum_link::Rejection> {
+    fn take(&self, r: &mut Receiver, f: &Frame, d: Direction, t: f64) -> Result<Message, Rejection> {
         let staleness = self.link_description.staleness;
         match &self.link_key {
             Some(k) => r.accept_sealed(k, f.as_bytes(), d, t, staleness),

@@ -175,6 +175,7 @@ fn forged_tampered_replayed_and_flooding_frames_never_move_the_slave() {
                         command: fulcrum_link::StateCommand::Disable,
                         number: 1_000,
                     }),
+                    clock_offset: 0.0,
                 };
                 let plain = Frame::new(&far.encode()).unwrap();
                 let inject = |s: &mut fulcrum_sim::WorkstationState, f: &Frame| s.link.inject(Direction::Command, t, f);
@@ -206,6 +207,7 @@ fn forged_tampered_replayed_and_flooding_frames_never_move_the_slave() {
                             engage: input.engage,
                             session: s.master.session,
                             request: s.master.request,
+                            clock_offset: s.master.clock.offset(),
                         }
                         .encode(),
                     )
