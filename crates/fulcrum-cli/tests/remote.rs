@@ -182,7 +182,7 @@ fn a_master_whose_clock_is_seconds_off_measures_the_offset_and_its_commands_are_
     assert!((offset + 3000.0).abs() <= n(&mr, "round_trip_ms.p50"), "within a round trip: {mr}");
     // Only the commands sent before the first exchange came back were stale.
     let stale = n(&sr, "commands.rejected.stale");
-    assert!(stale >= 1.0 && stale <= 50.0, "{sr}");
+    assert!((1.0..=50.0).contains(&stale), "{sr}");
     assert!(n(&sr, "commands.accepted") >= 0.95 * n(&sr, "commands.received"), "{sr}");
 }
 
