@@ -23,7 +23,7 @@ fn command(seq: u64, time: f64) -> MasterCommand {
         engage: true,
         session: 77,
         request: None,
-        clock_offset: -0.25,
+        clock_offset: 0.0,
     }
 }
 
@@ -47,10 +47,11 @@ fn feedback() -> Feedback {
 
 #[test]
 fn messages_round_trip_bit_for_bit_in_their_documented_sizes() {
-    let c = command(42, 0.123);
+    let c = MasterCommand { clock_offset: -0.25, ..command(42, 0.123) };
     let b = c.encode();
     assert_eq!(b.len(), COMMAND_LEN);
-    assert_eq!(&b[..4], &[0xF1, 1, 1, 1]);
+    assert_eq!(&b[..4], &[0xF1, 2, 1, 1]);
+    assert_eq!(f64::from_le_bytes(b[144..152].try_into().unwrap()), -0.25);
     assert_eq!(u64::from_le_bytes(b[4..12].try_into().unwrap()), 42);
     assert_eq!(Message::decode(&b), Ok(Message::Command(c)));
     let f = feedback();
@@ -117,9 +118,10 @@ fn a_bad_frame_is_refused_with_its_reason() {
     let mut x = b;
     x[0] = 0;
     assert_eq!(Message::decode(&x), Err(DecodeError::Magic(0)));
+    // A frame of version 1 (before the clock fields) is refused.
     let mut x = b;
-    x[1] = 2;
-    assert_eq!(Message::decode(&x), Err(DecodeError::Version(2)));
+    x[1] = 1;
+    assert_eq!(Message::decode(&x), Err(DecodeError::Version(1)));
     let mut x = b;
     x[2] = 9;
     assert_eq!(Message::decode(&x), Err(DecodeError::Kind(9)));
@@ -197,6 +199,11 @@ fn the_receiver_drops_repeats_older_frames_stale_ones_and_the_wrong_kind_and_nev
     let c = r.rejected;
     assert_eq!((c.replayed, c.reordered, c.stale, c.malformed), (1, 1, 2, 2));
     assert!((r.longest_gap - 0.01).abs() < 1e-12);
+    // A command is aged on the receiver's clock: its send time plus the master's measure of the
+    // clocks' offset. Sent at 0.52 on a clock 0.5 s behind, it is fresh at 1.02.
+    let behind = MasterCommand { clock_offset: 0.5, ..command(7, 0.52) }.encode();
+    assert!(r.accept(&behind, Direction::Command, 1.02, staleness).is_ok());
+    assert_eq!(r.accept(&f(8, 0.52), Direction::Command, 1.03, staleness), Err(Rejection::Stale), "without it, stale");
 }
 
 /// Sends one command a millisecond for `n` ms through `link`, receiving at every millisecond;
