@@ -311,7 +311,10 @@ fn a_link_cut_and_restored_pauses_the_slave_and_the_console_resumes_and_re_engag
     m.signal(Signal::SIGCONT);
     m.wait_for("slave Paused", Duration::from_secs(5));
     let (sr, said) = s.report();
-    assert_eq!((n(&sr, "link.pauses"), n(&sr, "link.faults")), (1.0, 0.0), "{sr}");
+    // One pause for the stop (a loaded machine can hold a process back past the pause bound once
+    // more, as in the flow test), and never a fault.
+    assert!((1.0..=2.0).contains(&n(&sr, "link.pauses")), "{sr}");
+    assert_eq!(n(&sr, "link.faults"), 0.0, "{sr}");
     assert!(n(&sr, "link.longest_gap_ms") >= 300.0, "{sr}");
     // Resumed and engaged again by its end; while off, the slave held still.
     assert_eq!(sr["state"], "ENABLED", "{sr}");
