@@ -395,14 +395,15 @@ pub fn master(robot: &Robot, a: &MasterArgs) -> Result<(), String> {
                 sent += 1;
             }
         });
+        // The round trip of each exchange the master side measured the clocks on: a command of
+        // its own that the slave's feedback echoed, once.
+        if let Some((t1, t4)) = s.master.clock.last_exchange
+            && t1 > last_echo
+        {
+            rtts.push((t4 - t1) * 1e3);
+            last_echo = t1;
+        }
         if let Some(fb) = s.master.feedback {
-            // The round trip of each command the slave took, from the send time its feedback
-            // echoes (this side's own: the master keeps its recent ones).
-            let t1 = fb.acknowledged_sent;
-            if t1 > last_echo && s.master.sent.binary_search_by(|x| x.total_cmp(&t1)).is_ok() {
-                rtts.push((now - t1) * 1e3);
-                last_echo = t1;
-            }
             let view = Some((fb.state, fb.is_homed, fb.teleop_engaged));
             if view != shown {
                 eprintln!(

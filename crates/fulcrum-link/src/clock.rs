@@ -47,6 +47,9 @@ pub struct ClockSync {
     previous: Option<Window>,
     /// Exchanges taken.
     pub samples: u64,
+    /// The last exchange taken: when its command was sent and its feedback arrived (the
+    /// master's clock, s), so `t4 - t1` is its round trip.
+    pub last_exchange: Option<(f64, f64)>,
 }
 
 impl ClockSync {
@@ -62,6 +65,7 @@ impl ClockSync {
             return;
         }
         self.samples += 1;
+        self.last_exchange = Some((t1, t4));
         match &mut self.current {
             // A window the clocks' drift made inconsistent begins again at this exchange.
             Some(w) if t4 - w.since < WINDOW_S && w.lo.max(lo) <= w.hi.min(hi) => {

@@ -23,7 +23,7 @@
 //! | 116..124 | grip (f64, 0 open to 1 closed) | 28: operating state (0 DISABLED, 1 ENABLED, 2 PAUSED, 3 FAULT); 29: engagements refused (u8, wrapping); 30..32: zero |
 //! | 124..132 | session (u64, drawn when the master side starts) | 32..128: `measured_cp`, 128..224: `setpoint_cp` (as the handle pose) |
 //! | 132..144 | 132: operator's request (0 none, 1 enable, 2 disable, 3 pause, 4 resume, 5 home, 6 unhome); 133..136 zero; 136..144: its number (u64) | 224..232: the last request number applied (u64) |
-//! | 144.. | 144..152: the master's estimate of the slave's clock less its own (f64, s; [`crate::clock`]) | 232..240: the send time of the last command accepted, as it carried it; 240..248: when the slave took it, on its clock (f64, s; both 0 before any) |
+//! | 144.. | 144..152: the master's estimate of the slave's clock less its own (f64, s; [`crate::clock`]) | 232..240: the send time of the last authentic command, accepted or not, as it carried it; 240..248: when the slave took it, on its clock (f64, s; both 0 before any) |
 //!
 //! The slave also publishes, for other tools, three CRTK reports (sealed as the feedback, on the
 //! slave's sequence numbers):
@@ -171,8 +171,9 @@ pub struct Feedback {
     pub setpoint_cp: Se3,
     /// The last operator request number applied (0: none).
     pub request_applied: u64,
-    /// The send time the last accepted command carried (the master's clock, s; 0 before any):
-    /// with the next two, what the master measures the clocks' offset from ([`crate::clock`]).
+    /// The send time the last authentic command carried, accepted or not (the master's clock, s;
+    /// 0 before any): with the next field and this frame's send time, what the master measures
+    /// the clocks' offset from ([`crate::clock`]), also while an offset makes every command stale.
     pub acknowledged_sent: f64,
     /// When the slave took that command (its clock, s; 0 before any).
     pub acknowledged_received: f64,
