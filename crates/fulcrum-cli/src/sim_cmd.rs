@@ -313,8 +313,17 @@ fn parse_fault(text: &str) -> Result<fulcrum_sim::safety::Fault, String> {
 /// The eq. (44) table for a person.
 pub fn table(s: &Summary) -> String {
     let mut t = format!(
-        "Tracking, {} on {} (Sec. V, eq. (44)); engaged {:.1} s\n\n  {:<8} {:>12} {:>12} {:>14} {:>14}\n",
-        s.scenario, s.robot, s.engaged_s, "joint", "RMS error", "paper", "latency (ms)", "paper (ms)"
+        "Tracking, {} on {} (Sec. V, eq. (44)), as the robot's sensors measure it; true: against the joint's true position; engaged {:.1} s\n\n  {:<8} {:>12} {:>12} {:>14} {:>14} {:>12} {:>12}\n",
+        s.scenario,
+        s.robot,
+        s.engaged_s,
+        "joint",
+        "RMS error",
+        "paper",
+        "latency (ms)",
+        "paper (ms)",
+        "true RMS",
+        "true (ms)"
     );
     for (name, j) in &s.joints {
         let paper = j.paper.map_or("-".into(), |p| format!("{} {}", p.rms_error, j.unit));
@@ -324,14 +333,14 @@ pub fn table(s: &Summary) -> String {
             _ => "-".into(),
         });
         t += &format!(
-            "  {:<8} {:>8.3} {:<3} {:>12} {:>14.1} {:>14}\n",
-            name, j.rms_error, j.unit, paper, j.latency_ms, lat
+            "  {:<8} {:>8.3} {:<3} {:>12} {:>14.1} {:>14} {:>8.3} {:<3} {:>12.1}\n",
+            name, j.rms_error, j.unit, paper, j.latency_ms, lat, j.true_rms_error, j.unit, j.true_latency_ms
         );
     }
     if let Some(g) = &s.gripper {
         t += &format!(
-            "  {:<8} {:>8.3} {:<3} {:>12} {:>14.1} {:>14}\n",
-            "gripper", g.rms_error, g.unit, "-", g.latency_ms, "-"
+            "  {:<8} {:>8.3} {:<3} {:>12} {:>14.1} {:>14} {:>8.3} {:<3} {:>12.1}\n",
+            "gripper", g.rms_error, g.unit, "-", g.latency_ms, "-", g.true_rms_error, g.unit, g.true_latency_ms
         );
     }
     t
@@ -342,8 +351,8 @@ fn report(s: &Summary, sc: &Scenario, log: Option<&Path>) -> String {
         "# fulcrum sim: {} on {}\n\n{}\n\nSeed {}, {} servo cycles ({} s simulated, {:.1} s engaged), real-time factor {:.0}.\n\n",
         sc.name, s.robot, sc.description, s.seed, s.cycles, s.duration_s, s.engaged_s, s.realtime_factor
     );
-    r += "## Tracking (Sec. V, eq. (44))\n\nRMS of setpoint minus the joint's true position while teleoperation is engaged; latency is the delay that best aligns the setpoint with the motion (measured from the signals).\n\n";
-    r += "| joint | RMS error | paper | latency (ms) | paper (ms) | max error | RMS after aligning | RMS motion |\n|---|---|---|---|---|---|---|---|\n";
+    r += "## Tracking (Sec. V, eq. (44))\n\nRMS of setpoint minus the joint as the robot's own sensors measure it (motor encoders, the analog sensors of the roll and the gripper), as the paper measured it, while teleoperation is engaged; latency is the delay that best aligns the setpoint with the motion (measured from the signals). The true columns measure the same against the joint's true position, which the sensors do not see through backlash and compliance.\n\n";
+    r += "| joint | RMS error | paper | latency (ms) | paper (ms) | true RMS error | true latency (ms) | max error | RMS after aligning | RMS motion |\n|---|---|---|---|---|---|---|---|---|---|\n";
     let rows =
         s.joints.iter().map(|(n, j)| (n.to_string(), j)).chain(s.gripper.iter().map(|g| ("gripper".to_string(), g)));
     for (name, j) in rows {
@@ -358,15 +367,26 @@ fn report(s: &Summary, sc: &Scenario, log: Option<&Path>) -> String {
             )
         });
         r += &format!(
-            "| {name} | {:.3} {} | {paper} | {:.1} | {lat} | {:.3} {} | {:.3} {} | {:.3} {} |\n",
-            j.rms_error, j.unit, j.latency_ms, j.max_error, j.unit, j.rms_error_aligned, j.unit, j.motion_rms, j.unit
+            "| {name} | {:.3} {} | {paper} | {:.1} | {lat} | {:.3} {} | {:.1} | {:.3} {} | {:.3} {} | {:.3} {} |\n",
+            j.rms_error,
+            j.unit,
+            j.latency_ms,
+            j.true_rms_error,
+            j.unit,
+            j.true_latency_ms,
+            j.max_error,
+            j.unit,
+            j.rms_error_aligned,
+            j.unit,
+            j.motion_rms,
+            j.unit
         );
     }
     r += &format!(
         "\nClamped setpoints (out of the slave's reach, replaced by the nearest reachable): {}.\n\n",
         s.clamped_setpoints
     );
-    r += "![Tracking, commanded dashed, actual solid](tracking.svg)\n\n";
+    r += "![Tracking: commanded dashed, measured by the sensors thin, true solid](tracking.svg)\n\n";
     let phases = sc.phases();
     if !phases.is_empty() {
         r += "## Phases\n\n| start (s) | duration (s) | phase | what |\n|---|---|---|---|\n";
@@ -423,7 +443,7 @@ fn report(s: &Summary, sc: &Scenario, log: Option<&Path>) -> String {
     r
 }
 
-/// Fig. 13: commanded (dashed) and actual (solid) motion of every joint.
+/// Fig. 13: commanded (dashed), measured (thin) and true (solid) motion of every joint.
 pub struct TrackingFigure<'a> {
     /// The trace.
     pub trace: &'a Trace,
@@ -435,7 +455,10 @@ impl plot::Figure for TrackingFigure<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
         let tr = self.trace;
         let root = root
-            .titled(&format!("Tracking: {} (commanded dashed, actual solid)", self.title), ("sans-serif", 26))
+            .titled(
+                &format!("Tracking: {} (commanded dashed, measured by the sensors thin green, true solid)", self.title),
+                ("sans-serif", 26),
+            )
             .map_err(plot::err)?;
         let panels = root.split_evenly((4, 2));
         let step = (tr.len() / 3000).max(1);
@@ -444,7 +467,9 @@ impl plot::Figure for TrackingFigure<'_> {
             let (unit, f) = if k < 3 || k == 6 { ("mm", 1e3) } else { ("deg", 180.0 / std::f64::consts::PI) };
             let sp: Vec<(f64, f64)> = idx.iter().map(|&i| (tr.time[i], tr.setpoint[i][k] * f)).collect();
             let ac: Vec<(f64, f64)> = idx.iter().map(|&i| (tr.time[i], tr.actual[i][k] * f)).collect();
-            let (lo, hi) = sp.iter().chain(&ac).fold((f64::MAX, f64::MIN), |(l, h), p| (l.min(p.1), h.max(p.1)));
+            let me: Vec<(f64, f64)> = idx.iter().map(|&i| (tr.time[i], tr.measured[i][k] * f)).collect();
+            let (lo, hi) =
+                sp.iter().chain(&ac).chain(&me).fold((f64::MAX, f64::MIN), |(l, h), p| (l.min(p.1), h.max(p.1)));
             // No finite value at all (a sensor failed from the start): an empty panel.
             let (lo, hi) = if lo <= hi { (lo, hi) } else { (-1.0, 1.0) };
             let pad = ((hi - lo) * 0.08).max(1e-3);
@@ -460,6 +485,9 @@ impl plot::Figure for TrackingFigure<'_> {
             // Values that are not finite are gaps in the lines.
             for run in plot::finite_runs(&ac) {
                 chart.draw_series(LineSeries::new(run.iter().copied(), BLUE.stroke_width(2))).map_err(plot::err)?;
+            }
+            for run in plot::finite_runs(&me) {
+                chart.draw_series(LineSeries::new(run.iter().copied(), GREEN.stroke_width(1))).map_err(plot::err)?;
             }
             for run in plot::finite_runs(&sp) {
                 chart
@@ -489,7 +517,8 @@ pub fn plot_log(a: &PlotArgs) -> Result<(), String> {
     let files =
         plot::png_and_svg(&dir.join("tracking"), (1400, 1400), &TrackingFigure { trace: &trace, title: &name })?;
     println!("{} cycles read; wrote {} and {}", trace.len(), files[0].display(), files[1].display());
-    let bad = trace.setpoint.iter().chain(&trace.actual).flatten().filter(|x| !x.is_finite()).count();
+    let bad =
+        trace.setpoint.iter().chain(&trace.measured).chain(&trace.actual).flatten().filter(|x| !x.is_finite()).count();
     if bad > 0 {
         eprintln!(
             "{}: {bad} joint values are not finite (logged as null: a failed sensor or an injected fault); drawn as gaps",

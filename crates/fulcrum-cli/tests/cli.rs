@@ -244,15 +244,22 @@ fn sim_writes_the_summary_report_plots_and_log_and_plot_redraws_them() {
     for (j, unit) in [("l0", "mm"), ("l1", "mm"), ("l2", "mm"), ("theta0", "deg"), ("theta1", "deg"), ("theta2", "deg")]
     {
         let e = &v["joints"][j];
-        // The twin's tracking (docs/results.md): sub-millimetre on the legs, degrees on the
-        // hydraulic roll with its line's lag, a tendon's stretch on the yaw.
-        let (rms, lat) = (e["rms_error"].as_f64().unwrap(), e["latency_ms"].as_f64().unwrap());
-        let (rms_range, lat_range) = match j {
-            "theta1" => (0.5..15.0, 60.0..200.0),
-            "theta2" => (0.05..2.0, 5.0..60.0),
-            _ => (0.01..0.5, 0.5..20.0),
+        // The twin's tracking (docs/results.md), by the sensors: sub-millimetre on the legs,
+        // degrees on the hydraulic roll with its line's lag; against the true joint, the yaw
+        // also shows its tendons' stretch, which its motor encoder does not see.
+        let f = |k: &str| e[k].as_f64().unwrap_or_else(|| panic!("{j}.{k} missing"));
+        let (rms, lat, true_rms, true_lat) =
+            (f("rms_error"), f("latency_ms"), f("true_rms_error"), f("true_latency_ms"));
+        let (rms_range, lat_range, true_rms_range, true_lat_range) = match j {
+            "theta1" => (0.5..15.0, 60.0..200.0, 0.5..15.0, 60.0..200.0),
+            "theta2" => (0.02..0.5, 0.5..20.0, 0.2..2.0, 5.0..60.0),
+            _ => (0.01..0.5, 0.5..20.0, 0.01..0.5, 0.5..30.0),
         };
         assert!(rms_range.contains(&rms) && lat_range.contains(&lat), "{j}: {rms} {unit}, {lat} ms");
+        assert!(
+            true_rms_range.contains(&true_rms) && true_lat_range.contains(&true_lat),
+            "{j} true: {true_rms} {unit}, {true_lat} ms"
+        );
         assert_eq!(e["unit"], unit, "{j}");
         assert!(e["paper"]["rms_error"].as_f64().unwrap() > 0.0, "{j}");
     }

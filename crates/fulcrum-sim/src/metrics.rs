@@ -1,10 +1,16 @@
 //! The measurements of Sec. V: RMS tracking error per joint, eq. (44), and latency per joint.
 //!
-//! The error is the setpoint (from the slave inverse kinematics) minus the joint's true position,
-//! over the cycles in which teleoperation is engaged. The latency is measured from the signals:
-//! the delay `tau` that best aligns the commanded and the actual motion, i.e. minimises
-//! `RMS(setpoint(t - tau) - actual(t))`, searched over whole servo cycles (coarse, then fine about the coarse minimum) and refined by a parabola
-//! through the minimum and its neighbours.
+//! The error is the setpoint (from the slave inverse kinematics) minus the joint's position, over
+//! the cycles in which teleoperation is engaged, the position taken two ways ([`Measure`]): as
+//! the robot's own sensors measure it (the motor encoders of the linear joints, theta0 and the
+//! yaw, the analog sensors of the roll and the gripper, compensated into joint positions), which
+//! is how the paper measured eq. (44), and the joint's true position, which only a simulation
+//! knows. The two differ by what the sensors cannot see: the backlash and compliance between a
+//! motor and its joint, a sensor's noise and calibration error. The latency is measured from the
+//! signals: the delay `tau` that best aligns the commanded and the followed motion, i.e.
+//! minimises `RMS(setpoint(t - tau) - position(t))`, searched over whole servo cycles (coarse,
+//! then fine about the coarse minimum) and refined by a parabola through the minimum and its
+//! neighbours.
 
 use serde::Serialize;
 
@@ -15,6 +21,8 @@ pub struct Trace {
     pub time: Vec<f64>,
     /// Setpoints `l0 l1 l2 theta0 theta1 theta2 gripper`.
     pub setpoint: Vec<[f64; 7]>,
+    /// The joints as the slave's sensors measure them (`measured_js`), same order.
+    pub measured: Vec<[f64; 7]>,
     /// True joint positions, same order.
     pub actual: Vec<[f64; 7]>,
     /// Whether teleoperation was engaged.
@@ -23,9 +31,10 @@ pub struct Trace {
 
 impl Trace {
     /// Appends one cycle.
-    pub fn push(&mut self, t: f64, setpoint: [f64; 7], actual: [f64; 7], engaged: bool) {
+    pub fn push(&mut self, t: f64, setpoint: [f64; 7], measured: [f64; 7], actual: [f64; 7], engaged: bool) {
         self.time.push(t);
         self.setpoint.push(setpoint);
+        self.measured.push(measured);
         self.actual.push(actual);
         self.engaged.push(engaged);
     }
@@ -40,20 +49,37 @@ impl Trace {
         self.time.is_empty()
     }
 
+    /// The positions a measure compares the setpoints with.
+    pub fn positions(&self, m: Measure) -> &[[f64; 7]] {
+        match m {
+            Measure::Sensors => &self.measured,
+            Measure::Truth => &self.actual,
+        }
+    }
+
     /// Cycles engaged.
     pub fn engaged_cycles(&self) -> usize {
         self.engaged.iter().filter(|e| **e).count()
     }
 }
 
+/// Which position the tracking is measured against.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Measure {
+    /// The joint as the robot's own sensors measure it: the paper's way (Sec. V).
+    Sensors,
+    /// The joint's true position (the simulation's ground truth).
+    Truth,
+}
+
 /// What was measured for one joint.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct JointTracking {
-    /// RMS of setpoint minus actual, engaged cycles (SI: m or rad).
+    /// RMS of setpoint minus position, engaged cycles (SI: m or rad).
     pub rms: f64,
     /// Largest magnitude of the error (SI).
     pub max: f64,
-    /// The delay that best aligns setpoint and actual (s).
+    /// The delay that best aligns setpoint and position (s).
     pub latency: f64,
     /// RMS of the error left once the setpoint is delayed by the latency (SI): what the delay does
     /// not explain.
@@ -65,12 +91,12 @@ pub struct JointTracking {
 /// Step of the coarse latency search (cycles): the error-versus-lag curve is smooth on this scale.
 const COARSE: usize = 5;
 
-/// RMS of `setpoint[i - lag] - actual[i]` over cycles engaged at both `i` and `i - lag`.
-fn rms_at_lag(tr: &Trace, k: usize, lag: usize) -> Option<f64> {
+/// RMS of `setpoint[i - lag] - position[i]` over cycles engaged at both `i` and `i - lag`.
+fn rms_at_lag(tr: &Trace, position: &[[f64; 7]], k: usize, lag: usize) -> Option<f64> {
     let (mut sum, mut n) = (0.0, 0usize);
-    for i in lag..tr.len() {
+    for (i, p) in position.iter().enumerate().skip(lag) {
         if tr.engaged[i] && tr.engaged[i - lag] {
-            let e = tr.setpoint[i - lag][k] - tr.actual[i][k];
+            let e = tr.setpoint[i - lag][k] - p[k];
             sum += e * e;
             n += 1;
         }
@@ -78,16 +104,18 @@ fn rms_at_lag(tr: &Trace, k: usize, lag: usize) -> Option<f64> {
     (n > 0).then(|| (sum / n as f64).sqrt())
 }
 
-/// The tracking of joint `k` (0..7), with latency searched up to `max_lag` cycles of `dt` s.
-pub fn joint_tracking(tr: &Trace, k: usize, dt: f64, max_lag: usize) -> Option<JointTracking> {
-    let rms = rms_at_lag(tr, k, 0)?;
+/// The tracking of joint `k` (0..7) by the measure `m`, with latency searched up to `max_lag`
+/// cycles of `dt` s.
+pub fn joint_tracking(tr: &Trace, m: Measure, k: usize, dt: f64, max_lag: usize) -> Option<JointTracking> {
+    let position = tr.positions(m);
+    let rms = rms_at_lag(tr, position, k, 0)?;
     let engaged: Vec<usize> = (0..tr.len()).filter(|&i| tr.engaged[i]).collect();
-    let max = engaged.iter().map(|&i| (tr.setpoint[i][k] - tr.actual[i][k]).abs()).fold(0.0, f64::max);
+    let max = engaged.iter().map(|&i| (tr.setpoint[i][k] - position[i][k]).abs()).fold(0.0, f64::max);
     let mean = engaged.iter().map(|&i| tr.setpoint[i][k]).sum::<f64>() / engaged.len() as f64;
     let motion_rms =
         (engaged.iter().map(|&i| (tr.setpoint[i][k] - mean).powi(2)).sum::<f64>() / engaged.len() as f64).sqrt();
     // Coarse search every COARSE cycles, then every cycle about the coarse minimum.
-    let at = |l: usize| rms_at_lag(tr, k, l).unwrap_or(f64::INFINITY);
+    let at = |l: usize| rms_at_lag(tr, position, k, l).unwrap_or(f64::INFINITY);
     let argmin = |lags: &mut dyn Iterator<Item = usize>| {
         lags.map(|l| (l, at(l))).fold((0, f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a })
     };

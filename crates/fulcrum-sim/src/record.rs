@@ -375,10 +375,11 @@ impl<W: Write + Seek> Recorder for McapRecorder<W> {
     }
 }
 
-/// The tracking trace read back from a log: time, setpoint and actual joints of every cycle
-/// while teleoperation was engaged.
+/// The tracking trace read back from a log: time, setpoint, measured and actual joints of every
+/// cycle, and whether teleoperation was engaged.
 pub fn read_tracking(bytes: &[u8]) -> Result<crate::metrics::Trace, RecordError> {
     let mut setpoints: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+    let mut measured: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
     let mut actual: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
     let mut engaged: BTreeMap<u64, bool> = BTreeMap::new();
     for m in mcap::MessageStream::new(bytes)? {
@@ -386,6 +387,9 @@ pub fn read_tracking(bytes: &[u8]) -> Result<crate::metrics::Trace, RecordError>
         match m.channel.topic.as_str() {
             "/slave/setpoint_js" => {
                 setpoints.insert(m.log_time, serde_json::from_slice::<JointStateRead>(&m.data)?.position);
+            }
+            "/slave/measured_js" => {
+                measured.insert(m.log_time, serde_json::from_slice::<JointStateRead>(&m.data)?.position);
             }
             "/slave/actual_js" => {
                 actual.insert(m.log_time, serde_json::from_slice::<JointStateRead>(&m.data)?.position);
@@ -397,19 +401,19 @@ pub fn read_tracking(bytes: &[u8]) -> Result<crate::metrics::Trace, RecordError>
             _ => {}
         }
     }
-    if setpoints.is_empty() {
-        return Err(RecordError::Content("the log has no /slave/setpoint_js messages".into()));
+    for (topic, messages) in [("setpoint_js", &setpoints), ("measured_js", &measured), ("actual_js", &actual)] {
+        if messages.is_empty() {
+            return Err(RecordError::Content(format!("the log has no /slave/{topic} messages")));
+        }
     }
     let mut trace = crate::metrics::Trace::default();
     for (t, sp) in &setpoints {
-        let (Some(a), Some(&e)) = (actual.get(t), engaged.get(t)) else { continue };
-        if sp.len() != 7 || a.len() != 7 {
-            return Err(RecordError::Content(format!(
-                "a joint state at {t} ns has {} positions, expected 7",
-                sp.len()
-            )));
+        let (Some(m), Some(a), Some(&e)) = (measured.get(t), actual.get(t), engaged.get(t)) else { continue };
+        if let Some(n) = [sp, m, a].iter().map(|v| v.len()).find(|&n| n != 7) {
+            return Err(RecordError::Content(format!("a joint state at {t} ns has {n} positions, expected 7")));
         }
-        trace.push(*t as f64 * 1e-9, std::array::from_fn(|k| sp[k]), std::array::from_fn(|k| a[k]), e);
+        let at = |v: &[f64]| std::array::from_fn(|k| v[k]);
+        trace.push(*t as f64 * 1e-9, at(sp), at(m), at(a), e);
     }
     Ok(trace)
 }

@@ -15,7 +15,7 @@ use fulcrum_plant::master_device::HandIntent;
 use nalgebra::Matrix3;
 use serde::Serialize;
 
-use crate::metrics::{JointTracking, Trace, joint_tracking};
+use crate::metrics::{JointTracking, Measure, Trace, joint_tracking};
 use crate::record::{RecordError, Recorder};
 use crate::scenario::{HandSample, Motion, Scenario};
 use crate::workstation::{OperatorInput, TimedEvent, Workstation, WorkstationState};
@@ -66,19 +66,25 @@ pub struct PaperValue {
     pub latency_below_ms: Option<f64>,
 }
 
-/// One joint of the summary, in the units of eq. (44).
+/// One joint of the summary, in the units of eq. (44). The tracking is measured as the paper
+/// measured it, against the joint as the robot's own sensors see it (`measured_js`); the
+/// `true_` fields measure it against the joint's true position.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct JointSummary {
-    /// RMS tracking error.
+    /// RMS tracking error, setpoint minus the measured joint.
     pub rms_error: f64,
     /// `mm` or `deg`.
     pub unit: &'static str,
-    /// Latency (ms), measured from the signals.
+    /// Latency (ms), measured from the setpoint and the measured joint.
     pub latency_ms: f64,
-    /// Largest error.
+    /// Largest error, setpoint minus the measured joint.
     pub max_error: f64,
-    /// RMS error left after aligning by the latency.
+    /// RMS error left after aligning by the latency, against the measured joint.
     pub rms_error_aligned: f64,
+    /// RMS tracking error, setpoint minus the joint's true position.
+    pub true_rms_error: f64,
+    /// Latency (ms), from the setpoint and the joint's true position.
+    pub true_latency_ms: f64,
     /// RMS motion asked of the joint.
     pub motion_rms: f64,
     /// The paper's value, for the six joints of eq. (44).
@@ -338,7 +344,7 @@ fn drive<S, R: Recorder>(
         recorder.record_safety(&safety[safety_mark..])?;
         mark = events.len();
         safety_mark = safety.len();
-        trace.push(t, w.slave.setpoint, w.slave.actual, w.slave.machine.teleop_engaged);
+        trace.push(t, w.slave.setpoint, w.slave.measured, w.slave.actual, w.slave.machine.teleop_engaged);
         if w.cycle.is_multiple_of(1000) {
             progress(w.cycle, total);
         }
@@ -361,7 +367,8 @@ pub fn summarise(
     let empty = JointTracking { rms: 0.0, max: 0.0, latency: 0.0, rms_aligned: 0.0, motion_rms: 0.0 };
     let unit = |k: usize| if k < 3 || k == 6 { ("mm", 1e3) } else { ("deg", 180.0 / std::f64::consts::PI) };
     let entry = |k: usize, paper: Option<PaperValue>| {
-        let jt = joint_tracking(trace, k, ws.dt, max_lag).unwrap_or(empty);
+        let jt = joint_tracking(trace, Measure::Sensors, k, ws.dt, max_lag).unwrap_or(empty);
+        let truth = joint_tracking(trace, Measure::Truth, k, ws.dt, max_lag).unwrap_or(empty);
         let (u, f) = unit(k);
         JointSummary {
             rms_error: jt.rms * f,
@@ -369,6 +376,8 @@ pub fn summarise(
             latency_ms: jt.latency * 1e3,
             max_error: jt.max * f,
             rms_error_aligned: jt.rms_aligned * f,
+            true_rms_error: truth.rms * f,
+            true_latency_ms: truth.latency * 1e3,
             motion_rms: jt.motion_rms * f,
             paper,
         }

@@ -268,7 +268,44 @@ fn the_same_inputs_give_the_same_run_and_the_same_log_bytes() {
                 (back.setpoint[i][k] - trace_a.setpoint[i][k]).abs() <= 1e-12 * (1.0 + trace_a.setpoint[i][k].abs())
             );
             assert!((back.actual[i][k] - trace_a.actual[i][k]).abs() <= 1e-12 * (1.0 + trace_a.actual[i][k].abs()));
+            let m = trace_a.measured[i][k];
+            assert!(
+                (back.measured[i][k] - m).abs() <= 1e-12 * (1.0 + m.abs())
+                    || (m.is_nan() && back.measured[i][k].is_nan())
+            );
         }
+    }
+}
+
+/// Three seconds of the built-in suturing on the 1999 robot with the linear joints' nut backlash
+/// set to `backlash` (m).
+fn with_nut_backlash(backlash: f64) -> fulcrum_sim::Summary {
+    let mut d = fulcrum_kinematics::description::RobotDescription::berkeley_ucsf_1999();
+    let plant = d.plant.as_mut().expect("the built-in robot has a plant");
+    let t = plant["linear_joint"]["transmission"].as_table_mut().expect("a transmission table");
+    t.insert("backlash".into(), toml::Value::Float(backlash));
+    let ws = Workstation::new(Robot::new(d)).expect("the robot assembles");
+    let sc = Scenario::built_in("suturing").unwrap();
+    let opts = RunOptions { duration: Some(3.0), seed: 1 };
+    fulcrum_sim::run(&ws, &sc, &opts, &mut NoRecord, |_, _| {}).unwrap().summary
+}
+
+#[test]
+fn the_sensors_do_not_see_the_backlash_between_motor_and_joint() {
+    // The linear joints' encoders are on the motors, the nut's backlash between the screw and the
+    // joint: the servo closes its loop on the motor, so the sensors see the motor track the
+    // setpoint while the joint trails it across the play. Tracking as the sensors measure it (the
+    // paper's way) and against the true joint must then differ by about what the play allows.
+    let (tight, loose) = (with_nut_backlash(0.0), with_nut_backlash(1e-3));
+    for name in ["l0", "l1", "l2"] {
+        let (t, l) = (tight.joints[name], loose.joints[name]);
+        // Without play the two measures agree to a few encoder counts (1 um each).
+        assert!((t.true_rms_error - t.rms_error).abs() < 0.005, "{name} without backlash: {t:?}");
+        // With 1 mm of play the joint trails the motor by up to half of it on every reversal.
+        assert!(l.true_rms_error > l.rms_error + 0.1, "{name} with 1 mm of backlash: {l:?}");
+        assert!(l.true_rms_error < l.rms_error + 0.5 + 0.01, "{name} with 1 mm of backlash: {l:?}");
+        // What the motor encoder sees hardly changes: the servo tracks the motor as before.
+        assert!((l.rms_error - t.rms_error).abs() < 0.05, "{name}: sensors {} vs {} mm", l.rms_error, t.rms_error);
     }
 }
 
