@@ -3,6 +3,7 @@
 mod alloc;
 mod bench;
 mod experiment_cmd;
+mod identify_cmd;
 mod kin;
 mod link_bench;
 mod plot;
@@ -67,6 +68,9 @@ enum Command {
     /// The console as a process of its own: the master device driven by a scenario, sending
     /// commands to a `fulcrum slave` over the network (Zenoh).
     Master(remote_cmd::MasterArgs),
+    /// Fits robot-file parameters (by dotted key) to a robot's MCAP log: the log's setpoints
+    /// replayed through the twin, its measurements matched by nonlinear least squares.
+    Identify(identify_cmd::IdentifyArgs),
     /// Redraws the tracking plots of a `fulcrum sim` MCAP log.
     Plot(sim_cmd::PlotArgs),
     /// Speed of the kinematics, plant and control cycle (ns per call), heap allocations per call,
@@ -139,6 +143,7 @@ fn main() -> ExitCode {
         Command::Experiment { command } => experiment_cmd::run(&robot, command),
         Command::Sim(args) => sim_cmd::run(&robot, &args),
         Command::Plot(args) => sim_cmd::plot_log(&args),
+        Command::Identify(args) => identify_cmd::run(&robot.description, cli.robot.as_deref(), &args),
         Command::Slave(args) => remote_cmd::slave(&robot, &args),
         Command::Master(args) => remote_cmd::master(&robot, &args),
         Command::Link { command } => link(command),

@@ -180,11 +180,12 @@ pub fn slave(robot: &Robot, a: &SlaveArgs) -> Result<(), String> {
     let mut log = match &a.log {
         Some(p) => {
             let file = File::create(p).map_err(|e| format!("--log {}: {e}", p.display()))?;
-            let meta = BTreeMap::from([
+            let mut meta = BTreeMap::from([
                 ("robot".to_string(), robot.description.robot.name.clone()),
                 ("side".to_string(), "slave".to_string()),
                 ("arm".to_string(), side.net.arm.clone()),
             ]);
+            meta.extend(fulcrum_sim::identify::geometry(&robot.description));
             Some(McapRecorder::new(BufWriter::new(file), &meta).map_err(|e| e.to_string())?)
         }
         None => None,

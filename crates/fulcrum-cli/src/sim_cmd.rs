@@ -240,11 +240,12 @@ pub fn run(robot: &Robot, a: &SimArgs) -> Result<(), String> {
         .map_err(|e| e.to_string())?
     } else {
         let file = File::create(&log_path).map_err(|e| format!("{}: {e}", log_path.display()))?;
-        let meta = BTreeMap::from([
+        let mut meta = BTreeMap::from([
             ("robot".to_string(), robot.description.robot.name.clone()),
             ("scenario".to_string(), sc.name.clone()),
             ("seed".to_string(), a.seed.to_string()),
         ]);
+        meta.extend(fulcrum_sim::identify::geometry(&robot.description));
         let mut rec = McapRecorder::new(BufWriter::new(file), &meta).map_err(|e| e.to_string())?;
         let out = match &safe {
             Some(sw) => fulcrum_sim::run::run_safe(sw, &sc, &opts, fault, &mut rec, progress),

@@ -610,3 +610,60 @@ fn sim_runs_through_an_impaired_link_and_refuses_one_every_command_would_be_stal
     assert!(String::from_utf8_lossy(&out.stderr).contains("--loss 1.5"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn identify_fits_a_log_writes_the_robot_file_and_refuses_bad_keys() {
+    let dir = std::env::temp_dir().join(format!("fulcrum-cli-identify-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    // A log of a robot whose water is 40 % more viscous than the built-in file says.
+    let (_, robot) = robot_with("viscous", "viscosity = 1.0e-3", "viscosity = 1.4e-3");
+    let run = dir.join("run");
+    let out =
+        fulcrum(&["--robot", robot.to_str().unwrap(), "sim", "--duration", "1.5", "--out", run.to_str().unwrap()], "");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let log = run.join("run.mcap");
+    let fitted = dir.join("fitted.toml");
+    let out = fulcrum(
+        &[
+            "identify",
+            log.to_str().unwrap(),
+            "--params",
+            "plant.hydraulic.viscosity,plant.linear_joint.load.end_stop_stiffness",
+            "--out",
+            fitted.to_str().unwrap(),
+            "--json",
+        ],
+        "",
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let p = &v["params"];
+    assert_eq!(p[0]["key"], "plant.hydraulic.viscosity");
+    assert_eq!(p[0]["initial"].as_f64(), Some(1.0e-3));
+    assert_eq!(p[0]["identifiable"], true);
+    let value = p[0]["value"].as_f64().unwrap();
+    assert!((value - 1.4e-3).abs() < 0.05 * 1.4e-3, "viscosity {value}");
+    let ci = p[0]["ci95"].as_array().unwrap();
+    assert!(ci[0].as_f64().unwrap() < value && value < ci[1].as_f64().unwrap());
+    assert_eq!(p[1]["identifiable"], false);
+    assert!(p[1]["value"].is_null() && p[1]["ci95"].is_null());
+    assert!(v["residual_after"].as_f64().unwrap() < v["residual_before"].as_f64().unwrap());
+    // The written robot file keeps its comments, holds the fitted value and loads.
+    let text = std::fs::read_to_string(&fitted).unwrap();
+    assert!(text.contains("# Pa s: water at 20 C"), "comments kept");
+    assert!(!text.contains("viscosity = 1.0e-3"), "the fitted value replaces the old");
+    let out = fulcrum(&["--robot", fitted.to_str().unwrap(), "kin", "describe", "--json"], "");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for f in ["fitted-fit.png", "fitted-fit.svg"] {
+        assert!(std::fs::metadata(dir.join(f)).is_ok_and(|m| m.len() > 500), "{f}");
+    }
+    // A key the robot file does not have, and a log that is not a log.
+    let out = fulcrum(&["identify", log.to_str().unwrap(), "--params", "plant.roll.wobble"], "");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("plant.roll.wobble") && err.contains("no such key"), "{err}");
+    let out = fulcrum(&["identify", fitted.to_str().unwrap(), "--params", "plant.hydraulic.viscosity"], "");
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("fitted.toml"), "the refusal names the file");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -8,11 +8,13 @@
 //! - [`metrics`]: RMS tracking error and latency per joint, eq. (44);
 //! - [`record`]: the MCAP log of every servo cycle;
 //! - [`remote`]: each side's cycle as a process of its own, when the link is a network;
+//! - [`identify`]: the twin's physical parameters fitted to a robot's logs;
 //! - [`safety`]: the workstation with its heartbeat watchdog, safety monitor, force limiter, tissue
 //!   contact and injected faults; [`campaign`]: the fault campaign.
 
 pub mod campaign;
 pub mod experiments;
+pub mod identify;
 pub mod jigsaws;
 pub mod metrics;
 pub mod record;

@@ -113,6 +113,9 @@ pub struct JointStateRead {
     /// written so) reads as NaN.
     #[serde(deserialize_with = "nullable_f64s")]
     pub position: Vec<f64>,
+    /// Efforts (the actuator commands of `/slave/servo_jf`: V or Pa), `null` as NaN.
+    #[serde(default, deserialize_with = "nullable_f64s")]
+    pub effort: Vec<f64>,
 }
 
 /// Numbers of which some may be `null`: `null` is NaN.
