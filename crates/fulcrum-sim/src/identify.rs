@@ -21,7 +21,13 @@
 //!
 //! A parameter the log cannot determine is reported as such, not as a number: one whose change
 //! does not change the replay at all (the tissue's stiffness in a log without contact, an end
-//! stop never reached), and one whose 95 % confidence interval is wider than half its value. The
+//! stop never reached), one whose 95 % confidence interval is wider than half its value, and one
+//! whose fitted value sits in a notch of the objective: the replay is evaluated at the interval's
+//! two ends, and if the sum of squares rises at both by more than four times the linearisation's
+//! prediction, the minimum is a coincidence of a jagged objective (a joint read by a coarse
+//! encoder that hardly moves: the arm's roll theta0 in the scripts), not a measurement. The
+//! interval is the linearised one; where the objective is jagged at its scale (Coulomb friction
+//! behind a servo closing its loop on counts) it can be narrower than the true uncertainty. The
 //! interval is the linearised one, `value +- 1.96 sqrt(s^2 (J^T J)^-1)` with `s^2` the residual
 //! variance at the fit (Seber and Wild, *Nonlinear Regression*, 1989, Sec. 5.1).
 
@@ -608,6 +614,10 @@ impl levenberg_marquardt::LeastSquaresProblem<f64, lm::Dyn, lm::Dyn> for Problem
 /// A relative confidence half-width above which a parameter counts as not determined.
 pub const MAX_RELATIVE_CI: f64 = 0.5;
 
+/// How many times the quadratic model's prediction the objective may rise at both ends of a
+/// parameter's interval before the fitted value counts as a notch of a jagged objective.
+pub const NOTCH: f64 = 4.0;
+
 /// Fits the parameters `keys` of `robot` to the log; `progress(replays)` after each replay.
 pub fn identify(
     robot: &RobotDescription,
@@ -639,7 +649,7 @@ pub fn identify(
         .jacobian_at(&vec![1.0; all.len()])
         .ok_or_else(|| IdentifyError::Replay(probe.failure.borrow().clone().unwrap_or_default()))?;
     let mut replays = *probe.replays.borrow();
-    let live: Vec<usize> = (0..all.len()).filter(|&c| j0.column(c).norm() > 0.0).collect();
+    let mut live: Vec<usize> = (0..all.len()).filter(|&c| j0.column(c).norm() > 0.0).collect();
     let mut fitted: Vec<Fitted> = all
         .iter()
         .map(|p| Fitted {
@@ -654,8 +664,10 @@ pub fn identify(
         })
         .collect();
     let (mut sim_after, mut termination) = (sim_before.clone(), "nothing to fit".to_string());
-    let live_params: Vec<Param> = live.iter().map(|&c| all[c].clone()).collect();
-    if !live.is_empty() {
+    // Fit the parameters the replay depends on; a parameter found in a notch is left out and the
+    // rest fitted again without it (it would have pulled them to its notch).
+    while !live.is_empty() {
+        let live_params: Vec<Param> = live.iter().map(|&c| all[c].clone()).collect();
         let problem = Problem {
             robot,
             log,
@@ -680,19 +692,57 @@ pub fn identify(
             IdentifyError::Replay(problem.failure.borrow().clone().unwrap_or_else(|| "the replay failed".into()))
         })?;
         let r = problem.at(&x_fit).expect("the residuals at the fit are cached");
-        replays = *problem.replays.borrow();
+        let ss = r.norm_squared();
         let values = problem.values(&x_fit);
-        let d = with_values(robot, &live_params, &values)?;
-        sim_after = replay(&d, log)?;
-        replays += 1;
         let dof = (m - live.len() as f64).max(1.0);
-        let s2 = r.norm_squared() / dof;
+        let s2 = ss / dof;
         let jtj = j.transpose() * &j;
         let cov = jtj.clone().try_inverse().map(|inv| inv * s2);
+        // The interval is the quadratic model's: check the model at the interval's ends.
+        let smoothness = |i: usize, half: f64| -> Result<Result<(), String>, String> {
+            let dx = half / all[live[i]].initial.abs();
+            let expected = dx * dx * jtj[(i, i)];
+            let mut ratios = Vec::with_capacity(2);
+            for sign in [-1.0, 1.0] {
+                let mut x = x_fit.clone();
+                x[i] += sign * dx;
+                let rs = problem.at(&x).ok_or_else(|| problem.failure.borrow().clone().unwrap_or_default())?;
+                ratios.push((rs.norm_squared() - ss) / expected);
+            }
+            if ratios.iter().any(|q| *q <= NOTCH) {
+                Ok(Ok(()))
+            } else {
+                Ok(Err(format!(
+                    "the fitted value sits in a notch of a jagged objective: at the two ends of its interval the residual rose {:.1} and {:.1} times what the linearisation predicts (the log's few counts of this joint happen to agree there; the log does not determine it)",
+                    ratios[0], ratios[1]
+                )))
+            }
+        };
+        let halves: Vec<Option<f64>> = (0..live.len())
+            .map(|i| cov.as_ref().map(|cv| 1.96 * cv[(i, i)].max(0.0).sqrt() * all[live[i]].initial.abs()))
+            .collect();
+        let mut notched = Vec::new();
+        for (i, half) in halves.iter().enumerate() {
+            if let Some(h) = half
+                && h.is_finite()
+                && *h <= MAX_RELATIVE_CI * values[i].abs()
+                && let Err(why) = smoothness(i, *h).map_err(IdentifyError::Replay)?
+            {
+                notched.push((live[i], why));
+            }
+        }
+        if !notched.is_empty() {
+            replays = *problem.replays.borrow();
+            for (c, why) in notched {
+                fitted[c].why_not = Some(why);
+                live.retain(|&l| l != c);
+            }
+            continue;
+        }
         for (i, &c) in live.iter().enumerate() {
-            let f = &mut fitted[c];
             let v = values[i];
-            let half = cov.as_ref().map(|cv| 1.96 * cv[(i, i)].max(0.0).sqrt() * f.initial.abs());
+            let half = halves[i];
+            let f = &mut fitted[c];
             match half {
                 Some(h) if h.is_finite() && h <= MAX_RELATIVE_CI * v.abs() => {
                     f.value = Some(v);
@@ -714,6 +764,11 @@ pub fn identify(
                 }
             }
         }
+        replays = *problem.replays.borrow();
+        let d = with_values(robot, &live_params, &values)?;
+        sim_after = replay(&d, log)?;
+        replays += 1;
+        break;
     }
     let r_after = residuals(log, &sim_after, &scale);
     let unit = |k: usize| if k < 3 || k == 6 { ("mm", 1e3) } else { ("deg", 180.0 / std::f64::consts::PI) };

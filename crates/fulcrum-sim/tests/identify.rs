@@ -117,3 +117,27 @@ fn a_log_without_the_topics_or_of_another_robot_is_refused() {
     let e = identify::check_robot(&log, &d, &ws).unwrap_err();
     assert!(e.to_string().contains("another [slave] section"), "{e}");
 }
+
+#[test]
+fn friction_behind_the_servos_is_recovered_from_the_commands_and_a_notch_is_not_taken_for_a_value() {
+    // 40 % more friction on the linear joints' loads and in the yaw's sheath, 30 % less at the
+    // trocar. The encoders hardly see it (the servos' integral pushes the count back); the
+    // commands carry the push. The arm's roll theta0 hardly moves in the scripts and its encoder
+    // counts 0.18 deg: its objective is a notch at the truth and jagged around it.
+    let keys = [
+        "plant.linear_joint.load.coulomb_friction",
+        "plant.tool_roll.load.coulomb_friction",
+        "plant.wrist_yaw.load.coulomb_friction",
+    ];
+    let truth = perturbed(&keys, &[1.4, 0.7, 1.4]);
+    let log = identify::read_log(&log_of(&truth, 2.0)).unwrap();
+    let asked: Vec<String> = keys.iter().map(|k| k.to_string()).collect();
+    let id = identify::identify(&RobotDescription::berkeley_ucsf_1999(), &log, &asked, &|_| {}).unwrap();
+    for (p, want) in [(&id.params[0], 2.8), (&id.params[2], 7.0e-3)] {
+        let v = p.value.unwrap_or_else(|| panic!("{} not determined: {:?}", p.key, p.why_not));
+        assert!((v - want).abs() <= 0.05 * want, "{}: {v} against the truth {want}", p.key);
+    }
+    let roll = &id.params[1];
+    assert!(!roll.identifiable && roll.value.is_none(), "{roll:?}");
+    assert!(roll.why_not.as_deref().is_some_and(|w| w.contains("notch")), "{roll:?}");
+}
