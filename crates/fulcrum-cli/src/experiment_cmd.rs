@@ -13,6 +13,7 @@ use serde_json::json;
 
 use fulcrum_control::SERVO_JOINTS;
 use fulcrum_sim::experiments::{StepResponse, step_response};
+use fulcrum_sim::metrics::unit;
 
 use crate::plot;
 
@@ -307,10 +308,6 @@ impl plot::Figure for TissueFigure<'_> {
 
 /// Step sizes of the step-response experiment: 2 mm, 0.1 rad, 0.2 rad (roll), 0.1 rad, 2 mm.
 const STEPS: [f64; 7] = [2e-3, 2e-3, 2e-3, 0.1, 0.2, 0.1, 2e-3];
-
-fn unit(k: usize) -> (&'static str, f64) {
-    if k < 3 || k == 6 { ("mm", 1e3) } else { ("deg", 180.0 / std::f64::consts::PI) }
-}
 
 struct StepFigure<'a>(&'a [StepResponse]);
 

@@ -133,7 +133,7 @@ impl plot::Figure for FitFigure<'_> {
         let step = (n / 3000).max(1);
         let idx: Vec<usize> = (0..n).step_by(step).collect();
         for (k, area) in panels.iter().enumerate().take(7) {
-            let (unit, f) = if k < 3 || k == 6 { ("mm", 1e3) } else { ("deg", 180.0 / std::f64::consts::PI) };
+            let (unit, f) = fulcrum_sim::metrics::unit(k);
             let series = |v: &[[f64; 7]]| -> Vec<(f64, f64)> {
                 idx.iter().map(|&i| (i as f64 * self.log.dt, v[i][k] * f)).collect()
             };

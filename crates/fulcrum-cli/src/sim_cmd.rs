@@ -465,7 +465,7 @@ impl plot::Figure for TrackingFigure<'_> {
         let step = (tr.len() / 3000).max(1);
         let idx: Vec<usize> = (0..tr.len()).step_by(step).collect();
         for (k, area) in panels.iter().enumerate().take(7) {
-            let (unit, f) = if k < 3 || k == 6 { ("mm", 1e3) } else { ("deg", 180.0 / std::f64::consts::PI) };
+            let (unit, f) = fulcrum_sim::metrics::unit(k);
             let sp: Vec<(f64, f64)> = idx.iter().map(|&i| (tr.time[i], tr.setpoint[i][k] * f)).collect();
             let ac: Vec<(f64, f64)> = idx.iter().map(|&i| (tr.time[i], tr.actual[i][k] * f)).collect();
             let me: Vec<(f64, f64)> = idx.iter().map(|&i| (tr.time[i], tr.measured[i][k] * f)).collect();

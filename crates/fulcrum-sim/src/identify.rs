@@ -39,6 +39,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
 use crate::experiments::{enabled_and_homed, resting_hand};
+use crate::metrics::unit;
 use crate::record::JointStateRead;
 use crate::workstation::Workstation;
 
@@ -771,7 +772,6 @@ pub fn identify(
         break;
     }
     let r_after = residuals(log, &sim_after, &scale);
-    let unit = |k: usize| if k < 3 || k == 6 { ("mm", 1e3) } else { ("deg", 180.0 / std::f64::consts::PI) };
     let (jb, ja) = (joint_rms(log, &sim_before.measured), joint_rms(log, &sim_after.measured));
     let joints = (0..7)
         .map(|k| {

@@ -63,6 +63,12 @@ impl Trace {
     }
 }
 
+/// The unit of servo joint `k` in eq. (44) and the factor from SI to it: mm for the linear joints
+/// and the gripper, deg for the angles.
+pub fn unit(k: usize) -> (&'static str, f64) {
+    if k < 3 || k == 6 { ("mm", 1e3) } else { ("deg", 180.0 / std::f64::consts::PI) }
+}
+
 /// Which position the tracking is measured against.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Measure {

@@ -15,7 +15,7 @@ use fulcrum_plant::master_device::HandIntent;
 use nalgebra::Matrix3;
 use serde::Serialize;
 
-use crate::metrics::{JointTracking, Measure, Trace, joint_tracking};
+use crate::metrics::{JointTracking, Measure, Trace, joint_tracking, unit};
 use crate::record::{RecordError, Recorder};
 use crate::scenario::{HandSample, Motion, Scenario};
 use crate::workstation::{OperatorInput, TimedEvent, Workstation, WorkstationState};
@@ -365,7 +365,6 @@ pub fn summarise(
 ) -> Summary {
     let max_lag = (MAX_LATENCY_S / ws.dt).round() as usize;
     let empty = JointTracking { rms: 0.0, max: 0.0, latency: 0.0, rms_aligned: 0.0, motion_rms: 0.0 };
-    let unit = |k: usize| if k < 3 || k == 6 { ("mm", 1e3) } else { ("deg", 180.0 / std::f64::consts::PI) };
     let entry = |k: usize, paper: Option<PaperValue>| {
         let jt = joint_tracking(trace, Measure::Sensors, k, ws.dt, max_lag).unwrap_or(empty);
         let truth = joint_tracking(trace, Measure::Truth, k, ws.dt, max_lag).unwrap_or(empty);
