@@ -101,9 +101,8 @@ pub fn read_log(bytes: &[u8]) -> Result<Log, IdentifyError> {
     let summary = mcap::Summary::read(bytes).map_err(|e| err(&e))?;
     if let Some(s) = &summary {
         for index in s.metadata_indexes.iter().filter(|m| m.name == "fulcrum.run") {
-            if let Ok(m) = mcap::read::metadata(bytes, index) {
-                metadata = m.metadata;
-            }
+            // An unreadable record is refused: it would silently skip the geometry check.
+            metadata = mcap::read::metadata(bytes, index).map_err(|e| err(&e))?.metadata;
         }
     }
     for m in mcap::MessageStream::new(bytes).map_err(|e| err(&e))? {
@@ -546,7 +545,29 @@ mod lm {
 /// no count, or flip many) and the slope it gives is noise; at 10 % it gives the trend.
 const STEP: f64 = 0.1;
 
-impl Problem<'_> {
+impl<'a> Problem<'a> {
+    /// The problem at the starting values (all relative values 1), `replays` already run.
+    fn new(
+        robot: &'a RobotDescription,
+        log: &'a Log,
+        params: Vec<Param>,
+        scale: Scales,
+        replays: usize,
+        progress: &'a dyn Fn(usize),
+    ) -> Self {
+        Self {
+            robot,
+            log,
+            x: lm::DVector::from_element(params.len(), 1.0),
+            params,
+            scale,
+            cache: RefCell::new(None),
+            replays: RefCell::new(replays),
+            progress,
+            failure: RefCell::new(None),
+        }
+    }
+
     fn values(&self, x: &[f64]) -> Vec<f64> {
         self.params.iter().zip(x).map(|(p, x)| p.initial * x).collect()
     }
@@ -635,17 +656,8 @@ pub fn identify(
     let r_before = residuals(log, &sim_before, &scale);
     let m = r_before.len() as f64;
     // Parameters the replay does not depend on at all are left out of the fit.
-    let probe = Problem {
-        robot,
-        log,
-        params: all.clone(),
-        scale,
-        x: lm::DVector::from_element(all.len(), 1.0),
-        cache: RefCell::new(Some((vec![1.0; all.len()], r_before.clone()))),
-        replays: RefCell::new(1),
-        progress,
-        failure: RefCell::new(None),
-    };
+    let probe = Problem::new(robot, log, all.clone(), scale, 1, progress);
+    *probe.cache.borrow_mut() = Some((vec![1.0; all.len()], r_before.clone()));
     let j0 = probe
         .jacobian_at(&vec![1.0; all.len()])
         .ok_or_else(|| IdentifyError::Replay(probe.failure.borrow().clone().unwrap_or_default()))?;
@@ -669,17 +681,7 @@ pub fn identify(
     // rest fitted again without it (it would have pulled them to its notch).
     while !live.is_empty() {
         let live_params: Vec<Param> = live.iter().map(|&c| all[c].clone()).collect();
-        let problem = Problem {
-            robot,
-            log,
-            params: live_params.clone(),
-            scale,
-            x: lm::DVector::from_element(live.len(), 1.0),
-            cache: RefCell::new(None),
-            replays: RefCell::new(replays),
-            progress,
-            failure: RefCell::new(None),
-        };
+        let problem = Problem::new(robot, log, live_params.clone(), scale, replays, progress);
         let (problem, report) =
             levenberg_marquardt::LevenbergMarquardt::new().with_patience(20).with_stepbound(0.5).minimize(problem);
         if let Some(f) = problem.failure.borrow().clone()
