@@ -17,7 +17,6 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use fulcrum_kinematics::{Robot, RobotDescription};
 
 #[global_allocator]
 static GLOBAL: alloc::Counting = alloc::Counting;
@@ -118,19 +117,9 @@ fn link(command: LinkCommand) -> Result<(), String> {
     }
 }
 
-fn load_robot(path: Option<&PathBuf>) -> Result<Robot, String> {
-    let desc = match path {
-        Some(p) => RobotDescription::from_file(p).map_err(|e| e.to_string())?,
-        None => RobotDescription::berkeley_ucsf_1999(),
-    };
-    // Every section is checked at load: a bad physical parameter or an unstable step is reported
-    // before any command runs.
-    fulcrum_sim::checked_robot(desc)
-}
-
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let robot = match load_robot(cli.robot.as_ref()) {
+    let robot = match fulcrum_sim::load_robot(cli.robot.as_deref()) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: {e}");
@@ -196,7 +185,7 @@ mod fuzz {
 
     #[test]
     fn numbers_on_the_command_line_are_checked_and_refusals_name_the_flag() {
-        let robot = Robot::berkeley_ucsf_1999();
+        let robot = fulcrum_kinematics::Robot::berkeley_ucsf_1999();
         let n: usize = std::env::var("FULCRUM_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(100_000);
         let mut rng = Pcg64::seed_from_u64(11);
         let kinds = ["encoder_jump", "nan_reading", "nothing", ""];

@@ -2,7 +2,6 @@
 //! measured it (Sec. V): a summary, a report with eq. (44) beside, the Fig. 13 tracking plots and an
 //! MCAP log of every servo cycle. `fulcrum plot LOG.mcap` redraws the plots from a log.
 
-use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
@@ -14,10 +13,10 @@ use fulcrum_kinematics::Robot;
 use fulcrum_link::sim::{Impairment, SimLink};
 use fulcrum_sim::jigsaws::{Hand, ReplayMapping};
 use fulcrum_sim::metrics::Trace;
+use fulcrum_sim::record;
 use fulcrum_sim::record::{McapRecorder, NoRecord};
-use fulcrum_sim::run::{RunOptions, Summary};
+use fulcrum_sim::run::{RunOptions, SessionOptions, Summary, simulate};
 use fulcrum_sim::scenario::{self, Motion, Scenario};
-use fulcrum_sim::{Workstation, record};
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Vector3;
 use plotters::coord::Shift;
@@ -164,7 +163,7 @@ impl ImpairmentArgs {
             jitter: self.jitter_ms * 1e-3,
             loss: self.loss,
             reorder: self.reorder,
-            reorder_by: 5e-3,
+            reorder_by: fulcrum_link::sim::REORDER_BY_S,
             duplicate: self.duplicate,
         })
     }
@@ -206,20 +205,8 @@ pub fn checked(
 
 pub fn run(robot: &Robot, a: &SimArgs) -> Result<(), String> {
     let (fault, link, sc, opts) = checked(robot, a)?;
-    let safe = if !a.no_safety {
-        let mut sw = fulcrum_sim::safety::SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?;
-        sw.ws.link = link;
-        if fault.is_some_and(|f| f.kind.is_attack()) {
-            sw.ws.link_key = Some(fulcrum_sim::safety::simulated_pairing(a.seed));
-        }
-        Some(sw)
-    } else {
-        None
-    };
-    let ws = match &safe {
-        Some(sw) => sw.ws.clone(),
-        None => Workstation { link, ..Workstation::new(robot.clone()).map_err(|e| e.to_string())? },
-    };
+    let session = SessionOptions { safety: !a.no_safety, fault, link };
+    let ws = fulcrum_sim::run::session_workstation(robot, &session)?;
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     let total = fulcrum_sim::run::total_cycles(&ws, &sc, &opts);
     let bar = ProgressBar::new(total);
@@ -233,25 +220,12 @@ pub fn run(robot: &Robot, a: &SimArgs) -> Result<(), String> {
     let log_path = a.out.join("run.mcap");
     let start = Instant::now();
     let out = if a.no_log {
-        match &safe {
-            Some(sw) => fulcrum_sim::run::run_safe(sw, &sc, &opts, fault, &mut NoRecord, progress),
-            None => fulcrum_sim::run(&ws, &sc, &opts, &mut NoRecord, progress),
-        }
-        .map_err(|e| e.to_string())?
+        simulate(robot, &sc, &opts, &session, &mut NoRecord, progress)?
     } else {
         let file = File::create(&log_path).map_err(|e| format!("{}: {e}", log_path.display()))?;
-        let mut meta = BTreeMap::from([
-            ("robot".to_string(), robot.description.robot.name.clone()),
-            ("scenario".to_string(), sc.name.clone()),
-            ("seed".to_string(), a.seed.to_string()),
-        ]);
-        meta.extend(fulcrum_sim::identify::geometry(&robot.description));
+        let meta = record::sim_metadata(robot, &sc, a.seed);
         let mut rec = McapRecorder::new(BufWriter::new(file), &meta).map_err(|e| e.to_string())?;
-        let out = match &safe {
-            Some(sw) => fulcrum_sim::run::run_safe(sw, &sc, &opts, fault, &mut rec, progress),
-            None => fulcrum_sim::run(&ws, &sc, &opts, &mut rec, progress),
-        }
-        .map_err(|e| e.to_string())?;
+        let out = simulate(robot, &sc, &opts, &session, &mut rec, progress)?;
         rec.finish().map_err(|e| e.to_string())?;
         out
     };

@@ -19,6 +19,24 @@ pub enum OperatingState {
     Fault,
 }
 
+impl OperatingState {
+    /// The CRTK name: `DISABLED`, `ENABLED`, `PAUSED`, `FAULT`.
+    pub fn crtk(self) -> &'static str {
+        match self {
+            Self::Disabled => "DISABLED",
+            Self::Enabled => "ENABLED",
+            Self::Paused => "PAUSED",
+            Self::Fault => "FAULT",
+        }
+    }
+}
+
+impl std::fmt::Display for OperatingState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.crtk())
+    }
+}
+
 /// A command to the state machine (CRTK names).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]

@@ -20,8 +20,12 @@ use crate::{Direction, Frame, Transport};
 /// Frames in flight a direction holds without allocating (700 ms of delay at 1 kHz, with room).
 pub const IN_FLIGHT: usize = 2048;
 
-/// The impairment of one direction.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+/// How long a reordered frame is held back by default (s): later frames overtake it.
+pub const REORDER_BY_S: f64 = 5e-3;
+
+/// The impairment of one direction. The default does nothing (and holds a reordered frame back
+/// [`REORDER_BY_S`], once a reorder probability is set).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Impairment {
     /// One-way delay (s).
     pub delay: f64,
@@ -35,6 +39,12 @@ pub struct Impairment {
     pub reorder_by: f64,
     /// Probability that a frame arrives twice.
     pub duplicate: f64,
+}
+
+impl Default for Impairment {
+    fn default() -> Self {
+        Self { delay: 0.0, jitter: 0.0, loss: 0.0, reorder: 0.0, reorder_by: REORDER_BY_S, duplicate: 0.0 }
+    }
 }
 
 impl Impairment {

@@ -45,5 +45,15 @@ pub fn checked_robot(desc: fulcrum_kinematics::RobotDescription) -> Result<fulcr
     }
     Ok(fulcrum_kinematics::Robot::new(desc))
 }
+/// The robot a command runs: the file at `path`, or the built-in 1999 robot
+/// (`robots/berkeley-ucsf-1999.toml`), every section checked by [`checked_robot`].
+pub fn load_robot(path: Option<&std::path::Path>) -> Result<fulcrum_kinematics::Robot, String> {
+    let desc = match path {
+        Some(p) => fulcrum_kinematics::RobotDescription::from_file(p).map_err(|e| e.to_string())?,
+        None => fulcrum_kinematics::RobotDescription::berkeley_ucsf_1999(),
+    };
+    checked_robot(desc)
+}
+
 pub use scenario::Scenario;
 pub use workstation::{Workstation, WorkstationState};

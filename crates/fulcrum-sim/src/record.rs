@@ -378,6 +378,149 @@ impl<W: Write + Seek> Recorder for McapRecorder<W> {
     }
 }
 
+/// The metadata record of a simulated run's log: the robot's name, the scenario, the seed, and the
+/// geometry that `fulcrum identify` checks a log against.
+pub fn sim_metadata(
+    robot: &fulcrum_kinematics::Robot,
+    scenario: &crate::Scenario,
+    seed: u64,
+) -> BTreeMap<String, String> {
+    let mut meta = BTreeMap::from([
+        ("robot".to_string(), robot.description.robot.name.clone()),
+        ("scenario".to_string(), scenario.name.clone()),
+        ("seed".to_string(), seed.to_string()),
+    ]);
+    meta.extend(crate::identify::geometry(&robot.description));
+    meta
+}
+
+/// One field of a topic read back from a log, over its messages.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Column {
+    /// Numbers, `width` per message (1 for a scalar), row-major; `null` (a failed sensor's NaN)
+    /// and a missing value read as NaN.
+    Numbers {
+        /// Numbers per message; 0 for a scalar field.
+        width: usize,
+        /// The values, `max(width, 1)` per message.
+        values: Vec<f64>,
+    },
+    /// Booleans, one per message (a missing one reads as false).
+    Bools(Vec<bool>),
+    /// Text, one per message.
+    Text(Vec<Option<String>>),
+    /// Anything else (arrays of text or of objects, fields whose shape changes between messages),
+    /// as each message's JSON text.
+    Json(Vec<Option<String>>),
+}
+
+/// A topic of a log: the log time of each message (s) and its fields by dotted name
+/// (`header.stamp.sec`, `position`, `pose.orientation.w`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Topic {
+    /// The message's log time (s).
+    pub log_time: Vec<f64>,
+    /// The fields.
+    pub fields: BTreeMap<String, Column>,
+}
+
+fn flatten(prefix: &str, v: &serde_json::Value, out: &mut Vec<(String, serde_json::Value)>) {
+    match v {
+        serde_json::Value::Object(m) => {
+            for (k, x) in m {
+                let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                flatten(&key, x, out);
+            }
+        }
+        _ => out.push((prefix.to_string(), v.clone())),
+    }
+}
+
+/// Every topic of a log whose messages are JSON, each field of a message a column: what a reader
+/// in another language (`fulcrum.read_log` in Python) turns into arrays. Messages of other
+/// encodings are refused, naming the topic.
+pub fn read_topics(bytes: &[u8]) -> Result<BTreeMap<String, Topic>, RecordError> {
+    use serde_json::Value;
+    // Each topic's messages: log time and flattened fields.
+    type Message = (u64, Vec<(String, Value)>);
+    let mut messages: BTreeMap<String, Vec<Message>> = BTreeMap::new();
+    for m in mcap::MessageStream::new(bytes)? {
+        let m = m?;
+        if m.channel.message_encoding != "json" {
+            return Err(RecordError::Content(format!(
+                "topic {}: messages encoded as `{}`, only JSON is read",
+                m.channel.topic, m.channel.message_encoding
+            )));
+        }
+        let v: Value = serde_json::from_slice(&m.data)?;
+        let mut fields = Vec::new();
+        flatten("", &v, &mut fields);
+        messages.entry(m.channel.topic.clone()).or_default().push((m.log_time, fields));
+    }
+    let mut topics = BTreeMap::new();
+    for (name, mut msgs) in messages {
+        msgs.sort_by_key(|(t, _)| *t);
+        let n = msgs.len();
+        let mut topic = Topic { log_time: msgs.iter().map(|(t, _)| *t as f64 * 1e-9).collect(), ..Default::default() };
+        // Each field's values by message; a field a message lacks is None there.
+        let mut by_key: BTreeMap<String, Vec<Option<Value>>> = BTreeMap::new();
+        for (i, (_, fields)) in msgs.iter_mut().enumerate() {
+            for (k, v) in fields.drain(..) {
+                by_key.entry(k).or_insert_with(|| vec![None; n])[i] = Some(v);
+            }
+        }
+        for (k, values) in by_key {
+            topic.fields.insert(k, column(&values));
+        }
+        topics.insert(name, topic);
+    }
+    Ok(topics)
+}
+
+/// A field's column: numbers (of one width), booleans or text when every message agrees, else
+/// JSON text.
+fn column(values: &[Option<serde_json::Value>]) -> Column {
+    use serde_json::Value;
+    let number = |v: &Value| match v {
+        Value::Number(x) => x.as_f64(),
+        Value::Null => Some(f64::NAN),
+        _ => None,
+    };
+    let first = values.iter().flatten().find(|v| !v.is_null());
+    match first {
+        Some(Value::Number(_)) | None if values.iter().flatten().all(|v| number(v).is_some()) => Column::Numbers {
+            width: 0,
+            values: values.iter().map(|v| v.as_ref().and_then(number).unwrap_or(f64::NAN)).collect(),
+        },
+        Some(Value::Array(a)) => {
+            let width = a.len();
+            let rows: Option<Vec<Vec<f64>>> = values
+                .iter()
+                .map(|v| match v {
+                    Some(Value::Array(a)) if a.len() == width => a.iter().map(number).collect(),
+                    None => Some(vec![f64::NAN; width]),
+                    _ => None,
+                })
+                .collect();
+            match rows {
+                Some(rows) if width > 0 => Column::Numbers { width, values: rows.concat() },
+                _ => json_column(values),
+            }
+        }
+        Some(Value::Bool(_)) if values.iter().flatten().all(Value::is_boolean) => {
+            Column::Bools(values.iter().map(|v| v.as_ref().and_then(Value::as_bool).unwrap_or(false)).collect())
+        }
+        Some(Value::String(_)) if values.iter().flatten().all(Value::is_string) => {
+            Column::Text(values.iter().map(|v| v.as_ref().and_then(Value::as_str).map(str::to_string)).collect())
+        }
+        _ => json_column(values),
+    }
+}
+
+fn json_column(values: &[Option<serde_json::Value>]) -> Column {
+    Column::Json(values.iter().map(|v| v.as_ref().map(|v| v.to_string())).collect())
+}
+
 /// The tracking trace read back from a log: time, setpoint, measured and actual joints of every
 /// cycle, and whether teleoperation was engaged.
 pub fn read_tracking(bytes: &[u8]) -> Result<crate::metrics::Trace, RecordError> {
@@ -419,4 +562,58 @@ pub fn read_tracking(bytes: &[u8]) -> Result<crate::metrics::Trace, RecordError>
         trace.push(*t as f64 * 1e-9, at(sp), at(m), at(a), e);
     }
     Ok(trace)
+}
+
+#[cfg(test)]
+mod columns {
+    use super::*;
+    use serde_json::json;
+
+    fn col(values: &[Option<serde_json::Value>]) -> Column {
+        column(values)
+    }
+
+    #[test]
+    fn a_log_reads_back_topic_by_topic() {
+        let robot = fulcrum_kinematics::Robot::berkeley_ucsf_1999();
+        let ws = Workstation::new(robot).unwrap();
+        let s = crate::experiments::enabled_and_homed(&ws, 1);
+        let mut rec = McapRecorder::new(std::io::Cursor::new(Vec::new()), &BTreeMap::new()).unwrap();
+        rec.record(&ws, &s, &[]).unwrap();
+        let bytes = rec.finish().unwrap().into_inner();
+        let topics = read_topics(&bytes).unwrap();
+        let js = &topics["/slave/measured_js"];
+        assert_eq!(js.log_time.len(), 1);
+        assert_eq!(js.fields["position"], Column::Numbers { width: 7, values: s.slave.measured.to_vec() });
+        assert!(matches!(&topics["/slave/operating_state"].fields["is_homed"], Column::Bools(v) if v == &[true]));
+        assert!(
+            matches!(&topics["/slave/operating_state"].fields["state"], Column::Text(v) if v[0].as_deref() == Some("ENABLED"))
+        );
+    }
+
+    #[test]
+    fn each_field_becomes_the_column_its_messages_agree_on() {
+        match col(&[Some(json!(1.5)), Some(json!(null)), None]) {
+            Column::Numbers { width: 0, values } => {
+                assert_eq!(values[0], 1.5);
+                assert!(values[1].is_nan() && values[2].is_nan());
+            }
+            c => panic!("{c:?}"),
+        }
+        match col(&[Some(json!([1, 2])), Some(json!([3, null])), None]) {
+            Column::Numbers { width: 2, values } => {
+                assert_eq!(values[..3], [1.0, 2.0, 3.0]);
+                assert!(values[3..].iter().all(|v| v.is_nan()));
+            }
+            c => panic!("{c:?}"),
+        }
+        assert!(matches!(col(&[Some(json!([1, 2])), Some(json!([3]))]), Column::Json(_)));
+        assert_eq!(col(&[Some(json!(true)), None]), Column::Bools(vec![true, false]));
+        assert_eq!(col(&[Some(json!("a")), None]), Column::Text(vec![Some("a".into()), None]));
+        assert_eq!(
+            col(&[Some(json!("a")), Some(json!(1))]),
+            Column::Json(vec![Some("\"a\"".into()), Some("1".into())])
+        );
+        assert_eq!(col(&[Some(json!(["l0", "l1"]))]), Column::Json(vec![Some("[\"l0\",\"l1\"]".into())]));
+    }
 }

@@ -290,6 +290,59 @@ pub fn run<R: Recorder>(
     Ok(RunOutput { summary, trace, state: s })
 }
 
+/// How a session is run: with the safety system (the default) or without it, a fault injected,
+/// the in-process link's impairment.
+#[derive(Clone, Copy, Debug)]
+pub struct SessionOptions {
+    /// Run the heartbeat watchdog, the safety monitor and the force limiter.
+    pub safety: bool,
+    /// A fault injected (only with the safety system).
+    pub fault: Option<crate::safety::Fault>,
+    /// The in-process link's impairment, both directions.
+    pub link: fulcrum_link::sim::SimLink,
+}
+
+impl Default for SessionOptions {
+    fn default() -> Self {
+        Self { safety: true, fault: None, link: Default::default() }
+    }
+}
+
+/// A session as `fulcrum sim` runs it: the workstation built from `robot` (with its safety system
+/// unless `session.safety` is false), the scenario run, every cycle recorded. An attack on the
+/// link seals the in-process link under a pairing secret drawn from the seed, as between the two
+/// processes. Every front end (the command line, Python) runs a session through here.
+pub fn simulate<R: Recorder>(
+    robot: &fulcrum_kinematics::Robot,
+    scenario: &Scenario,
+    opts: &RunOptions,
+    session: &SessionOptions,
+    recorder: &mut R,
+    progress: impl FnMut(u64, u64),
+) -> Result<RunOutput, String> {
+    motion_duration(scenario, opts)?;
+    if session.safety {
+        let mut sw = crate::safety::SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?;
+        sw.ws.link = session.link;
+        if session.fault.is_some_and(|f| f.kind.is_attack()) {
+            sw.ws.link_key = Some(crate::safety::simulated_pairing(opts.seed));
+        }
+        run_safe(&sw, scenario, opts, session.fault, recorder, progress).map_err(|e| e.to_string())
+    } else {
+        if session.fault.is_some() {
+            return Err("a fault is injected only with the safety system running".into());
+        }
+        let ws = Workstation { link: session.link, ..Workstation::new(robot.clone()).map_err(|e| e.to_string())? };
+        run(&ws, scenario, opts, recorder, progress).map_err(|e| e.to_string())
+    }
+}
+
+/// The workstation a session of [`simulate`] runs on (its servo period and link, for the number of
+/// cycles and the progress bar).
+pub fn session_workstation(robot: &fulcrum_kinematics::Robot, session: &SessionOptions) -> Result<Workstation, String> {
+    Ok(Workstation { link: session.link, ..Workstation::new(robot.clone()).map_err(|e| e.to_string())? })
+}
+
 /// Runs a scenario on the workstation with its safety system (watchdog, monitor, force limiter),
 /// with `fault` injected if given; the safety events go to the recorder and the summary.
 pub fn run_safe<R: Recorder>(

@@ -192,7 +192,7 @@ pub struct TimedEvent {
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum ServoJpRefusal {
     /// Not ENABLED and homed.
-    #[error("servo_jp refused in {0:?}: the slave must be ENABLED and homed")]
+    #[error("servo_jp refused in {0}: the slave must be ENABLED and homed")]
     State(OperatingState),
     /// Teleoperation owns the setpoints.
     #[error("servo_jp refused: teleoperation is engaged")]
@@ -707,6 +707,8 @@ impl Workstation {
             self.robot.slave.fk_retrying(&j, Some(&s.slave.theta_f), &self.newton).map_err(ServoJpRefusal::Pose)?;
         self.robot.slave.check_passive(&fk.theta_f).map_err(ServoJpRefusal::Pose)?;
         s.slave.setpoint = *setpoint;
+        // CRTK: `setpoint_cp` is the pose of the setpoint the servos hold.
+        s.slave.setpoint_cp = fk.g_ft;
         Ok(())
     }
 

@@ -1,0 +1,706 @@
+//! `fulcrum._fulcrum`: the Rust core of the Python package `fulcrum`.
+//!
+//! The functions here take and give numpy arrays of already checked shapes (the package's Python
+//! layer, `python/fulcrum/__init__.py`, checks shapes and finiteness and names the bad argument);
+//! kinematics is batched over the first axis and reports each row's refusal instead of raising, so
+//! that one unreachable pose does not lose a batch. Long calls release the GIL.
+//!
+//! The equations are the paper's (Cavusoglu, Tendick, Cohn and Sastry, IEEE T-RA 1999); each
+//! function names the ones it evaluates, as the Rust crates' documentation does.
+
+// PyO3's macros expand to the FFI's unsafe calls; this crate writes none itself.
+#![allow(unsafe_code)]
+#![allow(missing_docs)]
+
+use std::path::PathBuf;
+
+use fulcrum_kinematics::description::RIGID_TOL;
+use fulcrum_kinematics::slave::{Branch, NewtonOptions, SLAVE_JOINT_NAMES};
+use fulcrum_kinematics::{Robot, Se3, SlaveJoints};
+use fulcrum_sim::experiments::resting_hand;
+use fulcrum_sim::record::{Column, McapRecorder, NoRecord};
+use fulcrum_sim::run::{RunOptions, SessionOptions};
+use fulcrum_sim::safety::{SafeState, SafeWorkstation};
+use fulcrum_sim::workstation::{OperatorInput, TimedEvent};
+use fulcrum_sim::{Scenario, Workstation, WorkstationState};
+use nalgebra::{Matrix6, Vector3};
+use numpy::ndarray::{Array1, Array2, Array3};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
+use pyo3::create_exception;
+use pyo3::exceptions::{PyException, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+create_exception!(
+    _fulcrum,
+    FulcrumError,
+    PyException,
+    "A refusal by fulcrum: an unreachable pose, a joint past its limit, a command the slave's state does not accept, a robot file or log that cannot be read. The message says which value and why."
+);
+
+fn err(e: impl std::fmt::Display) -> PyErr {
+    FulcrumError::new_err(e.to_string())
+}
+
+fn se3(rows: numpy::ndarray::ArrayView2<'_, f64>, what: &str) -> Result<Se3, String> {
+    let m: [[f64; 4]; 4] = std::array::from_fn(|i| std::array::from_fn(|j| rows[[i, j]]));
+    Se3::from_rows(&m, RIGID_TOL).map_err(|e| format!("{what} is not a rigid transform: {e}"))
+}
+
+fn put_se3(out: &mut Array3<f64>, i: usize, g: &Se3) {
+    for (r, row) in g.to_rows().iter().enumerate() {
+        for (c, v) in row.iter().enumerate() {
+            out[[i, r, c]] = *v;
+        }
+    }
+}
+
+fn rows_of(g: &Se3) -> Array2<f64> {
+    let r = g.to_rows();
+    Array2::from_shape_fn((4, 4), |(i, j)| r[i][j])
+}
+
+fn put_m6(out: &mut Array3<f64>, i: usize, m: &Matrix6<f64>) {
+    for r in 0..6 {
+        for c in 0..6 {
+            out[[i, r, c]] = m[(r, c)];
+        }
+    }
+}
+
+fn branch_name(b: Branch) -> &'static str {
+    match b {
+        Branch::Positive => "positive",
+        Branch::Negative => "negative",
+        Branch::Singular => "singular",
+    }
+}
+
+type Refusals = Vec<Option<String>>;
+
+/// A robot description, loaded and checked as every command of `fulcrum` checks it.
+#[pyclass(frozen, name = "Robot", module = "fulcrum")]
+pub struct PyRobot {
+    robot: Robot,
+}
+
+#[pymethods]
+impl PyRobot {
+    /// `Robot(path=None)`: the robot file at `path` (TOML), or the built-in 1999 robot.
+    #[new]
+    #[pyo3(signature = (path=None))]
+    fn new(path: Option<PathBuf>) -> PyResult<Self> {
+        Ok(Self { robot: fulcrum_sim::load_robot(path.as_deref()).map_err(err)? })
+    }
+
+    /// The robot's name.
+    #[getter]
+    fn name(&self) -> String {
+        self.robot.description.robot.name.clone()
+    }
+
+    /// The description (SI units) as JSON text, the document of `fulcrum kin describe --json`.
+    fn describe_json(&self) -> PyResult<String> {
+        serde_json::to_string(&self.robot.description).map_err(err)
+    }
+
+    /// The slave's joint limits, `(6, 2)`, in the order of `SLAVE_JOINTS`.
+    fn slave_limits<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let l = &self.robot.slave.limits;
+        Array2::from_shape_fn((6, 2), |(i, j)| l[i][j]).into_pyarray(py)
+    }
+
+    /// The master's joint limits, `(6, 2)`.
+    fn master_limits<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let l = &self.robot.master.limits;
+        Array2::from_shape_fn((6, 2), |(i, j)| l[i][j]).into_pyarray(py)
+    }
+
+    /// The slave's home pose `g_ft`, `(4, 4)`.
+    fn home_pose<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        rows_of(&self.robot.slave.home_pose()).into_pyarray(py)
+    }
+
+    /// Master forward kinematics, eq. (42), of `(N, 6)` joints: `(g (N, 4, 4), refusals)`; a row
+    /// outside the master's joint limits is NaN and its refusal says why.
+    fn master_fk<'py>(&self, py: Python<'py>, q: PyReadonlyArray2<'py, f64>) -> (Bound<'py, PyArray3<f64>>, Refusals) {
+        let q = q.as_array().to_owned();
+        let m = &self.robot.master;
+        let (out, refusals) = py.detach(|| {
+            let n = q.nrows();
+            let mut out = Array3::from_elem((n, 4, 4), f64::NAN);
+            let mut refusals = vec![None; n];
+            for i in 0..n {
+                let qi: [f64; 6] = std::array::from_fn(|k| q[[i, k]]);
+                match m.check_limits(&qi) {
+                    Ok(()) => put_se3(&mut out, i, &m.fk(&qi)),
+                    Err(e) => refusals[i] = Some(e.to_string()),
+                }
+            }
+            (out, refusals)
+        });
+        (out.into_pyarray(py), refusals)
+    }
+
+    /// The master's Jacobian of `(N, 6)` joints, `(N, 6, 6)`: `frame` "space" (`V^s = J_s dq/dt`)
+    /// or "body", twists `(v, omega)`.
+    fn master_jacobian<'py>(
+        &self,
+        py: Python<'py>,
+        q: PyReadonlyArray2<'py, f64>,
+        frame: &str,
+    ) -> PyResult<(Bound<'py, PyArray3<f64>>, Refusals)> {
+        let body = frame_is_body(frame)?;
+        let q = q.as_array().to_owned();
+        let m = &self.robot.master;
+        let n = q.nrows();
+        let mut out = Array3::from_elem((n, 6, 6), f64::NAN);
+        let mut refusals = vec![None; n];
+        for i in 0..n {
+            let qi: [f64; 6] = std::array::from_fn(|k| q[[i, k]]);
+            match m.check_limits(&qi) {
+                Ok(()) => put_m6(&mut out, i, &if body { m.jacobian_body(&qi) } else { m.jacobian_space(&qi) }),
+                Err(e) => refusals[i] = Some(e.to_string()),
+            }
+        }
+        Ok((out.into_pyarray(py), refusals))
+    }
+
+    /// Slave inverse kinematics (Lemmas 1-2) of `(N, 4, 4)` poses `g_ft`: `(joints (N, 6), branch,
+    /// refusals)`. With `trajectory`, each row's solution is chosen next to the previous row's
+    /// (as `fulcrum kin slave-ik` does by default); `previous` `(6,)` seeds the first row.
+    fn slave_ik<'py>(
+        &self,
+        py: Python<'py>,
+        g: PyReadonlyArray3<'py, f64>,
+        previous: Option<PyReadonlyArray1<'py, f64>>,
+        trajectory: bool,
+    ) -> (Bound<'py, PyArray2<f64>>, Vec<Option<&'static str>>, Refusals) {
+        let g = g.as_array().to_owned();
+        let mut prev = previous.map(|p| {
+            let p = p.as_array();
+            SlaveJoints::from_array(std::array::from_fn(|k| p[k]))
+        });
+        let s = &self.robot.slave;
+        let (out, branches, refusals) = py.detach(|| {
+            let n = g.shape()[0];
+            let mut out = Array2::from_elem((n, 6), f64::NAN);
+            let (mut branches, mut refusals) = (vec![None; n], vec![None; n]);
+            for i in 0..n {
+                let solved = se3(g.index_axis(numpy::ndarray::Axis(0), i), "g_ft")
+                    .and_then(|pose| s.ik(&pose, prev.as_ref()).map_err(|e| e.to_string()));
+                match solved {
+                    Ok(sol) => {
+                        for (k, v) in sol.joints.to_array().iter().enumerate() {
+                            out[[i, k]] = *v;
+                        }
+                        branches[i] = Some(branch_name(sol.branch));
+                        if trajectory {
+                            prev = Some(sol.joints);
+                        }
+                    }
+                    Err(e) => refusals[i] = Some(e),
+                }
+            }
+            (out, branches, refusals)
+        });
+        (out.into_pyarray(py), branches, refusals)
+    }
+
+    /// Slave forward kinematics (eqs. (27)-(39)) of `(N, 6)` joints: `(g_ft (N, 4, 4), tip (N, 3),
+    /// refusals)`. Joints past their limits, or whose pose puts a passive joint (insertion,
+    /// universal or ball joint) past its limit, are refused naming the joint, as IK refuses the
+    /// pose. Each row's Newton starts cold (`fulcrum kin slave-fk --cold`).
+    fn slave_fk<'py>(
+        &self,
+        py: Python<'py>,
+        joints: PyReadonlyArray2<'py, f64>,
+    ) -> (Bound<'py, PyArray3<f64>>, Bound<'py, PyArray2<f64>>, Refusals) {
+        let j = joints.as_array().to_owned();
+        let s = &self.robot.slave;
+        let (g, tip, refusals) = py.detach(|| {
+            let n = j.nrows();
+            let mut g = Array3::from_elem((n, 4, 4), f64::NAN);
+            let mut tip = Array2::from_elem((n, 3), f64::NAN);
+            let mut refusals = vec![None; n];
+            for i in 0..n {
+                let ji = SlaveJoints::from_array(std::array::from_fn(|k| j[[i, k]]));
+                let solved = s
+                    .check_limits(&ji)
+                    .and_then(|()| s.fk_retrying(&ji, None, &NewtonOptions::default()))
+                    .and_then(|fk| s.check_passive(&fk.theta_f).map(|()| fk));
+                match solved {
+                    Ok(fk) => {
+                        put_se3(&mut g, i, &fk.g_ft);
+                        let t = s.tip(&fk.g_ft);
+                        for k in 0..3 {
+                            tip[[i, k]] = t[k];
+                        }
+                    }
+                    Err(e) => refusals[i] = Some(e.to_string()),
+                }
+            }
+            (g, tip, refusals)
+        });
+        (g.into_pyarray(py), tip.into_pyarray(py), refusals)
+    }
+
+    /// The slave's Jacobian of `(N, 6)` joints, `(N, 6, 6)`: `frame` "space" (the tool frame's
+    /// twist in F) or "body".
+    fn slave_jacobian<'py>(
+        &self,
+        py: Python<'py>,
+        joints: PyReadonlyArray2<'py, f64>,
+        frame: &str,
+    ) -> PyResult<(Bound<'py, PyArray3<f64>>, Refusals)> {
+        let body = frame_is_body(frame)?;
+        let j = joints.as_array().to_owned();
+        let s = &self.robot.slave;
+        let n = j.nrows();
+        let mut out = Array3::from_elem((n, 6, 6), f64::NAN);
+        let mut refusals = vec![None; n];
+        for i in 0..n {
+            let ji = SlaveJoints::from_array(std::array::from_fn(|k| j[[i, k]]));
+            let solved =
+                s.check_limits(&ji).and_then(|()| s.fk_retrying(&ji, None, &NewtonOptions::default())).and_then(|fk| {
+                    if body { s.jacobian_body(&fk.theta_f, &ji) } else { s.jacobian_space(&fk.theta_f, &ji) }
+                });
+            match solved {
+                Ok((_, m)) => put_m6(&mut out, i, &m),
+                Err(e) => refusals[i] = Some(e.to_string()),
+            }
+        }
+        Ok((out.into_pyarray(py), refusals))
+    }
+}
+
+fn frame_is_body(frame: &str) -> PyResult<bool> {
+    match frame {
+        "space" => Ok(false),
+        "body" => Ok(true),
+        other => Err(PyValueError::new_err(format!("frame={other:?}: \"space\" or \"body\""))),
+    }
+}
+
+/// The workstation with (by default) its safety system, or as the paper built it.
+enum Station {
+    Safe(Box<SafeWorkstation>, Box<SafeState>),
+    Plain(Box<Workstation>, Box<WorkstationState>),
+}
+
+impl Station {
+    fn ws(&self) -> &Workstation {
+        match self {
+            Self::Safe(sw, _) => &sw.ws,
+            Self::Plain(ws, _) => ws,
+        }
+    }
+
+    fn state(&self) -> &WorkstationState {
+        match self {
+            Self::Safe(_, s) => &s.ws,
+            Self::Plain(_, s) => s,
+        }
+    }
+
+    fn parts(&mut self) -> (&Workstation, &mut WorkstationState) {
+        match self {
+            Self::Safe(sw, s) => (&sw.ws, &mut s.ws),
+            Self::Plain(ws, s) => (ws, s),
+        }
+    }
+
+    fn cycle(&mut self, input: &OperatorInput, events: &mut Vec<TimedEvent>) {
+        match self {
+            Self::Safe(sw, s) => sw.cycle(s, input, events),
+            Self::Plain(ws, s) => ws.cycle(s, input, events),
+        }
+    }
+
+    fn reset(&mut self, seed: u64) {
+        match self {
+            Self::Safe(sw, s) => **s = sw.initial_state(seed, None),
+            Self::Plain(ws, s) => **s = ws.initial_state(seed),
+        }
+    }
+}
+
+/// The workstation, one servo cycle at a time: the console's operator input in, the CRTK reads and
+/// commands of the slave out (the names of the dVRK's Python client).
+#[pyclass(name = "Workstation", module = "fulcrum")]
+pub struct PyWorkstation {
+    robot: Robot,
+    station: Station,
+    seed: u64,
+    safety: bool,
+    events: Vec<TimedEvent>,
+}
+
+fn array7(v: &[f64; 7]) -> Array1<f64> {
+    Array1::from_iter(v.iter().copied())
+}
+
+#[pymethods]
+impl PyWorkstation {
+    /// `Workstation(robot=None, seed=1, safety=True)`: powered off (DISABLED) at its initial state.
+    #[new]
+    #[pyo3(signature = (robot=None, seed=1, safety=true))]
+    fn new(robot: Option<&PyRobot>, seed: u64, safety: bool) -> PyResult<Self> {
+        let robot = robot.map_or_else(Robot::berkeley_ucsf_1999, |r| r.robot.clone());
+        let station = if safety {
+            let sw = SafeWorkstation::new(robot.clone(), None).map_err(err)?;
+            let s = sw.initial_state(seed, None);
+            Station::Safe(Box::new(sw), Box::new(s))
+        } else {
+            let ws = Workstation::new(robot.clone()).map_err(err)?;
+            let s = ws.initial_state(seed);
+            Station::Plain(Box::new(ws), Box::new(s))
+        };
+        Ok(Self { robot, station, seed, safety, events: Vec::new() })
+    }
+
+    /// Back to the initial state (DISABLED), with a new seed of the sensor noise if given.
+    #[pyo3(signature = (seed=None))]
+    fn reset(&mut self, seed: Option<u64>) {
+        if let Some(s) = seed {
+            self.seed = s;
+        }
+        self.station.reset(self.seed);
+        self.events.clear();
+    }
+
+    /// The seed of the sensor noise.
+    #[getter]
+    fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// Whether the safety system runs.
+    #[getter]
+    fn safety(&self) -> bool {
+        self.safety
+    }
+
+    /// Servo period (s).
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.station.ws().dt
+    }
+
+    /// Simulated time (s).
+    #[getter]
+    fn time(&self) -> f64 {
+        self.station.ws().time(self.station.state())
+    }
+
+    /// Servo cycles done.
+    #[getter]
+    fn cycle(&self) -> u64 {
+        self.station.state().cycle
+    }
+
+    /// `n` servo cycles with the operator's hand held at `hand_pose` (`(4, 4)` handle pose in the
+    /// master's base frame; `None`: the handle's rest pose), the grip (0 open to 1 closed) and the
+    /// clutch (`engage`). The GIL is released while they run.
+    #[pyo3(signature = (hand_pose=None, grip=0.0, engage=false, n=1))]
+    fn step(
+        &mut self,
+        py: Python<'_>,
+        hand_pose: Option<PyReadonlyArray2<'_, f64>>,
+        grip: f64,
+        engage: bool,
+        n: u64,
+    ) -> PyResult<()> {
+        let mut input = resting_hand(self.station.ws());
+        if let Some(h) = hand_pose {
+            input.hand.pose = se3(h.as_array(), "hand_pose").map_err(PyValueError::new_err)?;
+        }
+        input.grip = grip;
+        input.engage = engage;
+        let (station, events) = (&mut self.station, &mut self.events);
+        py.detach(|| {
+            for _ in 0..n {
+                station.cycle(&input, events);
+            }
+        });
+        Ok(())
+    }
+
+    /// CRTK `servo_cv` (linear part): moves the slave's pose setpoint at `velocity` (m/s, in F) for
+    /// `n` cycles, each through the slave's IK and `servo_jp`, the hand at rest. Stops at the
+    /// first refusal (an unreachable pose, a joint limit, a state that takes no `servo_jp`) and
+    /// returns `(cycles done, refusal or None)`; the cycle of the refusal still runs, holding.
+    #[pyo3(signature = (velocity, n=1))]
+    fn servo_cv(&mut self, py: Python<'_>, velocity: PyReadonlyArray1<'_, f64>, n: u64) -> (u64, Option<String>) {
+        let v = velocity.as_array();
+        let v = Vector3::new(v[0], v[1], v[2]);
+        let input = resting_hand(self.station.ws());
+        let (station, events) = (&mut self.station, &mut self.events);
+        let robot = &self.robot;
+        py.detach(|| {
+            for i in 0..n {
+                let (ws, s) = station.parts();
+                let sp = s.slave.setpoint;
+                let j = SlaveJoints::from_array(std::array::from_fn(|k| sp[k]));
+                let pose = match robot.slave.fk_retrying(&j, Some(&s.slave.theta_f), &ws.newton) {
+                    Ok(fk) => fk.g_ft,
+                    Err(e) => {
+                        station.cycle(&input, events);
+                        return (i, Some(e.to_string()));
+                    }
+                };
+                let target = Se3::new(pose.r, pose.p + v * ws.dt);
+                let refusal = match robot.slave.ik(&target, Some(&j)) {
+                    Ok(sol) => {
+                        let mut next = sp;
+                        next[..6].copy_from_slice(&sol.joints.to_array());
+                        ws.servo_jp(s, &next).err().map(|e| e.to_string())
+                    }
+                    Err(e) => Some(e.to_string()),
+                };
+                station.cycle(&input, events);
+                if refusal.is_some() {
+                    return (i, refusal);
+                }
+            }
+            (n, None)
+        })
+    }
+
+    /// CRTK `measured_js`: the compensated sensor readings `l0 l1 l2 theta0 theta1 theta2
+    /// gripper` (m, rad).
+    fn measured_js<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        array7(&self.station.state().slave.measured).into_pyarray(py)
+    }
+
+    /// CRTK `setpoint_js`: the servos' setpoints, in the order of `measured_js`.
+    fn setpoint_js<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        array7(&self.station.state().slave.setpoint).into_pyarray(py)
+    }
+
+    /// The plant's true joints at the last sensor reading (the simulation's ground truth).
+    fn actual_js<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        array7(&self.station.state().slave.actual).into_pyarray(py)
+    }
+
+    /// CRTK `measured_cp`: the slave's tool frame `g_ft` by FK of `measured_js`, `(4, 4)`.
+    fn measured_cp<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        rows_of(&self.station.state().slave.measured_cp).into_pyarray(py)
+    }
+
+    /// CRTK `setpoint_cp`: the slave's pose setpoint, `(4, 4)`.
+    fn setpoint_cp<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        rows_of(&self.station.state().slave.setpoint_cp).into_pyarray(py)
+    }
+
+    /// The gripper tip's position in F (m) by FK of `measured_js`, `(3,)`.
+    fn measured_tip<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        let t = self.robot.slave.tip(&self.station.state().slave.measured_cp);
+        Array1::from_iter(t.iter().copied()).into_pyarray(py)
+    }
+
+    /// The master's handle pose by FK of its encoders (the master's `measured_cp`), `(4, 4)`.
+    fn master_measured_cp<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        rows_of(&self.station.state().master.master_cp).into_pyarray(py)
+    }
+
+    /// The master's joint positions (rad, m), `(6,)`.
+    fn master_measured_js<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        Array1::from_iter(self.station.state().master.device.q.iter().copied()).into_pyarray(py)
+    }
+
+    /// The handle's rest pose (the master's zero configuration), `(4, 4)`.
+    fn handle_home<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        rows_of(&self.station.ws().handle_home).into_pyarray(py)
+    }
+
+    /// CRTK `servo_jp`: a joint setpoint `l0 l1 l2 theta0 theta1 theta2 gripper`, accepted only
+    /// when ENABLED, homed and not teleoperated, and within the joint and passive limits; a
+    /// refusal raises `FulcrumError` naming the joint.
+    fn servo_jp(&mut self, q: PyReadonlyArray1<'_, f64>) -> PyResult<()> {
+        let q = q.as_array();
+        let sp: [f64; 7] = std::array::from_fn(|k| q[k]);
+        let (ws, s) = self.station.parts();
+        ws.servo_jp(s, &sp).map_err(err)
+    }
+
+    /// CRTK `servo_cp`: a pose setpoint `g_ft` `(4, 4)`, by the slave's IK next to the current
+    /// setpoint, then `servo_jp` (the gripper kept).
+    fn servo_cp(&mut self, g: PyReadonlyArray2<'_, f64>) -> PyResult<()> {
+        let pose = se3(g.as_array(), "g_ft").map_err(PyValueError::new_err)?;
+        let (ws, s) = self.station.parts();
+        let sp = s.slave.setpoint;
+        let j = SlaveJoints::from_array(std::array::from_fn(|k| sp[k]));
+        let sol = self.robot.slave.ik(&pose, Some(&j)).map_err(err)?;
+        let mut next = sp;
+        next[..6].copy_from_slice(&sol.joints.to_array());
+        ws.servo_jp(s, &next).map_err(err)
+    }
+
+    /// CRTK operating state: "DISABLED", "ENABLED", "PAUSED" or "FAULT".
+    fn operating_state(&self) -> String {
+        self.station.state().slave.machine.state.crtk().to_string()
+    }
+
+    /// CRTK `is_homed`.
+    fn is_homed(&self) -> bool {
+        self.station.state().slave.machine.is_homed
+    }
+
+    /// CRTK `is_busy`.
+    fn is_busy(&self) -> bool {
+        self.station.state().slave.machine.is_busy
+    }
+
+    /// Whether teleoperation is engaged.
+    fn teleop_engaged(&self) -> bool {
+        self.station.state().slave.machine.teleop_engaged
+    }
+
+    /// The operator presses a console button (`enable`, `disable`, `pause`, `resume`, `home`,
+    /// `unhome`): the master side sends it over the link; it takes effect in the coming cycles.
+    fn request(&mut self, command: &str) -> PyResult<()> {
+        use fulcrum_link::StateCommand as C;
+        let c = match command {
+            "enable" => C::Enable,
+            "disable" => C::Disable,
+            "pause" => C::Pause,
+            "resume" => C::Resume,
+            "home" => C::Home,
+            "unhome" => C::Unhome,
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "command {other:?}: one of enable, disable, pause, resume, home, unhome"
+                )));
+            }
+        };
+        let (ws, s) = self.station.parts();
+        ws.request(s, c);
+        Ok(())
+    }
+
+    /// The workstation's events since the last reset, as JSON text (a list of objects with
+    /// `time_s`, `cycle`, `event` and the event's fields).
+    fn events_json(&self) -> PyResult<String> {
+        serde_json::to_string(&self.events).map_err(err)
+    }
+
+    /// The safety system's events since the last reset, as JSON text (empty without it).
+    fn safety_events_json(&self) -> PyResult<String> {
+        match &self.station {
+            Station::Safe(_, s) => serde_json::to_string(&s.events).map_err(err),
+            Station::Plain(..) => Ok("[]".into()),
+        }
+    }
+
+    /// The strongest response the safety system has taken since the last reset: "stop" (power
+    /// cut, FAULT), "pause", "clamp", or `None`.
+    fn safety_response(&self) -> Option<&'static str> {
+        use fulcrum_safety::Response;
+        let Station::Safe(_, s) = &self.station else { return None };
+        let rank = |r: Response| match r {
+            Response::None => 0,
+            Response::Clamp => 1,
+            Response::Pause => 2,
+            Response::Stop => 3,
+        };
+        let worst = s.events.iter().map(|e| rank(e.response)).max().unwrap_or(0);
+        [None, Some("clamp"), Some("pause"), Some("stop")][worst]
+    }
+
+    /// Runs a scenario from the initial state, as `fulcrum sim` does (the workstation's robot,
+    /// seed and safety system): the summary as JSON text, the document of `fulcrum sim --json`.
+    /// `log` writes the run's MCAP log there. The state is the run's final state afterwards.
+    #[pyo3(signature = (scenario="suturing", duration=None, log=None))]
+    fn run_json(
+        &mut self,
+        py: Python<'_>,
+        scenario: &str,
+        duration: Option<f64>,
+        log: Option<PathBuf>,
+    ) -> PyResult<String> {
+        let sc =
+            Scenario::resolve(scenario, fulcrum_sim::jigsaws::Hand::Right, None, &self.robot.master).map_err(err)?;
+        let opts = RunOptions { duration, seed: self.seed };
+        let session = SessionOptions { safety: self.safety, ..Default::default() };
+        let robot = &self.robot;
+        let out = py.detach(|| match &log {
+            None => fulcrum_sim::run::simulate(robot, &sc, &opts, &session, &mut NoRecord, |_, _| {}),
+            Some(path) => {
+                let file = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
+                let meta = fulcrum_sim::record::sim_metadata(robot, &sc, opts.seed);
+                let mut rec = McapRecorder::new(std::io::BufWriter::new(file), &meta).map_err(|e| e.to_string())?;
+                let out = fulcrum_sim::run::simulate(robot, &sc, &opts, &session, &mut rec, |_, _| {})?;
+                rec.finish().map_err(|e| e.to_string())?;
+                Ok(out)
+            }
+        });
+        let out = out.map_err(err)?;
+        let json = serde_json::to_string(&out.summary).map_err(err)?;
+        // The run's final state becomes the workstation's (the safety system's own state is not
+        // kept by a run: it restarts from its initial state around the final workstation state).
+        match &mut self.station {
+            Station::Safe(sw, s) => {
+                **s = sw.initial_state(self.seed, None);
+                s.ws = out.state;
+            }
+            Station::Plain(_, s) => **s = out.state,
+        }
+        self.events.clear();
+        Ok(json)
+    }
+}
+
+/// Every topic of a log `fulcrum sim` (or `fulcrum slave`) wrote: `{topic: {"log_time": (N,),
+/// field: array or list}}`, fields by dotted name; numbers as float arrays (`(N,)` or `(N, k)`),
+/// booleans as bool arrays, text as lists, anything else as lists of JSON text (the Python layer
+/// parses them).
+#[pyfunction]
+fn read_log<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
+    let topics = py
+        .detach(|| {
+            let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+            fulcrum_sim::record::read_topics(&bytes).map_err(|e| format!("{}: {e}", path.display()))
+        })
+        .map_err(err)?;
+    let out = PyDict::new(py);
+    for (name, topic) in topics {
+        let t = PyDict::new(py);
+        let n = topic.log_time.len();
+        t.set_item("log_time", topic.log_time.into_pyarray(py))?;
+        for (key, col) in topic.fields {
+            match col {
+                Column::Numbers { width: 0, values } => t.set_item(key, values.into_pyarray(py))?,
+                Column::Numbers { width, values } => {
+                    t.set_item(key, Array2::from_shape_vec((n, width), values).map_err(err)?.into_pyarray(py))?
+                }
+                Column::Bools(v) => t.set_item(key, v.into_pyarray(py))?,
+                Column::Text(v) => t.set_item(key, v)?,
+                Column::Json(v) => t.set_item(key, ("json", v))?,
+            }
+        }
+        out.set_item(name, t)?;
+    }
+    Ok(out)
+}
+
+/// The names of the built-in scenarios.
+#[pyfunction]
+fn scenarios() -> Vec<&'static str> {
+    fulcrum_sim::scenario::BUILT_IN.iter().map(|(name, _)| *name).collect()
+}
+
+#[pymodule]
+fn _fulcrum(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyRobot>()?;
+    m.add_class::<PyWorkstation>()?;
+    m.add_function(wrap_pyfunction!(read_log, m)?)?;
+    m.add_function(wrap_pyfunction!(scenarios, m)?)?;
+    m.add("FulcrumError", m.py().get_type::<FulcrumError>())?;
+    m.add("SLAVE_JOINTS", SLAVE_JOINT_NAMES.to_vec())?;
+    m.add("SERVO_JOINTS", fulcrum_control::SERVO_JOINTS.to_vec())?;
+    m.add("MASTER_JOINTS", fulcrum_kinematics::master::MASTER_JOINT_NAMES.to_vec())?;
+    m.add("DEFAULT_SCENARIO", fulcrum_sim::scenario::DEFAULT)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

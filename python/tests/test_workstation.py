@@ -1,0 +1,137 @@
+"""The workstation from Python: the run against `fulcrum sim --json`, the CRTK reads and commands,
+the console's buttons, repeatability, the log reader."""
+
+import numpy as np
+import pytest
+
+import fulcrum
+
+
+def without_wall_clock(summary):
+    s = dict(summary)
+    s.pop("realtime_factor")
+    return s
+
+
+@pytest.mark.parametrize("safety", [True, False])
+def test_run_equals_fulcrum_sim(cli, tmp_path, safety):
+    args = ["sim", "--duration", "1", "--seed", "3", "--no-log", "--json", "--out", str(tmp_path)]
+    if not safety:
+        args.append("--no-safety")
+    (expected,) = cli(*args)
+    got = fulcrum.run(duration=1.0, seed=3, safety=safety)
+    assert without_wall_clock(got) == without_wall_clock(expected)
+    assert got["cycles"] > 1000 and got["joints"]["l0"]["rms_error"] > 0
+
+
+def test_the_console_buttons_cross_the_link_and_servo_jp_is_refused_until_homed():
+    ws = fulcrum.Workstation(seed=5)
+    assert ws.operating_state() == "DISABLED" and not ws.is_homed()
+    with pytest.raises(fulcrum.FulcrumError, match="DISABLED"):
+        ws.servo_jp(ws.setpoint_js())
+    assert ws.enable(wait=0.5)
+    assert ws.home(wait=5.0)
+    assert ws.operating_state() == "ENABLED"
+    events = [e["event"] for e in ws.events()]
+    assert "homing_started" in events and "homed" in events
+
+    # A jump of the setpoint is a spike to the safety monitor: clamped, and the event says so.
+    q = ws.setpoint_js()
+    q[3] += 0.05
+    ws.servo_jp(q)
+    ws.step()
+    assert ws.safety_response() == "clamp"
+    assert [(e["check"], e["what"]) for e in ws.safety_events()] == [("setpoint_spike", "theta0")]
+    # A ramp is followed.
+    q = ws.setpoint_js()
+    for _ in range(50):
+        q[3] += 0.001
+        ws.servo_jp(q)
+        ws.step()
+    np.testing.assert_allclose(ws.setpoint_cp(), fulcrum.slave_fk(q[:6]), atol=1e-9)
+    ws.step(n=500)
+    assert abs(ws.measured_js()[3] - q[3]) < 2e-3
+    np.testing.assert_allclose(ws.measured_cp(), fulcrum.slave_fk(ws.measured_js()[:6]), atol=1e-6)
+
+    lim = fulcrum.Robot().slave_limits()
+    q[0] = lim[0, 1] + 0.01
+    with pytest.raises(fulcrum.FulcrumError, match="l0"):
+        ws.servo_jp(q)
+    with pytest.raises(ValueError, match="shape"):
+        ws.servo_jp(np.zeros(5))
+    with pytest.raises(ValueError, match="grip"):
+        ws.step(grip=2.0)
+    with pytest.raises(ValueError, match="hand_pose or master_q"):
+        ws.step(hand_pose=np.eye(4), master_q=np.zeros(6))
+
+
+def test_servo_cp_and_servo_cv_move_the_tool():
+    ws = fulcrum.Workstation(seed=2)
+    assert ws.enable(wait=0.5) and ws.home(wait=5.0)
+    tip0 = ws.measured_tip()
+    done, refusal = ws.servo_cv([0.0, 0.01, 0.0], n=1000)
+    assert (done, refusal) == (1000, None)
+    ws.step(n=200)
+    moved = ws.measured_tip() - tip0
+    np.testing.assert_allclose(moved, [0.0, 0.01, 0.0], atol=5e-4)
+    g = ws.setpoint_cp()
+    g[2, 3] += 0.01
+    ws.servo_cp(g)
+    np.testing.assert_allclose(ws.setpoint_cp(), g, atol=1e-9)
+    g[2, 3] = 1.0
+    with pytest.raises(fulcrum.FulcrumError, match="insertion"):
+        ws.servo_cp(g)
+
+
+def test_the_same_seed_gives_the_same_run_and_reset_starts_again():
+    a, b = fulcrum.Workstation(seed=9), fulcrum.Workstation(seed=9)
+    for ws in (a, b):
+        ws.enable(wait=0.5)
+        ws.home(wait=5.0)
+        ws.step(master_q=[0.05, 0.02, 0.01, 0.1, 0.0, 0.0], engage=True, n=300)
+    assert a.teleop_engaged()
+    np.testing.assert_array_equal(a.measured_js(), b.measured_js())
+    a.reset()
+    assert a.operating_state() == "DISABLED" and a.cycle == 0 and a.events() == []
+
+
+def test_engaging_maps_the_hand_onto_the_slave():
+    ws = fulcrum.Workstation(seed=4)
+    ws.enable(wait=0.5)
+    ws.home(wait=5.0)
+    ws.step(engage=True, n=200)
+    assert ws.teleop_engaged()
+    g = ws.handle_home()
+    g[0, 3] += 0.01
+    before = ws.measured_tip()
+    ws.step(hand_pose=g, engage=True, n=1500)
+    assert np.linalg.norm(ws.measured_tip() - before) > 1e-3
+
+
+def test_read_log_gives_each_topic_as_arrays(tmp_path):
+    log = tmp_path / "run.mcap"
+    summary = fulcrum.run(duration=0.5, seed=2, log=log)
+    topics = fulcrum.read_log(log)
+    js = topics["/slave/measured_js"]
+    assert js["position"].shape == (summary["cycles"], 7)
+    assert js["name"][0] == fulcrum.SERVO_JOINTS
+    assert np.all(np.diff(js["log_time"]) > 0)
+    sp = topics["/slave/setpoint_js"]["position"]
+    rms_l0_mm = 1e3 * np.sqrt(np.mean((sp[:, 0] - js["position"][:, 0]) ** 2))
+    assert rms_l0_mm > 0
+    state = topics["/slave/operating_state"]
+    assert state["state"][-1] == "ENABLED" and state["is_homed"].dtype == bool
+    pose = topics["/slave/measured_cp"]
+    q = np.stack([pose[f"pose.orientation.{c}"] for c in "xyzw"], axis=1)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-9)
+    with pytest.raises(fulcrum.FulcrumError, match="nothing.mcap"):
+        fulcrum.read_log(tmp_path / "nothing.mcap")
+
+
+def test_read_log_as_data_frames(tmp_path):
+    pd = pytest.importorskip("pandas")
+    log = tmp_path / "run.mcap"
+    fulcrum.run(duration=0.2, log=log)
+    frames = fulcrum.read_log(log, frame=True)
+    df = frames["/slave/measured_js"]
+    assert isinstance(df, pd.DataFrame) and "position[6]" in df.columns
