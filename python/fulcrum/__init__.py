@@ -206,18 +206,28 @@ class Workstation:
     """The workstation (Fig. 11): the master side, the link, the slave side, its plant and (by
     default) its safety system, one servo cycle (1 kHz) at a time.
 
-    ``Workstation(robot=None, seed=1, safety=True)`` starts powered off (``DISABLED``). The
+    ``Workstation(robot=None, seed=1, safety=True, tissue_depth=None)`` starts powered off
+    (``DISABLED``); ``tissue_depth`` (m) places the robot file's tissue with its surface that deep
+    below the fulcrum (its contact runs in the safety system's plant stage: ``safety=True``). The
     console's buttons (:meth:`enable`, :meth:`home`, ...) cross the link as on the real console and
     take effect in the following cycles; ``wait`` steps until they have (simulated seconds).
     """
 
-    def __init__(self, robot: Optional[Robot] = None, seed: int = 1, safety: bool = True):
+    def __init__(
+        self,
+        robot: Optional[Robot] = None,
+        seed: int = 1,
+        safety: bool = True,
+        tissue_depth: Optional[float] = None,
+    ):
         if robot is not None and not isinstance(robot, (Robot, str, os.PathLike)):
             raise TypeError(f"robot: a fulcrum.Robot or a robot file's path, not {type(robot).__name__}")
         if isinstance(robot, (str, os.PathLike)):
             robot = Robot(os.fspath(robot))
         self.robot = robot if robot is not None else _robot(None)
-        self._ws = _fulcrum.Workstation(self.robot, _seed(seed), bool(safety))
+        if tissue_depth is not None:
+            tissue_depth = float(tissue_depth)
+        self._ws = _fulcrum.Workstation(self.robot, _seed(seed), bool(safety), tissue_depth)
 
     # State.
     def reset(self, seed: Optional[int] = None) -> None:
@@ -325,6 +335,15 @@ class Workstation:
     def measured_tip(self) -> np.ndarray:
         """``(3,)``: the gripper tip in F by FK of the measurements."""
         return self._ws.measured_tip()
+
+    def contact_force(self) -> float:
+        """The tissue's force on the tool's tip at the last plant step (N; 0 without a tissue)."""
+        return self._ws.contact_force()
+
+    @property
+    def tissue_bound(self) -> float:
+        """The force limiter's bound on the tissue force (N)."""
+        return self._ws.tissue_bound
 
     def master_measured_js(self) -> np.ndarray:
         return self._ws.master_measured_js()

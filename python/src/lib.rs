@@ -282,6 +282,115 @@ fn frame_is_body(frame: &str) -> PyResult<bool> {
     }
 }
 
+/// `n` cycles of CRTK `servo_cv` (linear part) on a station, the hand at rest: each moves the pose
+/// setpoint by `v dt` through the slave's IK and `servo_jp`. Stops at the first refusal (the cycle
+/// of the refusal still runs, holding): `(cycles done, refusal)`.
+fn servo_cv_cycles(
+    robot: &Robot,
+    station: &mut Station,
+    events: &mut Vec<TimedEvent>,
+    v: &Vector3<f64>,
+    n: u64,
+) -> (u64, Option<String>) {
+    let input = resting_hand(station.ws());
+    for i in 0..n {
+        let (ws, s) = station.parts();
+        let sp = s.slave.setpoint;
+        let j = SlaveJoints::from_array(std::array::from_fn(|k| sp[k]));
+        let refusal = match robot.slave.fk_retrying(&j, Some(&s.slave.theta_f), &ws.newton) {
+            Ok(fk) => {
+                let target = Se3::new(fk.g_ft.r, fk.g_ft.p + v * ws.dt);
+                match robot.slave.ik(&target, Some(&j)) {
+                    Ok(sol) => {
+                        let mut next = sp;
+                        next[..6].copy_from_slice(&sol.joints.to_array());
+                        ws.servo_jp(s, &next).err().map(|e| e.to_string())
+                    }
+                    Err(e) => Some(e.to_string()),
+                }
+            }
+            Err(e) => Some(e.to_string()),
+        };
+        station.cycle(&input, events);
+        if refusal.is_some() {
+            return (i, refusal);
+        }
+    }
+    (n, None)
+}
+
+/// The console's enable and home pressed on a station at rest, and cycles run until the slave is
+/// homed or `max_cycles` have passed: whether it homed.
+fn enable_and_home(station: &mut Station, events: &mut Vec<TimedEvent>, max_cycles: u64) -> bool {
+    use fulcrum_link::StateCommand as C;
+    let input = resting_hand(station.ws());
+    let (ws, s) = station.parts();
+    ws.request(s, C::Enable);
+    ws.request(s, C::Home);
+    for _ in 0..max_cycles {
+        if station.state().slave.machine.is_homed {
+            return true;
+        }
+        station.cycle(&input, events);
+    }
+    station.state().slave.machine.is_homed
+}
+
+/// The strongest response of a station's safety system since its reset: 0 none, 1 clamp, 2 pause,
+/// 3 stop.
+fn worst_response(station: &Station) -> usize {
+    use fulcrum_safety::Response;
+    let Station::Safe(_, s) = station else { return 0 };
+    s.events
+        .iter()
+        .map(|e| match e.response {
+            Response::None => 0,
+            Response::Clamp => 1,
+            Response::Pause => 2,
+            Response::Stop => 3,
+        })
+        .max()
+        .unwrap_or(0)
+}
+
+const RESPONSES: [Option<&str>; 4] = [None, Some("clamp"), Some("pause"), Some("stop")];
+
+/// The robot file's tissue (`plant.environment.tissue`: its contact law and inclusion) moved so
+/// that its surface is the plane `z = depth` of F, facing the fulcrum.
+fn tissue_at(ws: &Workstation, depth: f64) -> PyResult<fulcrum_plant::tissue::TissueDescription> {
+    if !(depth.is_finite() && depth > 0.0) {
+        return Err(PyValueError::new_err(format!("tissue_depth = {depth}: a depth below the fulcrum (m), positive")));
+    }
+    let mut t = ws.plant.description.environment.tissue;
+    let below = t.inclusion_centre[2] - t.surface_point[2];
+    t.surface_point = [0.0, 0.0, depth];
+    t.surface_normal = [0.0, 0.0, -1.0];
+    t.inclusion_centre[2] = depth + below;
+    Ok(t)
+}
+
+fn station(robot: &Robot, seed: u64, safety: bool) -> PyResult<Station> {
+    station_with(robot, seed, safety, None)
+}
+
+fn station_with(robot: &Robot, seed: u64, safety: bool, tissue_depth: Option<f64>) -> PyResult<Station> {
+    Ok(if safety {
+        let mut sw = SafeWorkstation::new(robot.clone(), None).map_err(err)?;
+        sw.tissue = tissue_depth.map(|d| tissue_at(&sw.ws, d)).transpose()?;
+        let s = sw.initial_state(seed, None);
+        Station::Safe(Box::new(sw), Box::new(s))
+    } else {
+        if tissue_depth.is_some() {
+            return Err(PyValueError::new_err(
+                "tissue_depth: the tissue's contact runs in the safety system's plant stage; it needs safety=True",
+            ));
+        }
+        let ws = Workstation::new(robot.clone()).map_err(err)?;
+        let s = ws.initial_state(seed);
+        Station::Plain(Box::new(ws), Box::new(s))
+    })
+}
+
 /// The workstation with (by default) its safety system, or as the paper built it.
 enum Station {
     Safe(Box<SafeWorkstation>, Box<SafeState>),
@@ -342,20 +451,14 @@ fn array7(v: &[f64; 7]) -> Array1<f64> {
 
 #[pymethods]
 impl PyWorkstation {
-    /// `Workstation(robot=None, seed=1, safety=True)`: powered off (DISABLED) at its initial state.
+    /// `Workstation(robot=None, seed=1, safety=True, tissue_depth=None)`: powered off (DISABLED)
+    /// at its initial state; `tissue_depth` (m) places the robot file's tissue with its surface at
+    /// that depth below the fulcrum (F z).
     #[new]
-    #[pyo3(signature = (robot=None, seed=1, safety=true))]
-    fn new(robot: Option<&PyRobot>, seed: u64, safety: bool) -> PyResult<Self> {
+    #[pyo3(signature = (robot=None, seed=1, safety=true, tissue_depth=None))]
+    fn new(robot: Option<&PyRobot>, seed: u64, safety: bool, tissue_depth: Option<f64>) -> PyResult<Self> {
         let robot = robot.map_or_else(Robot::berkeley_ucsf_1999, |r| r.robot.clone());
-        let station = if safety {
-            let sw = SafeWorkstation::new(robot.clone(), None).map_err(err)?;
-            let s = sw.initial_state(seed, None);
-            Station::Safe(Box::new(sw), Box::new(s))
-        } else {
-            let ws = Workstation::new(robot.clone()).map_err(err)?;
-            let s = ws.initial_state(seed);
-            Station::Plain(Box::new(ws), Box::new(s))
-        };
+        let station = station_with(&robot, seed, safety, tissue_depth)?;
         Ok(Self { robot, station, seed, safety, events: Vec::new() })
     }
 
@@ -434,37 +537,8 @@ impl PyWorkstation {
     fn servo_cv(&mut self, py: Python<'_>, velocity: PyReadonlyArray1<'_, f64>, n: u64) -> (u64, Option<String>) {
         let v = velocity.as_array();
         let v = Vector3::new(v[0], v[1], v[2]);
-        let input = resting_hand(self.station.ws());
-        let (station, events) = (&mut self.station, &mut self.events);
-        let robot = &self.robot;
-        py.detach(|| {
-            for i in 0..n {
-                let (ws, s) = station.parts();
-                let sp = s.slave.setpoint;
-                let j = SlaveJoints::from_array(std::array::from_fn(|k| sp[k]));
-                let pose = match robot.slave.fk_retrying(&j, Some(&s.slave.theta_f), &ws.newton) {
-                    Ok(fk) => fk.g_ft,
-                    Err(e) => {
-                        station.cycle(&input, events);
-                        return (i, Some(e.to_string()));
-                    }
-                };
-                let target = Se3::new(pose.r, pose.p + v * ws.dt);
-                let refusal = match robot.slave.ik(&target, Some(&j)) {
-                    Ok(sol) => {
-                        let mut next = sp;
-                        next[..6].copy_from_slice(&sol.joints.to_array());
-                        ws.servo_jp(s, &next).err().map(|e| e.to_string())
-                    }
-                    Err(e) => Some(e.to_string()),
-                };
-                station.cycle(&input, events);
-                if refusal.is_some() {
-                    return (i, refusal);
-                }
-            }
-            (n, None)
-        })
+        let (station, events, robot) = (&mut self.station, &mut self.events, &self.robot);
+        py.detach(|| servo_cv_cycles(robot, station, events, &v, n))
     }
 
     /// CRTK `measured_js`: the compensated sensor readings `l0 l1 l2 theta0 theta1 theta2
@@ -497,6 +571,20 @@ impl PyWorkstation {
     fn measured_tip<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
         let t = self.robot.slave.tip(&self.station.state().slave.measured_cp);
         Array1::from_iter(t.iter().copied()).into_pyarray(py)
+    }
+
+    /// The tissue's force on the tool's tip at the last plant step (N): 0 without a tissue.
+    fn contact_force(&self) -> f64 {
+        match &self.station {
+            Station::Safe(_, s) => s.contact_force,
+            Station::Plain(..) => 0.0,
+        }
+    }
+
+    /// The local force limiter's bound on the tissue force (N, `control.force_limit.tissue_bound`).
+    #[getter]
+    fn tissue_bound(&self) -> f64 {
+        self.station.ws().control.force_limit.tissue_bound
     }
 
     /// The master's handle pose by FK of its encoders (the master's `measured_cp`), `(4, 4)`.
@@ -596,16 +684,7 @@ impl PyWorkstation {
     /// The strongest response the safety system has taken since the last reset: "stop" (power
     /// cut, FAULT), "pause", "clamp", or `None`.
     fn safety_response(&self) -> Option<&'static str> {
-        use fulcrum_safety::Response;
-        let Station::Safe(_, s) = &self.station else { return None };
-        let rank = |r: Response| match r {
-            Response::None => 0,
-            Response::Clamp => 1,
-            Response::Pause => 2,
-            Response::Stop => 3,
-        };
-        let worst = s.events.iter().map(|e| rank(e.response)).max().unwrap_or(0);
-        [None, Some("clamp"), Some("pause"), Some("stop")][worst]
+        RESPONSES[worst_response(&self.station)]
     }
 
     /// Runs a scenario from the initial state, as `fulcrum sim` does (the workstation's robot,
@@ -648,6 +727,159 @@ impl PyWorkstation {
         }
         self.events.clear();
         Ok(json)
+    }
+}
+
+/// Many workstations stepped together, over every core, in one call: the core of the vector
+/// environments. Each has its own state and seed; all share the robot.
+#[pyclass(name = "Workstations", module = "fulcrum")]
+pub struct PyWorkstations {
+    robot: Robot,
+    stations: Vec<(Station, Vec<TimedEvent>)>,
+    threads: usize,
+}
+
+impl PyWorkstations {
+    /// Runs `f` on every station (with its index), the stations split over the threads.
+    fn each<T: Send>(&mut self, f: impl Fn(usize, &mut Station, &mut Vec<TimedEvent>) -> T + Sync) -> Vec<T> {
+        let chunk = self.stations.len().div_ceil(self.threads).max(1);
+        let f = &f;
+        std::thread::scope(|scope| {
+            let handles: Vec<_> = self
+                .stations
+                .chunks_mut(chunk)
+                .enumerate()
+                .map(|(c, part)| {
+                    scope.spawn(move || {
+                        part.iter_mut().enumerate().map(|(i, (st, ev))| f(c * chunk + i, st, ev)).collect::<Vec<T>>()
+                    })
+                })
+                .collect();
+            handles.into_iter().flat_map(|h| h.join().expect("a workstation's thread panicked")).collect()
+        })
+    }
+}
+
+#[pymethods]
+impl PyWorkstations {
+    /// `Workstations(n, robot=None, seed=0, safety=True, threads=None)`: `n` workstations, the
+    /// `i`-th seeded `seed + i`, stepped over `threads` threads (default: every core).
+    #[new]
+    #[pyo3(signature = (n, robot=None, seed=0, safety=true, threads=None))]
+    fn new(n: usize, robot: Option<&PyRobot>, seed: u64, safety: bool, threads: Option<usize>) -> PyResult<Self> {
+        if n == 0 {
+            return Err(PyValueError::new_err("n = 0: at least one workstation"));
+        }
+        let robot = robot.map_or_else(Robot::berkeley_ucsf_1999, |r| r.robot.clone());
+        let first = station(&robot, seed, safety)?;
+        let mut stations = Vec::with_capacity(n);
+        for i in 1..n as u64 {
+            let mut st = match &first {
+                Station::Safe(sw, _) => Station::Safe(sw.clone(), Box::new(sw.initial_state(seed, None))),
+                Station::Plain(ws, _) => Station::Plain(ws.clone(), Box::new(ws.initial_state(seed))),
+            };
+            st.reset(seed.wrapping_add(i));
+            stations.push((st, Vec::new()));
+        }
+        stations.insert(0, (first, Vec::new()));
+        let threads =
+            threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).clamp(1, n);
+        Ok(Self { robot, stations, threads })
+    }
+
+    fn __len__(&self) -> usize {
+        self.stations.len()
+    }
+
+    /// Resets the workstations `indices` with `seeds`, then powers and homes them (at most
+    /// `max_cycles` each): whether each homed.
+    fn reset_and_home(
+        &mut self,
+        py: Python<'_>,
+        indices: Vec<usize>,
+        seeds: Vec<u64>,
+        max_cycles: u64,
+    ) -> PyResult<Vec<bool>> {
+        let n = self.stations.len();
+        if indices.len() != seeds.len() {
+            return Err(PyValueError::new_err(format!(
+                "{} indices and {} seeds: one seed per index",
+                indices.len(),
+                seeds.len()
+            )));
+        }
+        let mut seed_of = vec![None; n];
+        for (i, s) in indices.iter().zip(&seeds) {
+            if *i >= n {
+                return Err(PyValueError::new_err(format!("index {i}: there are {n} workstations")));
+            }
+            seed_of[*i] = Some(*s);
+        }
+        let homed = py.detach(|| {
+            self.each(|i, st, ev| {
+                seed_of[i].map(|seed| {
+                    st.reset(seed);
+                    ev.clear();
+                    enable_and_home(st, ev, max_cycles)
+                })
+            })
+        });
+        Ok(indices.iter().map(|&i| homed[i].unwrap_or(false)).collect())
+    }
+
+    /// `servo_cv` on every workstation, `velocities` `(N, 3)` (m/s in F) for `n` cycles each:
+    /// `(cycles done (N,), refusal or None per workstation)`.
+    fn servo_cv<'py>(
+        &mut self,
+        py: Python<'py>,
+        velocities: PyReadonlyArray2<'py, f64>,
+        n: u64,
+    ) -> PyResult<(Bound<'py, PyArray1<u64>>, Refusals)> {
+        let v = velocities.as_array().to_owned();
+        if v.shape() != [self.stations.len(), 3] {
+            return Err(PyValueError::new_err(format!(
+                "velocities: shape {:?}, expected ({}, 3)",
+                v.shape(),
+                self.stations.len()
+            )));
+        }
+        let robot = self.robot.clone();
+        let out = py.detach(|| {
+            self.each(|i, st, ev| servo_cv_cycles(&robot, st, ev, &Vector3::new(v[[i, 0]], v[[i, 1]], v[[i, 2]]), n))
+        });
+        let done: Vec<u64> = out.iter().map(|(d, _)| *d).collect();
+        Ok((done.into_pyarray(py), out.into_iter().map(|(_, r)| r).collect()))
+    }
+
+    /// Every workstation's `measured_js`, `(N, 7)`.
+    fn measured_js<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let n = self.stations.len();
+        Array2::from_shape_fn((n, 7), |(i, k)| self.stations[i].0.state().slave.measured[k]).into_pyarray(py)
+    }
+
+    /// Every workstation's gripper tip by FK of its measurements, `(N, 3)`.
+    fn measured_tip<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let tips: Vec<Vector3<f64>> =
+            self.stations.iter().map(|(st, _)| self.robot.slave.tip(&st.state().slave.measured_cp)).collect();
+        Array2::from_shape_fn((tips.len(), 3), |(i, k)| tips[i][k]).into_pyarray(py)
+    }
+
+    /// Every workstation's strongest safety response since its reset ("clamp", "pause", "stop" or
+    /// None).
+    fn safety_response(&self) -> Vec<Option<&'static str>> {
+        self.stations.iter().map(|(st, _)| RESPONSES[worst_response(st)]).collect()
+    }
+
+    /// Servo period (s).
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.stations[0].0.ws().dt
+    }
+
+    /// The threads the workstations are stepped on.
+    #[getter]
+    fn threads(&self) -> usize {
+        self.threads
     }
 }
 
@@ -694,6 +926,7 @@ fn scenarios() -> Vec<&'static str> {
 fn _fulcrum(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyRobot>()?;
     m.add_class::<PyWorkstation>()?;
+    m.add_class::<PyWorkstations>()?;
     m.add_function(wrap_pyfunction!(read_log, m)?)?;
     m.add_function(wrap_pyfunction!(scenarios, m)?)?;
     m.add("FulcrumError", m.py().get_type::<FulcrumError>())?;
