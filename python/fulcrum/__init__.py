@@ -49,6 +49,7 @@ __all__ = [
     "read_log",
     "run",
     "scenarios",
+    "sweep",
     "slave_fk",
     "slave_ik",
     "slave_jacobian",
@@ -431,6 +432,80 @@ def run(
     """A scenario's summary, as ``fulcrum [--robot R] sim --scenario S --duration D --seed N
     --json`` gives it (equal but for the wall-clock ``realtime_factor``)."""
     return Workstation(robot, seed=seed, safety=safety).run(scenario, duration, log)
+
+
+_RUN_KEYS = ("scenario", "duration", "seed", "safety", "robot")
+
+
+def _run_one(kw: dict) -> dict:
+    """One run of a sweep: the keywords of :func:`run`, the robot as a file's path (or None)."""
+    robot = kw.get("robot")
+    return run(
+        scenario=kw.get("scenario", DEFAULT_SCENARIO),
+        duration=kw.get("duration"),
+        seed=kw.get("seed", 1),
+        robot=None if robot is None else Robot(os.fspath(robot)),
+        safety=kw.get("safety", True),
+    )
+
+
+def sweep(
+    runs: Optional[Sequence[dict]] = None,
+    grid: Optional[dict] = None,
+    address: Optional[str] = None,
+    max_workers: Optional[int] = None,
+) -> list[dict]:
+    """Many runs, as one table: ``runs``, a list of keyword sets of :func:`run` (``scenario``,
+    ``duration``, ``seed``, ``safety``, ``robot`` as a robot file's path), or ``grid``, a dict of
+    such keys to lists of values whose product (in the dict's order, the last key fastest) is the
+    runs.
+
+    Without ``address`` the runs go to a thread pool on this machine (the core releases the GIL:
+    every core is used); with ``address`` to a Ray cluster, one task per run (``"auto"`` or
+    ``"ray://host:10001"`` joins one, ``"local"`` starts one on this machine; Ray from PyPI). The
+    result is one row per run, in the runs' order: the run's keywords and ``"summary"``, the
+    summary of :func:`run`. Equal wherever it ran, but for each summary's wall-clock
+    ``realtime_factor``."""
+    if (runs is None) == (grid is None):
+        raise ValueError("sweep: give runs or grid, one of them")
+    if grid is not None:
+        if not isinstance(grid, dict) or not grid:
+            raise ValueError("grid: a dict of run keywords to lists of values")
+        import itertools
+
+        for k, v in grid.items():
+            if isinstance(v, (str, bytes)) or not hasattr(v, "__iter__"):
+                raise ValueError(f"grid[{k!r}] = {v!r}: a list of values")
+        keys = list(grid)
+        runs = [dict(zip(keys, values)) for values in itertools.product(*(list(grid[k]) for k in keys))]
+    runs = [dict(r) for r in runs]
+    for i, r in enumerate(runs):
+        for k in r:
+            if k not in _RUN_KEYS:
+                raise ValueError(f"run {i}: unknown key {k!r} (the keys are {', '.join(_RUN_KEYS)})")
+        if r.get("robot") is not None:
+            r["robot"] = os.fspath(r["robot"])
+    if address is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=max_workers or os.cpu_count() or 1) as pool:
+            summaries = list(pool.map(_run_one, runs))
+    else:
+        try:
+            import ray
+        except ImportError:
+            raise ImportError("sweep(address=...) needs Ray: pip install ray") from None
+        started = False
+        if not ray.is_initialized():
+            ray.init(address=None if address == "local" else address, include_dashboard=False, log_to_driver=False)
+            started = True
+        try:
+            task = ray.remote(_run_one)
+            summaries = ray.get([task.remote(r) for r in runs])
+        finally:
+            if started:
+                ray.shutdown()
+    return [{**r, "summary": s} for r, s in zip(runs, summaries)]
 
 
 def read_log(path: PathLike, frame: bool = False) -> dict:
