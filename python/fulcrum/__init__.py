@@ -87,8 +87,8 @@ def _array(x: Any, name: str, shape: Sequence[int]) -> tuple[np.ndarray, bool]:
     else:
         want = " x ".join(map(str, shape))
         raise ValueError(f"{name}: shape {a.shape}, expected ({want}) or (N, {want})")
-    bad = np.argwhere(~np.isfinite(a))
-    if len(bad):
+    if not np.isfinite(a).all():
+        bad = np.argwhere(~np.isfinite(a))
         idx = tuple(int(i) for i in bad[0][1:]) if not batched else tuple(int(i) for i in bad[0])
         raise ValueError(f"{name}{list(idx)} = {a[tuple(bad[0])]} is not finite")
     return a, batched
@@ -386,11 +386,12 @@ class Workstation:
         """A pose setpoint ``(4, 4)`` by the slave's IK next to the current setpoint."""
         self._ws.servo_cp(_array(g_ft, "g_ft", (4, 4))[0][0])
 
-    def servo_cv(self, velocity: Any, n: int = 1) -> tuple[int, Optional[str]]:
+    def servo_cv(self, velocity: Any, n: int = 1, hold: bool = False) -> tuple[int, Optional[str]]:
         """Moves the pose setpoint at ``velocity`` ``(3,)`` (m/s in F, orientation kept) for ``n``
-        cycles through IK and ``servo_jp``; stops at the first refusal. Returns ``(cycles done,
-        refusal or None)``."""
-        return self._ws.servo_cv(_vector(velocity, "velocity", 3), _count(n, "n"))
+        cycles through IK and ``servo_jp``; stops moving at the first refusal (with ``hold`` the
+        rest of the ``n`` cycles still run, holding). Returns ``(cycles moved, refusal or
+        None)``."""
+        return self._ws.servo_cv(_vector(velocity, "velocity", 3), _count(n, "n"), bool(hold))
 
     # Events and runs.
     def events(self) -> list[dict]:

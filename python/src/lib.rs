@@ -283,14 +283,16 @@ fn frame_is_body(frame: &str) -> PyResult<bool> {
 }
 
 /// `n` cycles of CRTK `servo_cv` (linear part) on a station, the hand at rest: each moves the pose
-/// setpoint by `v dt` through the slave's IK and `servo_jp`. Stops at the first refusal (the cycle
-/// of the refusal still runs, holding): `(cycles done, refusal)`.
+/// setpoint by `v dt` through the slave's IK and `servo_jp`. Stops moving at the first refusal
+/// (the cycle of the refusal still runs, holding; with `hold`, so do the rest of the `n`):
+/// `(cycles moved, refusal)`.
 fn servo_cv_cycles(
     robot: &Robot,
     station: &mut Station,
     events: &mut Vec<TimedEvent>,
     v: &Vector3<f64>,
     n: u64,
+    hold: bool,
 ) -> (u64, Option<String>) {
     let input = resting_hand(station.ws());
     for i in 0..n {
@@ -313,6 +315,11 @@ fn servo_cv_cycles(
         };
         station.cycle(&input, events);
         if refusal.is_some() {
+            if hold {
+                for _ in i + 1..n {
+                    station.cycle(&input, events);
+                }
+            }
             return (i, refusal);
         }
     }
@@ -367,10 +374,6 @@ fn tissue_at(ws: &Workstation, depth: f64) -> PyResult<fulcrum_plant::tissue::Ti
     t.surface_normal = [0.0, 0.0, -1.0];
     t.inclusion_centre[2] = depth + below;
     Ok(t)
-}
-
-fn station(robot: &Robot, seed: u64, safety: bool) -> PyResult<Station> {
-    station_with(robot, seed, safety, None)
 }
 
 fn station_with(robot: &Robot, seed: u64, safety: bool, tissue_depth: Option<f64>) -> PyResult<Station> {
@@ -532,13 +535,20 @@ impl PyWorkstation {
     /// CRTK `servo_cv` (linear part): moves the slave's pose setpoint at `velocity` (m/s, in F) for
     /// `n` cycles, each through the slave's IK and `servo_jp`, the hand at rest. Stops at the
     /// first refusal (an unreachable pose, a joint limit, a state that takes no `servo_jp`) and
-    /// returns `(cycles done, refusal or None)`; the cycle of the refusal still runs, holding.
-    #[pyo3(signature = (velocity, n=1))]
-    fn servo_cv(&mut self, py: Python<'_>, velocity: PyReadonlyArray1<'_, f64>, n: u64) -> (u64, Option<String>) {
+    /// returns `(cycles moved, refusal or None)`; the cycle of the refusal still runs, holding,
+    /// and with `hold` the rest of the `n` cycles too.
+    #[pyo3(signature = (velocity, n=1, hold=false))]
+    fn servo_cv(
+        &mut self,
+        py: Python<'_>,
+        velocity: PyReadonlyArray1<'_, f64>,
+        n: u64,
+        hold: bool,
+    ) -> (u64, Option<String>) {
         let v = velocity.as_array();
         let v = Vector3::new(v[0], v[1], v[2]);
         let (station, events, robot) = (&mut self.station, &mut self.events, &self.robot);
-        py.detach(|| servo_cv_cycles(robot, station, events, &v, n))
+        py.detach(|| servo_cv_cycles(robot, station, events, &v, n, hold))
     }
 
     /// CRTK `measured_js`: the compensated sensor readings `l0 l1 l2 theta0 theta1 theta2
@@ -762,16 +772,24 @@ impl PyWorkstations {
 
 #[pymethods]
 impl PyWorkstations {
-    /// `Workstations(n, robot=None, seed=0, safety=True, threads=None)`: `n` workstations, the
-    /// `i`-th seeded `seed + i`, stepped over `threads` threads (default: every core).
+    /// `Workstations(n, robot=None, seed=0, safety=True, threads=None, tissue_depth=None)`: `n`
+    /// workstations, the `i`-th seeded `seed + i`, stepped over `threads` threads (default: every
+    /// core); `tissue_depth` places the robot file's tissue as in `Workstation`.
     #[new]
-    #[pyo3(signature = (n, robot=None, seed=0, safety=true, threads=None))]
-    fn new(n: usize, robot: Option<&PyRobot>, seed: u64, safety: bool, threads: Option<usize>) -> PyResult<Self> {
+    #[pyo3(signature = (n, robot=None, seed=0, safety=true, threads=None, tissue_depth=None))]
+    fn new(
+        n: usize,
+        robot: Option<&PyRobot>,
+        seed: u64,
+        safety: bool,
+        threads: Option<usize>,
+        tissue_depth: Option<f64>,
+    ) -> PyResult<Self> {
         if n == 0 {
             return Err(PyValueError::new_err("n = 0: at least one workstation"));
         }
         let robot = robot.map_or_else(Robot::berkeley_ucsf_1999, |r| r.robot.clone());
-        let first = station(&robot, seed, safety)?;
+        let first = station_with(&robot, seed, safety, tissue_depth)?;
         let mut stations = Vec::with_capacity(n);
         for i in 1..n as u64 {
             let mut st = match &first {
@@ -827,8 +845,9 @@ impl PyWorkstations {
         Ok(indices.iter().map(|&i| homed[i].unwrap_or(false)).collect())
     }
 
-    /// `servo_cv` on every workstation, `velocities` `(N, 3)` (m/s in F) for `n` cycles each:
-    /// `(cycles done (N,), refusal or None per workstation)`.
+    /// `servo_cv` on every workstation, `velocities` `(N, 3)` (m/s in F) for `n` cycles each, a
+    /// refused one holding the rest of its `n` cycles (so that all keep one clock): `(cycles
+    /// moved (N,), refusal or None per workstation)`.
     fn servo_cv<'py>(
         &mut self,
         py: Python<'py>,
@@ -845,7 +864,9 @@ impl PyWorkstations {
         }
         let robot = self.robot.clone();
         let out = py.detach(|| {
-            self.each(|i, st, ev| servo_cv_cycles(&robot, st, ev, &Vector3::new(v[[i, 0]], v[[i, 1]], v[[i, 2]]), n))
+            self.each(|i, st, ev| {
+                servo_cv_cycles(&robot, st, ev, &Vector3::new(v[[i, 0]], v[[i, 1]], v[[i, 2]]), n, true)
+            })
         });
         let done: Vec<u64> = out.iter().map(|(d, _)| *d).collect();
         Ok((done.into_pyarray(py), out.into_iter().map(|(_, r)| r).collect()))
@@ -864,6 +885,19 @@ impl PyWorkstations {
         Array2::from_shape_fn((tips.len(), 3), |(i, k)| tips[i][k]).into_pyarray(py)
     }
 
+    /// Every workstation's tissue force on the tip at its last plant step (N), `(N,)`.
+    fn contact_force<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        let f: Vec<f64> = self
+            .stations
+            .iter()
+            .map(|(st, _)| match st {
+                Station::Safe(_, s) => s.contact_force,
+                Station::Plain(..) => 0.0,
+            })
+            .collect();
+        f.into_pyarray(py)
+    }
+
     /// Every workstation's strongest safety response since its reset ("clamp", "pause", "stop" or
     /// None).
     fn safety_response(&self) -> Vec<Option<&'static str>> {
@@ -874,6 +908,12 @@ impl PyWorkstations {
     #[getter]
     fn dt(&self) -> f64 {
         self.stations[0].0.ws().dt
+    }
+
+    /// The force limiter's bound on the tissue force (N, `control.force_limit.tissue_bound`).
+    #[getter]
+    fn tissue_bound(&self) -> f64 {
+        self.stations[0].0.ws().control.force_limit.tissue_bound
     }
 
     /// The threads the workstations are stepped on.

@@ -109,3 +109,20 @@ def test_palpate_pressing_blindly_is_stopped_by_the_bound_or_the_limiter():
     # which ends the episode with the penalty.
     assert 0.5 * env.unwrapped.bound < max(forces) <= env.unwrapped.bound
     assert terminated and info["safety"] == "stop" and reward < -50
+
+
+def test_the_palpate_vector_env_holds_every_target():
+    envs = gym.make_vec("fulcrum/Palpate-v0", num_envs=3, vectorization_mode="vector_entry_point")
+    assert type(envs.unwrapped).__name__ == "PalpateVectorEnv"
+    obs, info = envs.reset(seed=7)
+    held = np.zeros(3, dtype=bool)
+    for _ in range(300):
+        force, target = obs[:, 17], obs[:, 18]
+        action = np.zeros((3, 3))
+        action[:, 2] = np.clip((target - force) / target * 2, -1, 1)
+        obs, reward, terminated, truncated, info = envs.step(action)
+        assert not info["over_bound"].any()
+        held |= terminated & (np.abs(info["force"] - info["target_force"]) <= 0.1 * info["target_force"])
+        if held.all():
+            break
+    assert held.all()
