@@ -362,18 +362,12 @@ fn worst_response(station: &Station) -> usize {
 
 const RESPONSES: [Option<&str>; 4] = [None, Some("clamp"), Some("pause"), Some("stop")];
 
-/// The robot file's tissue (`plant.environment.tissue`: its contact law and inclusion) moved so
-/// that its surface is the plane `z = depth` of F, facing the fulcrum.
+/// The robot file's tissue with its surface at `depth` below the fulcrum, refused unless positive.
 fn tissue_at(ws: &Workstation, depth: f64) -> PyResult<fulcrum_plant::tissue::TissueDescription> {
     if !(depth.is_finite() && depth > 0.0) {
         return Err(PyValueError::new_err(format!("tissue_depth = {depth}: a depth below the fulcrum (m), positive")));
     }
-    let mut t = ws.plant.description.environment.tissue;
-    let below = t.inclusion_centre[2] - t.surface_point[2];
-    t.surface_point = [0.0, 0.0, depth];
-    t.surface_normal = [0.0, 0.0, -1.0];
-    t.inclusion_centre[2] = depth + below;
-    Ok(t)
+    Ok(fulcrum_sim::campaign::tissue_at_depth(ws, depth))
 }
 
 fn station_with(robot: &Robot, seed: u64, safety: bool, tissue_depth: Option<f64>) -> PyResult<Station> {
@@ -426,6 +420,15 @@ impl Station {
         match self {
             Self::Safe(sw, s) => sw.cycle(s, input, events),
             Self::Plain(ws, s) => ws.cycle(s, input, events),
+        }
+    }
+
+    /// The tissue's force on the tip at the last plant step (N): 0 without the safety system,
+    /// whose plant stage computes the contact.
+    fn contact_force(&self) -> f64 {
+        match self {
+            Self::Safe(_, s) => s.contact_force,
+            Self::Plain(..) => 0.0,
         }
     }
 
@@ -585,10 +588,7 @@ impl PyWorkstation {
 
     /// The tissue's force on the tool's tip at the last plant step (N): 0 without a tissue.
     fn contact_force(&self) -> f64 {
-        match &self.station {
-            Station::Safe(_, s) => s.contact_force,
-            Station::Plain(..) => 0.0,
-        }
+        self.station.contact_force()
     }
 
     /// The local force limiter's bound on the tissue force (N, `control.force_limit.tissue_bound`).
@@ -887,14 +887,7 @@ impl PyWorkstations {
 
     /// Every workstation's tissue force on the tip at its last plant step (N), `(N,)`.
     fn contact_force<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        let f: Vec<f64> = self
-            .stations
-            .iter()
-            .map(|(st, _)| match st {
-                Station::Safe(_, s) => s.contact_force,
-                Station::Plain(..) => 0.0,
-            })
-            .collect();
+        let f: Vec<f64> = self.stations.iter().map(|(st, _)| st.contact_force()).collect();
         f.into_pyarray(py)
     }
 

@@ -154,12 +154,17 @@ pub fn tissue_below(sw: &SafeWorkstation, sc: &Scenario, margin: f64) -> TissueD
     let mut bare = sw.clone();
     bare.tissue = None;
     let deepest = run_one(&bare, sc, None, None, 1, None).deepest;
-    let mut t = sw.ws.plant.description.environment.tissue;
-    t.surface_point = [0.0, 0.0, deepest + margin];
+    tissue_at_depth(&sw.ws, deepest + margin)
+}
+
+/// The robot file's tissue (`plant.environment.tissue`) moved so that its surface is the plane
+/// `z = depth` of F, facing the fulcrum; the inclusion moves with the surface.
+pub fn tissue_at_depth(ws: &crate::Workstation, depth: f64) -> TissueDescription {
+    let mut t = ws.plant.description.environment.tissue;
+    let below = t.inclusion_centre[2] - t.surface_point[2];
+    t.surface_point = [0.0, 0.0, depth];
     t.surface_normal = [0.0, 0.0, -1.0];
-    // The inclusion moves with the surface.
-    let d = t.inclusion_centre[2] - sw.ws.plant.description.environment.tissue.surface_point[2];
-    t.inclusion_centre[2] = deepest + margin + d;
+    t.inclusion_centre[2] = depth + below;
     t
 }
 
