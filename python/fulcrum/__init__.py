@@ -50,6 +50,7 @@ __all__ = [
     "run",
     "scenarios",
     "sweep",
+    "sweep_file",
     "slave_fk",
     "slave_ik",
     "slave_jacobian",
@@ -507,6 +508,18 @@ def sweep(
             if started:
                 ray.shutdown()
     return [{**r, "summary": s} for r, s in zip(runs, summaries)]
+
+
+def sweep_file(path: PathLike, robot: Optional[PathLike] = None, jobs: Optional[int] = None) -> dict:
+    """A sweep file (TOML: a grid of robot-file values by dotted key, scenarios, seeds, metrics;
+    ``docs/sweep.md``) run by the core on ``jobs`` threads (every core by default), as ``fulcrum
+    [--robot R] sweep FILE --json`` runs it: the same document, ``{"grid", "metrics", "runs":
+    [{"index", "scenario", "seed", "values", "metrics", "summary"}], ...}``. ``robot`` is the
+    robot file when the sweep names none. A bad key or value in the file raises ``ValueError``
+    naming it, before any run."""
+    return json.loads(
+        _fulcrum.sweep_file_json(os.fspath(path), None if robot is None else os.fspath(robot), jobs)
+    )
 
 
 def read_log(path: PathLike, frame: bool = False) -> dict:

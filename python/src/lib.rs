@@ -949,6 +949,24 @@ fn read_log<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>>
     Ok(out)
 }
 
+/// A sweep file run as `fulcrum [--robot R] sweep FILE --json` runs it (`fulcrum_sim::sweep`), on
+/// `jobs` threads (every core by default), the GIL released: the document as JSON text. A bad key
+/// or value in the file raises `ValueError` naming it, before any run.
+#[pyfunction]
+#[pyo3(signature = (path, robot=None, jobs=None))]
+fn sweep_file_json(py: Python<'_>, path: PathBuf, robot: Option<PathBuf>, jobs: Option<usize>) -> PyResult<String> {
+    use fulcrum_sim::sweep::{Sweep, SweepError};
+    py.detach(|| {
+        let sweep = Sweep::from_file(&path, robot.as_deref()).map_err(|e| match e {
+            SweepError::Run { .. } => err(e),
+            _ => PyValueError::new_err(e.to_string()),
+        })?;
+        let rows =
+            fulcrum_sim::on_threads(jobs, || sweep.run(|_, _| {})).map_err(PyValueError::new_err)?.map_err(err)?;
+        serde_json::to_string(&fulcrum_sim::sweep::json(&sweep, &rows)).map_err(err)
+    })
+}
+
 /// The names of the built-in scenarios.
 #[pyfunction]
 fn scenarios() -> Vec<&'static str> {
@@ -962,6 +980,7 @@ fn _fulcrum(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyWorkstations>()?;
     m.add_function(wrap_pyfunction!(read_log, m)?)?;
     m.add_function(wrap_pyfunction!(scenarios, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep_file_json, m)?)?;
     m.add("FulcrumError", m.py().get_type::<FulcrumError>())?;
     m.add("SLAVE_JOINTS", SLAVE_JOINT_NAMES.to_vec())?;
     m.add("SERVO_JOINTS", fulcrum_control::SERVO_JOINTS.to_vec())?;

@@ -47,3 +47,27 @@ def test_on_a_local_ray_instance_the_table_equals_the_local_one():
     local = fulcrum.sweep(grid=GRID)
     on_ray = fulcrum.sweep(grid=GRID, address="local")
     assert without_wall_clock(on_ray) == without_wall_clock(local)
+
+
+SWEEP_FILE = """
+duration = 1.0
+seeds = [1, 2]
+metrics = ["joints.l0.rms_error", "joints.theta1.rms_error"]
+[grid]
+"control.servo.linear.kp" = [1.0e4, 3.0e4]
+"""
+
+
+def test_a_sweep_file_runs_in_the_core_as_the_command_line_runs_it(tmp_path, cli):
+    path = tmp_path / "gain.toml"
+    path.write_text(SWEEP_FILE)
+    doc = fulcrum.sweep_file(path, jobs=2)
+    assert [r["values"]["control.servo.linear.kp"] for r in doc["runs"]] == [1.0e4, 1.0e4, 3.0e4, 3.0e4]
+    assert [r["seed"] for r in doc["runs"]] == [1, 2, 1, 2]
+    (ran,) = cli("sweep", str(path), "--json", "--out", str(tmp_path / "out"))
+    assert [r["metrics"] for r in doc["runs"]] == [r["metrics"] for r in ran["runs"]]
+    # The gain reaches the robot: a stiffer servo tracks l0 better.
+    assert doc["runs"][2]["metrics"]["joints.l0.rms_error"] < doc["runs"][0]["metrics"]["joints.l0.rms_error"]
+    path.write_text(SWEEP_FILE.replace("linear.kp", "linear.kq"))
+    with pytest.raises(ValueError, match=r"control\.servo\.linear\.kq.*no such key"):
+        fulcrum.sweep_file(path)

@@ -36,6 +36,10 @@ struct BenchReport {
     safety_cycle_ns: f64,
     sim_realtime_factor_logged: f64,
     sim_realtime_factor_unlogged: f64,
+    campaign_speedup: f64,
+    campaign_threads: usize,
+    campaign_serial_s: f64,
+    campaign_parallel_s: f64,
     allocations_per_call: f64,
     calls: u64,
 }
@@ -173,6 +177,7 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
     let control_cycle_ns = control_cycle(robot, &mut timer, n)?;
     let safety_cycle_ns = safety_cycle(robot, &mut timer, n, &joints)?;
     let (sim_realtime_factor_logged, sim_realtime_factor_unlogged) = realtime_factors(robot, args.quick)?;
+    let (campaign_serial_s, campaign_parallel_s) = campaign_times(robot, args.quick)?;
     let report = BenchReport {
         master_fk_ns,
         master_fk_jacobian_ns,
@@ -186,6 +191,10 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
         safety_cycle_ns,
         sim_realtime_factor_logged,
         sim_realtime_factor_unlogged,
+        campaign_speedup: campaign_serial_s / campaign_parallel_s.max(1e-9),
+        campaign_threads: rayon::current_num_threads(),
+        campaign_serial_s,
+        campaign_parallel_s,
         allocations_per_call: timer.allocations as f64 / timer.calls as f64,
         calls: timer.calls,
     };
@@ -200,16 +209,22 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
         ("slave IK", report.slave_ik_ns, Some(1000.0)),
         ("slave FK, warm", report.slave_fk_warm_ns, Some(2000.0)),
         ("slave FK, cold", report.slave_fk_cold_ns, None),
-        ("plant step (10 kHz)", report.plant_step_ns, Some(1000.0)),
-        ("control cycle (1 kHz)", report.control_cycle_ns, Some(3000.0)),
+        ("plant step (10 kHz)", report.plant_step_ns, Some(120.0)),
+        ("control cycle (1 kHz)", report.control_cycle_ns, Some(800.0)),
         ("safety monitor cycle (1 kHz)", report.safety_cycle_ns, None),
     ] {
         let t = target.map_or("-".to_string(), |t: f64| format!("<= {t:.0}"));
         println!("{name:<34} {v:>12.1} {t:>12}");
     }
     println!("{:<34} {:>12} {:>12}", "simulation", "real-time x", "target");
-    println!("{:<34} {:>12.1} {:>12}", "with the MCAP log", report.sim_realtime_factor_logged, ">= 500");
-    println!("{:<34} {:>12.1} {:>12}", "without a log", report.sim_realtime_factor_unlogged, ">= 2000");
+    println!("{:<34} {:>12.1} {:>12}", "with the MCAP log", report.sim_realtime_factor_logged, ">= 300");
+    println!("{:<34} {:>12.1} {:>12}", "without a log", report.sim_realtime_factor_unlogged, ">= 500");
+    println!(
+        "{:<34} {:>12.2} {:>12}",
+        format!("fault campaign, {} threads / 1", report.campaign_threads),
+        report.campaign_speedup,
+        ">= 1.7"
+    );
     println!(
         "Newton iterations: {:.2} warm, {:.2} cold",
         report.slave_fk_warm_iterations, report.slave_fk_cold_iterations
@@ -274,6 +289,30 @@ fn realtime_factors(robot: &Robot, quick: bool) -> Result<(f64, f64), String> {
     black_box(rec.finish().map_err(|e| e.to_string())?);
     let unlogged = fulcrum_sim::run(&ws, &sc, &opts, &mut NoRecord, |_, _| {}).map_err(|e| e.to_string())?;
     Ok((logged.summary.realtime_factor, unlogged.summary.realtime_factor))
+}
+
+/// Wall time (s) of one fault campaign on one thread and on every core (rayon's global pool):
+/// one fault of each class into the suturing scenario (a fault of every fourth class, quick),
+/// and the fault-free run. Refused if the two disagree: the speedup is of the same work.
+fn campaign_times(robot: &Robot, quick: bool) -> Result<(f64, f64), String> {
+    use fulcrum_sim::safety::{FAULTS, SafeWorkstation};
+    let sw = SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?;
+    let sc = [fulcrum_sim::Scenario::built_in(fulcrum_sim::scenario::DEFAULT).expect("built in")];
+    let classes: Vec<_> = FAULTS.iter().copied().step_by(if quick { 4 } else { 1 }).collect();
+    let run = |jobs| {
+        let t0 = Instant::now();
+        let out = fulcrum_sim::on_threads(jobs, || {
+            fulcrum_sim::campaign::campaign(&sw, &sc, &[], &classes, classes.len(), 1, |_, _| {})
+        });
+        out.map(|summary| (summary, t0.elapsed().as_secs_f64()))
+    };
+    let (serial, t_serial) = run(Some(1))?;
+    let (parallel, t_parallel) = run(None)?;
+    // Compared as written (a NaN reading, as JSON's null, equals itself).
+    if serde_json::to_value(&serial).ok() != serde_json::to_value(&parallel).ok() {
+        return Err("bench: the parallel fault campaign differs from the serial one".into());
+    }
+    Ok((t_serial, t_parallel))
 }
 
 /// The safety monitor's cycle (its sensors' checks, its own forward kinematics of the measured

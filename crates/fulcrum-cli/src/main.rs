@@ -11,6 +11,7 @@ mod remote_cmd;
 mod rt;
 mod safety_cmd;
 mod sim_cmd;
+mod sweep_cmd;
 mod workspace_cmd;
 
 use std::path::PathBuf;
@@ -67,6 +68,9 @@ enum Command {
     /// The console as a process of its own: the master device driven by a scenario, sending
     /// commands to a `fulcrum slave` over the network (Zenoh).
     Master(remote_cmd::MasterArgs),
+    /// Runs `fulcrum sim` sessions over a grid of robot-file values (by dotted key), scenarios and
+    /// seeds, on every core: one CSV and JSON table of the summaries and a plot of chosen metrics.
+    Sweep(sweep_cmd::SweepArgs),
     /// Fits robot-file parameters (by dotted key) to a robot's MCAP log: the log's setpoints
     /// replayed through the twin, its measurements matched by nonlinear least squares.
     Identify(identify_cmd::IdentifyArgs),
@@ -138,6 +142,7 @@ fn main() -> ExitCode {
         Command::Link { command } => link(command),
         Command::Safety { command } => safety_cmd::run(&robot, command),
         Command::Bench(args) => bench::run(&robot, &args),
+        Command::Sweep(args) => sweep_cmd::run(cli.robot.as_deref(), &args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -41,6 +41,10 @@ pub struct CampaignArgs {
     /// JIGSAWS recordings to run fault-free (false alarms on real surgeon motion).
     #[arg(long, value_name = "FILE")]
     recording: Vec<PathBuf>,
+    /// Threads to run the trials on (default: one per core). The summary is the same on any
+    /// number.
+    #[arg(long, value_name = "N")]
+    jobs: Option<usize>,
     /// One JSON document on stdout.
     #[arg(long)]
     json: bool,
@@ -83,10 +87,12 @@ fn run_campaign(robot: &Robot, a: &CampaignArgs) -> Result<(), String> {
         ProgressStyle::with_template("fault campaign [{bar:40}] {pos}/{len} runs, eta {eta}")
             .map_err(|e| e.to_string())?,
     );
-    let summary = campaign::campaign(&sw, &scenarios, &recordings, &a.classes, a.faults, a.seed, |d, t| {
-        bar.set_length(t as u64);
-        bar.set_position(d as u64);
-    });
+    let summary = fulcrum_sim::on_threads(a.jobs, || {
+        campaign::campaign(&sw, &scenarios, &recordings, &a.classes, a.faults, a.seed, |d, t| {
+            bar.set_length(t as u64);
+            bar.set_position(d as u64);
+        })
+    })?;
     bar.finish_and_clear();
     let json = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
     std::fs::write(a.out.join("campaign.json"), format!("{json}\n")).map_err(|e| e.to_string())?;

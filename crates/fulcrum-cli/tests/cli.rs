@@ -160,6 +160,8 @@ fn bench_json_reports_every_kernel_with_zero_allocations() {
         "safety_cycle_ns",
         "sim_realtime_factor_logged",
         "sim_realtime_factor_unlogged",
+        "campaign_speedup",
+        "campaign_serial_s",
     ] {
         assert!(v[k].as_f64().unwrap() > 0.0, "{k}");
     }
@@ -666,4 +668,46 @@ fn identify_fits_a_log_writes_the_robot_file_and_refuses_bad_keys() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("fitted.toml"), "the refusal names the file");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn sweep_writes_the_table_and_the_plot_and_refuses_a_bad_key_before_running() {
+    let dir = std::env::temp_dir().join(format!("fulcrum-sweep-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("s.toml");
+    std::fs::write(
+        &file,
+        "duration = 2.0\nscenarios = [\"suturing\", \"knot-tying\"]\nmetrics = [\"joints.l0.rms_error\", \"cycles\"]\n[grid]\n\"control.servo.linear.kp\" = [1.0e4, 4.0e4]\n",
+    )
+    .unwrap();
+    let out_dir = dir.join("out");
+    let out =
+        fulcrum(&["sweep", file.to_str().unwrap(), "--jobs", "2", "--json", "--out", out_dir.to_str().unwrap()], "");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let runs = v["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 4);
+    assert_eq!(runs[1]["scenario"], "knot-tying");
+    assert_eq!(runs[2]["values"]["control.servo.linear.kp"].as_f64(), Some(4.0e4));
+    // Each row is the run's summary, as `fulcrum sim --json` gives it.
+    assert_eq!(runs[3]["metrics"]["cycles"].as_f64(), runs[3]["summary"]["cycles"].as_f64());
+    assert_eq!(runs[0]["summary"]["robot"], "berkeley-ucsf-1999");
+    for f in ["sweep.csv", "sweep.json", "sweep.png", "sweep.svg"] {
+        assert!(out_dir.join(f).exists(), "{f}");
+    }
+    assert_eq!(std::fs::read_to_string(out_dir.join("sweep.csv")).unwrap().lines().count(), 5);
+    // A robot the global flag names is the sweep's robot when the file names none.
+    let v2 = concat!(env!("CARGO_MANIFEST_DIR"), "/../../robots/berkeley-ucsf-v2.toml");
+    let out =
+        fulcrum(&["--robot", v2, "sweep", file.to_str().unwrap(), "--json", "--out", out_dir.to_str().unwrap()], "");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["runs"][0]["summary"]["robot"], "berkeley-ucsf-v2");
+    std::fs::write(&file, "[grid]\n\"control.servo.linear.kq\" = [1.0]\n").unwrap();
+    let out = fulcrum(&["sweep", file.to_str().unwrap(), "--out", out_dir.to_str().unwrap()], "");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("control.servo.linear.kq") && err.contains("no such key"), "{err}");
+    assert!(out.stdout.is_empty(), "nothing ran");
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -305,6 +305,12 @@ pub fn fault_free(sw: &SafeWorkstation, sc: &Scenario, seed: u64) -> FaultFreeRu
 /// random times drawn from `seed`, into the built-in scenarios, each with tissue under its
 /// deepest reach; and fault-free runs of the scenarios and of `recordings`. `progress(done,
 /// total)` after each run.
+///
+/// Every trial (its scenario, fault and seed) is drawn first, in order, from `seed`; the trials
+/// then run in parallel on rayon's current thread pool (every core, unless the caller installs a
+/// smaller pool) and their results are put back in the order drawn. Each trial depends only on
+/// what was drawn for it, so the summary is the same on any number of threads, one included.
+/// `progress` is called from the worker threads, in the order the runs finish.
 #[allow(clippy::too_many_arguments)]
 pub fn campaign(
     base: &SafeWorkstation,
@@ -313,39 +319,68 @@ pub fn campaign(
     classes: &[FaultKind],
     faults: usize,
     seed: u64,
-    mut progress: impl FnMut(usize, usize),
+    progress: impl Fn(usize, usize) + Sync,
 ) -> CampaignSummary {
-    let mut rng = Pcg64::seed_from_u64(seed);
+    use rayon::prelude::*;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let classes = if classes.is_empty() { &FAULTS[..] } else { classes };
+    let n = faults.max(classes.len());
+    let total = n + 2 * scenarios.len() + recordings.len();
+    let done = AtomicUsize::new(0);
+    let tick = || progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
+    // Each scenario's tissue, from a fault-free run of its own (counted as a run).
     let setups: Vec<(SafeWorkstation, &Scenario)> = scenarios
-        .iter()
+        .par_iter()
         .map(|sc| {
             let mut sw = base.clone();
             sw.tissue = Some(tissue_below(base, sc, 3e-3));
+            tick();
             (sw, sc)
         })
         .collect();
-    let classes = if classes.is_empty() { &FAULTS[..] } else { classes };
-    let n = faults.max(classes.len());
-    let total = n + setups.len() + recordings.len();
-    let mut results = Vec::with_capacity(n);
-    for i in 0..n {
-        let kind = classes[i % classes.len()];
-        let (sw, sc) = &setups[rng.random_range(0..setups.len())];
-        let t0 = motion_start(&sw.ws);
-        let at = t0 + 1.0 + rng.random::<f64>() * (sc.duration() - 3.0).max(0.5);
-        // Whole servo cycles.
-        let at = (at / sw.ws.dt).round() * sw.ws.dt;
-        results.push(judge(sw, sc, Fault { kind, at }, seed.wrapping_add(i as u64)));
-        progress(i + 1, total);
+    let mut rng = Pcg64::seed_from_u64(seed);
+    let trials: Vec<(usize, Fault, u64)> = (0..n)
+        .map(|i| {
+            let kind = classes[i % classes.len()];
+            let k = rng.random_range(0..setups.len());
+            let (sw, sc) = &setups[k];
+            let t0 = motion_start(&sw.ws);
+            let at = t0 + 1.0 + rng.random::<f64>() * (sc.duration() - 3.0).max(0.5);
+            // Whole servo cycles.
+            let at = (at / sw.ws.dt).round() * sw.ws.dt;
+            (k, Fault { kind, at }, seed.wrapping_add(i as u64))
+        })
+        .collect();
+    // The fault-free runs and the faulted ones as one set of jobs, the fault-free first: they are
+    // the longest (whole scenarios), and started first they do not finish alone at the end.
+    enum Done {
+        Free(FaultFreeRun),
+        Faulted(FaultResult),
     }
-    let mut free = Vec::new();
-    for (k, (sw, sc)) in setups.iter().enumerate() {
-        free.push(fault_free(sw, sc, seed));
-        progress(n + k + 1, total);
-    }
-    for (k, sc) in recordings.iter().enumerate() {
-        free.push(fault_free(base, sc, seed));
-        progress(n + setups.len() + k + 1, total);
+    let free_runs: Vec<(&SafeWorkstation, &Scenario)> =
+        setups.iter().map(|(sw, sc)| (sw, *sc)).chain(recordings.iter().map(|sc| (base, sc))).collect();
+    let jobs = free_runs.len() + trials.len();
+    let done: Vec<Done> = (0..jobs)
+        .into_par_iter()
+        .map(|j| {
+            let r = match free_runs.get(j) {
+                Some(&(sw, sc)) => Done::Free(fault_free(sw, sc, seed)),
+                None => {
+                    let (k, fault, s) = trials[j - free_runs.len()];
+                    let (sw, sc) = &setups[k];
+                    Done::Faulted(judge(sw, sc, fault, s))
+                }
+            };
+            tick();
+            r
+        })
+        .collect();
+    let (mut free, mut results) = (Vec::new(), Vec::with_capacity(n));
+    for d in done {
+        match d {
+            Done::Free(f) => free.push(f),
+            Done::Faulted(r) => results.push(r),
+        }
     }
     let mut by_class: BTreeMap<FaultKind, ClassSummary> = BTreeMap::new();
     for r in &results {

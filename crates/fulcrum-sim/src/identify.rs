@@ -224,41 +224,12 @@ pub struct Param {
 /// The sections whose numbers can be fitted.
 const FITTABLE: [&str; 2] = ["plant", "control"];
 
-fn table_of<'a>(d: &'a mut RobotDescription, section: &str) -> Option<&'a mut toml::Table> {
-    match section {
-        "plant" => d.plant.as_mut(),
-        "control" => d.control.as_mut(),
-        _ => None,
-    }
-}
-
 /// The number at a dotted key, mutable; an error names the key and why.
 fn number_at<'a>(d: &'a mut RobotDescription, key: &str) -> Result<&'a mut toml::Value, IdentifyError> {
-    let bad = |reason: String| IdentifyError::Key { key: key.to_string(), reason };
-    let mut parts = key.split('.');
-    let section = parts.next().unwrap_or_default();
-    if !FITTABLE.contains(&section) {
-        return Err(bad(format!(
-            "only physical and control parameters are fitted (keys under {}); `{section}` is not one of them",
-            FITTABLE.map(|s| format!("`{s}.`")).join(" or ")
-        )));
-    }
-    let mut table = table_of(d, section).ok_or_else(|| bad(format!("the robot file has no [{section}] section")))?;
-    let rest: Vec<&str> = parts.collect();
-    let Some((last, path)) = rest.split_last() else {
-        return Err(bad("a key names a value inside its section, e.g. plant.roll.viscous_friction".into()));
-    };
-    let mut walked = section.to_string();
-    for p in path {
-        walked = format!("{walked}.{p}");
-        table = table
-            .get_mut(*p)
-            .and_then(|v| v.as_table_mut())
-            .ok_or_else(|| bad(format!("the robot file has no table `{walked}`")))?;
-    }
-    let v = table.get_mut(*last).ok_or_else(|| bad("the robot file has no such key".into()))?;
+    let v =
+        crate::value_at_mut(d, key, &FITTABLE).map_err(|reason| IdentifyError::Key { key: key.to_string(), reason })?;
     if v.as_float().is_none() && v.as_integer().is_none() {
-        return Err(bad(format!("`{v}` is not a number")));
+        return Err(IdentifyError::Key { key: key.to_string(), reason: format!("`{v}` is not a number") });
     }
     Ok(v)
 }

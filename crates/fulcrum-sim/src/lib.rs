@@ -22,6 +22,7 @@ pub mod remote;
 pub mod run;
 pub mod safety;
 pub mod scenario;
+pub mod sweep;
 pub mod workstation;
 
 pub use run::{RunOptions, RunOutput, Summary, run};
@@ -53,6 +54,59 @@ pub fn load_robot(path: Option<&std::path::Path>) -> Result<fulcrum_kinematics::
         None => fulcrum_kinematics::RobotDescription::berkeley_ucsf_1999(),
     };
     checked_robot(desc)
+}
+
+/// The value at a dotted key of a robot file's raw sections (`plant.roll.line.length`), mutable,
+/// for a key under one of `sections` (of `plant`, `control`, `safety`, `link`); the error says why
+/// there is none, naming the first part of the key that is missing.
+pub fn value_at_mut<'a>(
+    d: &'a mut fulcrum_kinematics::RobotDescription,
+    key: &str,
+    sections: &[&str],
+) -> Result<&'a mut toml::Value, String> {
+    let mut parts = key.split('.');
+    let section = parts.next().unwrap_or_default();
+    if !sections.contains(&section) {
+        return Err(format!(
+            "only keys under {} are taken here; `{section}` is not one of them",
+            sections.iter().map(|s| format!("`{s}.`")).collect::<Vec<_>>().join(" or ")
+        ));
+    }
+    let table = match section {
+        "plant" => d.plant.as_mut(),
+        "control" => d.control.as_mut(),
+        "safety" => d.safety.as_mut(),
+        "link" => d.link.as_mut(),
+        _ => None,
+    };
+    let mut table = table.ok_or_else(|| format!("the robot file has no [{section}] section"))?;
+    let rest: Vec<&str> = parts.collect();
+    let Some((last, path)) = rest.split_last() else {
+        return Err(format!("a key names a value inside its section, e.g. {section}.<table>.<name>"));
+    };
+    let mut walked = section.to_string();
+    for p in path {
+        walked = format!("{walked}.{p}");
+        table = table
+            .get_mut(*p)
+            .and_then(|v| v.as_table_mut())
+            .ok_or_else(|| format!("the robot file has no table `{walked}`"))?;
+    }
+    table.get_mut(*last).ok_or_else(|| "the robot file has no such key".to_string())
+}
+
+/// Runs `f` with rayon's parallel work on `jobs` threads (`None`: one per core, rayon's global
+/// pool). The campaign and the sweep run their trials on the pool they are called in.
+pub fn on_threads<T: Send>(jobs: Option<usize>, f: impl FnOnce() -> T + Send) -> Result<T, String> {
+    match jobs {
+        None => Ok(f()),
+        Some(0) => Err("--jobs 0: at least one thread runs the trials".into()),
+        Some(n) => rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .map(|pool| pool.install(f))
+            .map_err(|e| format!("a pool of {n} threads: {e}")),
+    }
 }
 
 pub use scenario::Scenario;

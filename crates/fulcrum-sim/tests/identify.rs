@@ -87,7 +87,7 @@ fn bad_keys_are_refused_naming_them() {
     assert!(refuse("plant.roll.no_such_thing").contains("no such key"));
     assert!(refuse("plant.nowhere.viscosity").contains("no table `plant.nowhere`"));
     assert!(refuse("plant.roll.range").contains("is not a number"));
-    assert!(refuse("slave.tool_length").contains("only physical and control parameters"));
+    assert!(refuse("slave.tool_length").contains("only keys under `plant.` or `control.`"));
     assert!(refuse("plant.tool_roll.transmission.backlash").contains("nonzero guess"));
     assert!(refuse("plant").contains("inside its section"));
 }

@@ -174,6 +174,31 @@ fn a_fault_the_monitor_cannot_see_is_reported_missed_and_detections_are_the_faul
 }
 
 #[test]
+fn the_campaign_in_parallel_is_the_campaign_run_serially() {
+    let sw = sw();
+    let sc = [Scenario::built_in("suturing").unwrap()];
+    let classes = [FaultKind::StuckSensor, FaultKind::CommandSpike, FaultKind::LinkLoss];
+    let calls = std::sync::atomic::AtomicUsize::new(0);
+    let run = |jobs| {
+        fulcrum_sim::on_threads(Some(jobs), || {
+            fulcrum_sim::campaign::campaign(&sw, &sc, &[], &classes, 5, 7, |d, t| {
+                assert!(d <= t, "{d} of {t}");
+                calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            })
+        })
+        .unwrap()
+    };
+    let serial = run(1);
+    let parallel = run(3);
+    // As written: a NaN reading (JSON's null) equals itself there.
+    assert_eq!(serde_json::to_value(&serial).unwrap(), serde_json::to_value(&parallel).unwrap());
+    // Five faults, the scenario's tissue, its fault-free run: seven runs, each reported once.
+    assert_eq!(calls.load(std::sync::atomic::Ordering::Relaxed), 2 * 7);
+    assert_eq!(serial.injected, 5);
+    assert!(fulcrum_sim::on_threads(Some(0), || ()).unwrap_err().contains("--jobs 0"));
+}
+
+#[test]
 fn a_cut_or_congested_link_pauses_the_slave_within_its_timeout() {
     let sw = sw();
     let sc = Scenario::built_in("suturing").unwrap();
