@@ -76,6 +76,28 @@ pub struct MasterState {
     /// Wrench the hand applies to the handle, `(force, moment about the handle)` in the base
     /// frame, at the last step; the hand feels its opposite.
     pub hand_wrench: Vector6<f64>,
+    /// The inverse of the mass matrix with the hand on it, factored at most
+    /// [`MASS_REFRESH_S`] ago (`None`: not yet, or the state was set from outside).
+    pub mass: Option<MassFactor>,
+}
+
+/// How long the master's mass matrix is kept before it is factored again (s): one servo period of
+/// the default robot, ten plant steps. The matrix depends on the configuration only through the
+/// hand's mass at the handle point (`m_hand J_p^T J_p`); over 1 ms at the hand's fastest motion
+/// (about 0.5 m/s, a few milliradians of joint motion) it changes by well under 1 % of that term.
+/// `docs/plant.md` gives the error this makes (a test bounds it).
+pub const MASS_REFRESH_S: f64 = 1e-3;
+
+/// The master's mass matrix, factored: its inverse and its diagonal, and how long ago it was
+/// computed (s).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MassFactor {
+    /// `M(q)^-1`.
+    pub inverse: Matrix6<f64>,
+    /// `M(q)`'s diagonal (the Coulomb impulse's scale).
+    pub diagonal: [f64; 6],
+    /// Time since it was computed (s).
+    pub age: f64,
 }
 
 /// What the hand intends: a handle pose and its twist (linear velocity of the handle point,
@@ -161,7 +183,22 @@ impl MasterDevice {
         worst
     }
 
-    /// One step.
+    /// The mass matrix at `q` with the hand on it, factored; `None` where it is not positive
+    /// definite (a non-finite configuration).
+    pub fn mass_factor(&self, q: &[f64; 6]) -> Option<MassFactor> {
+        let (_, _, jp, _) = self.hand_jacobians(q);
+        self.factor(&jp)
+    }
+
+    fn factor(&self, jp: &Matrix3x6<f64>) -> Option<MassFactor> {
+        let mass = Matrix6::from_diagonal(&Vector6::from_column_slice(&self.d.inertia))
+            + (jp.transpose() * jp) * self.hand.mass;
+        let inverse = mass.cholesky()?.inverse();
+        Some(MassFactor { inverse, diagonal: std::array::from_fn(|i| mass[(i, i)]), age: 0.0 })
+    }
+
+    /// One step. The mass matrix is factored again once it is [`MASS_REFRESH_S`] old; everything
+    /// else (the pose, the Jacobian, the hand's wrench) is computed at this step's configuration.
     pub fn step(&self, s: &mut MasterState, motor: &[f64; 6], intent: &HandIntent) {
         let (g, js, jp, _) = self.hand_jacobians(&s.q);
         let qd = Vector6::from_column_slice(&s.qd);
@@ -182,9 +219,6 @@ impl MasterDevice {
         let ms = m + g.p.cross(&ft);
         let wrench = Vector6::new(ft.x, ft.y, ft.z, ms.x, ms.y, ms.z);
         let tau_ext = js.transpose() * wrench;
-        // The handle point's Jacobian carries the hand's mass.
-        let mass =
-            Matrix6::from_diagonal(&Vector6::from_column_slice(&self.d.inertia)) + (jp.transpose() * jp) * h.mass;
         let mut tau = Vector6::zeros();
         for i in 0..6 {
             let [lo, hi] = self.kin.limits[i];
@@ -199,23 +233,26 @@ impl MasterDevice {
             );
             tau[i] = drive + tau_ext[i] - self.d.viscous_friction[i] * s.qd[i] + stop;
         }
-        // The mass matrix is positive definite for any finite configuration (positive joint
-        // inertias); a non-finite state makes the device's speeds NaN, for its sensors to show,
-        // rather than freezing it in place.
-        let Some(chol) = mass.cholesky() else {
-            s.qd = [f64::NAN; 6];
-            return;
+        // The handle point's Jacobian carries the hand's mass. The mass matrix is positive
+        // definite for any finite configuration (positive joint inertias); a non-finite state
+        // makes the device's speeds NaN, for its sensors to show, rather than freezing it in place.
+        let mass = match s.mass {
+            Some(m) if m.age < MASS_REFRESH_S - 0.5 * self.dt => m,
+            _ => match self.factor(&jp) {
+                Some(m) => m,
+                None => {
+                    s.qd = [f64::NAN; 6];
+                    s.mass = None;
+                    return;
+                }
+            },
         };
-        let qdd = chol.solve(&tau);
+        s.mass = Some(MassFactor { age: mass.age + self.dt, ..mass });
+        let qdd = mass.inverse * tau;
         for i in 0..6 {
             // Coulomb friction as an impulse that cannot reverse the joint.
-            s.qd[i] = crate::axis::coulomb_step(
-                s.qd[i],
-                qdd[i] * mass[(i, i)],
-                self.d.coulomb_friction[i],
-                mass[(i, i)],
-                self.dt,
-            );
+            let m_ii = mass.diagonal[i];
+            s.qd[i] = crate::axis::coulomb_step(s.qd[i], qdd[i] * m_ii, self.d.coulomb_friction[i], m_ii, self.dt);
             s.q[i] += self.dt * s.qd[i];
         }
     }

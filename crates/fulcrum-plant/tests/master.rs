@@ -75,3 +75,43 @@ fn unactuated_joints_ignore_motor_commands_and_motors_saturate() {
     run(&p, &mut d, &lim, &still(start), 0.5);
     assert_eq!(c.q, d.q);
 }
+
+#[test]
+fn the_mass_matrix_kept_for_a_servo_period_moves_the_handle_as_the_exact_one_does() {
+    use fulcrum_plant::master_device::MASS_REFRESH_S;
+    let p = plant();
+    let home = p.master.handle(&MasterState::default());
+    // The hand draws a 30 mm circle at 2 Hz (0.38 m/s, the fast end of surgical motion) while
+    // the motors push: the configuration moves as fast as it ever does.
+    let (r, f) = (0.015, 2.0);
+    let intent = |t: f64| {
+        let w = std::f64::consts::TAU * f;
+        HandIntent {
+            pose: Se3::new(home.r, home.p + Vector3::new(r * (w * t).cos() - r, r * (w * t).sin(), 0.0)),
+            velocity: Vector3::new(-r * w * (w * t).sin(), r * w * (w * t).cos(), 0.0),
+            angular_velocity: Vector3::zeros(),
+        }
+    };
+    let motor = [0.05, -0.05, 1.0, 0.01, 0.0, 0.0];
+    let (mut kept, mut exact) = (MasterState::default(), MasterState::default());
+    let mut worst: f64 = 0.0;
+    let mut refactored: usize = 0;
+    for k in 0..(1.0 / p.master.dt) as usize {
+        let t = k as f64 * p.master.dt;
+        p.master.step(&mut kept, &motor, &intent(t));
+        if kept.mass.is_some_and(|m| m.age <= p.master.dt * 1.5) {
+            refactored += 1;
+        }
+        exact.mass = None; // factored at every step
+        p.master.step(&mut exact, &motor, &intent(t));
+        worst = worst.max((p.master.handle(&kept).p - p.master.handle(&exact).p).norm());
+    }
+    // Factored once a servo period: ten times fewer factorizations...
+    let expected = (1.0 / MASS_REFRESH_S).round() as usize;
+    assert!(refactored.abs_diff(expected) <= 1, "{refactored} factorizations, not {expected}");
+    // ...and the handle within a ten-thousandth of the circle of the exact path (1.5 um when this
+    // was written): scaled onto the slave (0.5), below one count of its linear joints' encoders
+    // (1 um), and a hundredth of a hand's physiological tremor (about 0.1-0.4 mm).
+    assert!(worst < 1e-4 * 2.0 * r, "the handle {:.3} um from the exact path", worst * 1e6);
+    assert!(worst > 0.0, "the two paths are not the same computation");
+}
