@@ -36,6 +36,8 @@ struct BenchReport {
     safety_cycle_ns: f64,
     sim_realtime_factor_logged: f64,
     sim_realtime_factor_unlogged: f64,
+    sim_realtime_factor_tissue: f64,
+    tissue_contact_s: f64,
     campaign_speedup: f64,
     campaign_threads: usize,
     campaign_serial_s: f64,
@@ -178,6 +180,7 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
     let safety_cycle_ns = safety_cycle(robot, &mut timer, n, &joints)?;
     let (sim_realtime_factor_logged, sim_realtime_factor_unlogged) = realtime_factors(robot, args.quick)?;
     let (campaign_serial_s, campaign_parallel_s) = campaign_times(robot, args.quick)?;
+    let (sim_realtime_factor_tissue, tissue_contact_s) = tissue_realtime_factor(robot, args.quick)?;
     let report = BenchReport {
         master_fk_ns,
         master_fk_jacobian_ns,
@@ -191,6 +194,8 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
         safety_cycle_ns,
         sim_realtime_factor_logged,
         sim_realtime_factor_unlogged,
+        sim_realtime_factor_tissue,
+        tissue_contact_s,
         campaign_speedup: campaign_serial_s / campaign_parallel_s.max(1e-9),
         campaign_threads: rayon::current_num_threads(),
         campaign_serial_s,
@@ -219,6 +224,12 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
     println!("{:<34} {:>12} {:>12}", "simulation", "real-time x", "target");
     println!("{:<34} {:>12.1} {:>12}", "with the MCAP log", report.sim_realtime_factor_logged, ">= 300");
     println!("{:<34} {:>12.1} {:>12}", "without a log", report.sim_realtime_factor_unlogged, ">= 500");
+    println!(
+        "{:<34} {:>12.1} {:>12}",
+        format!("in contact with tissue ({:.1} s)", report.tissue_contact_s),
+        report.sim_realtime_factor_tissue,
+        ">= 300"
+    );
     println!(
         "{:<34} {:>12.2} {:>12}",
         format!("fault campaign, {} threads / 1", report.campaign_threads),
@@ -289,6 +300,38 @@ fn realtime_factors(robot: &Robot, quick: bool) -> Result<(f64, f64), String> {
     black_box(rec.finish().map_err(|e| e.to_string())?);
     let unlogged = fulcrum_sim::run(&ws, &sc, &opts, &mut NoRecord, |_, _| {}).map_err(|e| e.to_string())?;
     Ok((logged.summary.realtime_factor, unlogged.summary.realtime_factor))
+}
+
+/// The real-time factor of the default run with the safety system and a tissue plane 2 mm short
+/// of the motion's deepest reach (so that its deepest parts press on it, under the force
+/// limiter), unlogged; and the simulated time in contact (s), refused if there is none.
+fn tissue_realtime_factor(robot: &Robot, quick: bool) -> Result<(f64, f64), String> {
+    use fulcrum_sim::run::{motion_start, operator_input, power_up};
+    use fulcrum_sim::safety::SafeWorkstation;
+    let mut sw = SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?;
+    let sc = fulcrum_sim::Scenario::built_in(fulcrum_sim::scenario::DEFAULT).expect("the default scenario is built in");
+    let end = motion_start(&sw.ws) + if quick { 3.0 } else { 10.0f64 }.min(sc.duration());
+    // The deepest reach of the same span, without tissue.
+    let deepest = fulcrum_sim::campaign::run_one(&sw, &sc, None, Some(end), 1, None).deepest;
+    sw.tissue = Some(fulcrum_sim::campaign::tissue_at_depth(&sw.ws, deepest - 2e-3));
+    let ws = &sw.ws;
+    let mut s = sw.initial_state(1, None);
+    let mut events = Vec::with_capacity(64);
+    power_up(ws, &mut s.ws);
+    let mut in_contact = 0u64;
+    let cycles = (end / ws.dt).round() as u64;
+    let t0 = Instant::now();
+    for _ in 0..cycles {
+        let t = ws.time(&s.ws);
+        sw.cycle(&mut s, &operator_input(ws, &sc, t), &mut events);
+        in_contact += u64::from(s.contact_force > 0.0);
+        events.clear();
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    if in_contact == 0 {
+        return Err("bench: the tissue run never touched the tissue".into());
+    }
+    Ok((cycles as f64 * ws.dt / wall.max(1e-9), in_contact as f64 * ws.dt))
 }
 
 /// Wall time (s) of one fault campaign on one thread and on every core (rayon's global pool):

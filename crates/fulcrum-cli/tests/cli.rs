@@ -162,6 +162,8 @@ fn bench_json_reports_every_kernel_with_zero_allocations() {
         "sim_realtime_factor_unlogged",
         "campaign_speedup",
         "campaign_serial_s",
+        "sim_realtime_factor_tissue",
+        "tissue_contact_s",
     ] {
         assert!(v[k].as_f64().unwrap() > 0.0, "{k}");
     }

@@ -16,7 +16,7 @@ use fulcrum_plant::sensors::Calibration;
 use fulcrum_plant::tissue::TissueDescription;
 use fulcrum_safety::monitor::{MonitorInput, MonitorState, Response, SafetyEvent, SafetyMonitor};
 use fulcrum_safety::{Check, SafetyDescription, SafetyDescriptionError, Watchdog, WatchdogState};
-use nalgebra::{Vector3, Vector6};
+use nalgebra::{Matrix3x6, Matrix6, Vector3, Vector6};
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
 use serde::Serialize;
@@ -259,10 +259,61 @@ pub struct SafeState {
     pub plant_failed: bool,
     /// The joint forces of the tissue at the last plant step that computed them.
     pub contact_joint_forces: [f64; 7],
+    /// The tool's exact kinematics at this cycle's first plant step, from which the tip advances
+    /// by the Jacobian at its other steps (`None`: not yet computed this cycle).
+    pub contact_frame: Option<ContactFrame>,
     /// The link supervision's pauses and faults already reported as safety events.
     pub link_reported: (u64, u64),
     /// An attacker's recording of the master's frames (only when the fault is an attack).
     pub captured: std::collections::VecDeque<fulcrum_link::Frame>,
+}
+
+/// The tool's kinematics at a cycle's first plant step: the true joints, the tip, and (where the
+/// gross stage is not singular) the spatial Jacobian and the tip point's Jacobian. At the cycle's
+/// other plant steps the tip is `tip + tip_jacobian (q - joints)` and the tissue's wrench maps to
+/// the joints through `jacobian`: one forward kinematics a servo cycle instead of one a plant
+/// step. `docs/plant.md` gives the error (a test bounds it).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ContactFrame {
+    /// The true joints at the first step.
+    pub joints: [f64; 6],
+    /// The tip there (F, m).
+    pub tip: Vector3<f64>,
+    /// The spatial Jacobian and the tip point's Jacobian (`v_tip = J_p q'`), when they exist.
+    pub jacobians: Option<(Matrix6<f64>, Matrix3x6<f64>)>,
+}
+
+impl ContactFrame {
+    /// The exact kinematics of the true joints `q`, Newton warm-started at `warm` (the gross
+    /// stage's angles); `None` when the forward kinematics fail.
+    pub fn at(
+        slave: &fulcrum_kinematics::SlaveModel,
+        newton: &fulcrum_kinematics::slave::NewtonOptions,
+        q: &[f64; 6],
+        warm: &[f64; 4],
+    ) -> Option<Self> {
+        let j = SlaveJoints { l0: q[0], l1: q[1], l2: q[2], theta0: q[3], theta1: q[4], theta2: q[5] };
+        let fk = slave.fk_retrying(&j, Some(warm), newton).ok()?;
+        let tip = slave.tip(&fk.g_ft);
+        let jacobians = slave.jacobian_space(&fk.theta_f, &j).ok().map(|(_, js)| {
+            let mut jp = Matrix3x6::zeros();
+            for i in 0..6 {
+                let w = Vector3::new(js[(3, i)], js[(4, i)], js[(5, i)]);
+                jp.set_column(i, &(Vector3::new(js[(0, i)], js[(1, i)], js[(2, i)]) + w.cross(&tip)));
+            }
+            (js, jp)
+        });
+        Some(Self { joints: *q, tip, jacobians })
+    }
+
+    /// The tip at joints `q` near the frame's: advanced by the tip's Jacobian (the frame's own tip
+    /// where there is no Jacobian).
+    pub fn tip_at(&self, q: &[f64; 6]) -> Vector3<f64> {
+        match self.jacobians {
+            Some((_, jp)) => self.tip + jp * (Vector6::from(*q) - Vector6::from(self.joints)),
+            None => self.tip,
+        }
+    }
 }
 
 impl SafeWorkstation {
@@ -319,6 +370,7 @@ impl SafeWorkstation {
             limiter_failed: false,
             plant_failed: false,
             contact_joint_forces: [0.0; 7],
+            contact_frame: None,
             link_reported: (0, 0),
             captured: std::collections::VecDeque::new(),
         }
@@ -511,18 +563,26 @@ impl SafeWorkstation {
     }
 
     /// The tissue's force on the tool's tip, as joint forces (`J^T w`); updates the tip and the
-    /// contact force. When the true joints' forward kinematics or Jacobian cannot be computed, the
-    /// last computed forces are held (never taken as zero) and `plant_failed` is set, on which the
+    /// contact force. The cycle's first call computes the exact kinematics ([`ContactFrame`]);
+    /// the others advance the tip by its Jacobian (exactly again where the Jacobian does not
+    /// exist). When the true joints' forward kinematics or Jacobian cannot be computed, the last
+    /// computed forces are held (never taken as zero) and `plant_failed` is set, on which the
     /// monitor stops the run.
     fn contact(&self, s: &mut SafeState) -> [f64; 7] {
         let a = Workstation::actual(&s.ws);
-        let j = SlaveJoints { l0: a[0], l1: a[1], l2: a[2], theta0: a[3], theta1: a[4], theta2: a[5] };
-        let slave = &self.ws.robot.slave;
-        let Ok(fk) = slave.fk_retrying(&j, Some(&s.ws.slave.theta_f), &self.ws.newton) else {
-            s.plant_failed = true;
-            return s.contact_joint_forces;
+        let q = [a[0], a[1], a[2], a[3], a[4], a[5]];
+        let frame = match s.contact_frame {
+            Some(f) if f.jacobians.is_some() => f,
+            _ => {
+                let Some(f) = ContactFrame::at(&self.ws.robot.slave, &self.ws.newton, &q, &s.ws.slave.theta_f) else {
+                    s.plant_failed = true;
+                    return s.contact_joint_forces;
+                };
+                s.contact_frame = Some(f);
+                f
+            }
         };
-        let tip = slave.tip(&fk.g_ft);
+        let tip = frame.tip_at(&q);
         s.tip = tip;
         let Some(tissue) = &self.tissue else { return [0.0; 7] };
         if !(tissue.depth(&tip) > 0.0) {
@@ -530,7 +590,7 @@ impl SafeWorkstation {
             s.contact_joint_forces = [0.0; 7];
             return [0.0; 7];
         }
-        let Ok((_, js)) = slave.jacobian_space(&fk.theta_f, &j) else {
+        let Some((js, _)) = frame.jacobians else {
             s.plant_failed = true;
             return s.contact_joint_forces;
         };
@@ -609,6 +669,7 @@ impl SlaveStage for SafeWorkstation {
     }
 
     fn begin(&self, s: &mut SafeState, t: f64) -> bool {
+        s.contact_frame = None;
         self.inject(s, t);
         !self.active(s, FaultKind::ControllerHang, t, f64::INFINITY)
     }

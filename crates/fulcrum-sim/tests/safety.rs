@@ -253,3 +253,56 @@ fn attacks_on_the_link_are_refused_and_move_nothing_but_on_an_unsealed_link_a_fo
     assert!(moved > 1e-3, "the forged commands moved the tip {moved} m");
     assert_eq!(run.state.ws.slave.machine.state, fulcrum_control::OperatingState::Disabled, "the forged press applied");
 }
+
+#[test]
+fn the_tip_advanced_by_its_jacobian_over_a_servo_cycle_stays_far_inside_the_tissues_contact_scale() {
+    use fulcrum_sim::safety::ContactFrame;
+    use rand::{Rng, SeedableRng};
+    let sw = sw();
+    let ws = &sw.ws;
+    let slave = &ws.robot.slave;
+    let fast =
+        fulcrum_safety::SafetyDescription::from_table(ws.robot.description.safety.as_ref()).unwrap().velocity_max;
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(13);
+    let mut worst: f64 = 0.0;
+    let mut checked = 0;
+    for _ in 0..400 {
+        // A configuration near home, and the joints moving at the safety monitor's bounds on speed
+        // (the fastest the monitor lets any joint move), each in a random direction.
+        let h = ws.home.to_array();
+        let q: [f64; 6] =
+            std::array::from_fn(|i| h[i] + rng.random_range(-1.0..1.0) * [0.03, 0.03, 0.03, 1.0, 0.6, 0.6][i]);
+        let Some(frame) = ContactFrame::at(slave, &ws.newton, &q, &ws.initial_state(1).slave.theta_f) else { continue };
+        let qd: [f64; 6] = std::array::from_fn(|i| fast[i] * if rng.random::<bool>() { 1.0 } else { -1.0 });
+        for step in 1..=9 {
+            let t = step as f64 * 1e-4;
+            let q1: [f64; 6] = std::array::from_fn(|i| q[i] + qd[i] * t);
+            let j = fulcrum_kinematics::SlaveJoints::from_array(q1);
+            let Ok(exact) = slave.fk_retrying(&j, None, &ws.newton) else { continue };
+            worst = worst.max((frame.tip_at(&q1) - slave.tip(&exact.g_ft)).norm());
+            checked += 1;
+        }
+    }
+    assert!(checked > 2000, "{checked}");
+    // The tissue's contact scale: the depth at which it pushes back with the force limiter's bound.
+    let tissue = ws.plant.description.environment.tissue;
+    let bound = ws.control.force_limit.tissue_bound;
+    let (mut lo, mut hi) = (0.0, 0.05);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if tissue.contact.force(mid, 0.0) < bound { lo = mid } else { hi = mid }
+    }
+    assert!(lo > 1e-4, "the tissue reaches {bound} N at {lo} m");
+    assert!(
+        worst < 0.02 * lo,
+        "the Jacobian's tip is {:.2} um off; the tissue's scale is {:.2} mm",
+        worst * 1e6,
+        lo * 1e3
+    );
+    assert!(worst > 0.0);
+    eprintln!(
+        "tip advanced by the Jacobian: worst {:.3} um over a cycle at the speed bounds; bound force at {:.2} mm",
+        worst * 1e6,
+        lo * 1e3
+    );
+}
