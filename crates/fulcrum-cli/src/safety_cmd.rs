@@ -88,9 +88,10 @@ fn run_campaign(robot: &Robot, a: &CampaignArgs) -> Result<(), String> {
             .map_err(|e| e.to_string())?,
     );
     let summary = fulcrum_sim::on_threads(a.jobs, || {
-        campaign::campaign(&sw, &scenarios, &recordings, &a.classes, a.faults, a.seed, |d, t| {
+        campaign::campaign(&sw, &scenarios, &recordings, &a.classes, a.faults, a.seed, |_, t| {
+            // Called from the worker threads, possibly out of order: count, do not set.
             bar.set_length(t as u64);
-            bar.set_position(d as u64);
+            bar.inc(1);
         })
     })?;
     bar.finish_and_clear();

@@ -4,7 +4,7 @@
 //!
 //! Names follow Lynch and Park's *Modern Robotics* (`exp6`, `log6`, `adjoint`) in Rust case.
 
-use nalgebra::{Matrix3, Matrix4, Matrix6, Vector3, Vector6};
+use nalgebra::{Matrix3, Matrix3x6, Matrix4, Matrix6, Vector3, Vector6};
 
 /// A twist `xi = (v, omega)` in R^6.
 pub type Twist = Vector6<f64>;
@@ -272,6 +272,17 @@ pub fn adjoint(g: &Se3) -> Matrix6<f64> {
     m.fixed_view_mut::<3, 3>(0, 3).copy_from(&(skew(&g.p) * g.r));
     m.fixed_view_mut::<3, 3>(3, 3).copy_from(&g.r);
     m
+}
+
+/// The Jacobian of a point `p` (in the base frame) moving with a body whose spatial Jacobian is
+/// `js` (twists `(v, omega)` of eq. (3)): `p' = J_p q'`, column `i` being `v_i + omega_i x p`.
+pub fn point_jacobian(js: &Matrix6<f64>, p: &Vector3<f64>) -> Matrix3x6<f64> {
+    let mut jp = Matrix3x6::zeros();
+    for i in 0..6 {
+        let w = Vector3::new(js[(3, i)], js[(4, i)], js[(5, i)]);
+        jp.set_column(i, &(Vector3::new(js[(0, i)], js[(1, i)], js[(2, i)]) + w.cross(p)));
+    }
+    jp
 }
 
 /// `Ad_g xi`, without forming the 6x6 matrix.

@@ -118,14 +118,8 @@ impl MasterDevice {
     #[inline]
     fn hand_jacobians(&self, q: &[f64; 6]) -> (Se3, Matrix6<f64>, Matrix3x6<f64>, Matrix3x6<f64>) {
         let (g, js) = self.kin.fk_jacobian_space(q);
-        let mut jp = Matrix3x6::zeros();
-        let mut jw = Matrix3x6::zeros();
-        for i in 0..6 {
-            let wi = Vector3::new(js[(3, i)], js[(4, i)], js[(5, i)]);
-            let vi = Vector3::new(js[(0, i)], js[(1, i)], js[(2, i)]) + wi.cross(&g.p);
-            jp.set_column(i, &vi);
-            jw.set_column(i, &wi);
-        }
+        let jp = fulcrum_kinematics::se3::point_jacobian(&js, &g.p);
+        let jw: Matrix3x6<f64> = js.fixed_rows::<3>(3).into_owned();
         (g, js, jp, jw)
     }
 
@@ -183,13 +177,8 @@ impl MasterDevice {
         worst
     }
 
-    /// The mass matrix at `q` with the hand on it, factored; `None` where it is not positive
-    /// definite (a non-finite configuration).
-    pub fn mass_factor(&self, q: &[f64; 6]) -> Option<MassFactor> {
-        let (_, _, jp, _) = self.hand_jacobians(q);
-        self.factor(&jp)
-    }
-
+    /// The mass matrix with the hand on it, at the configuration whose handle-point Jacobian is
+    /// `jp`, factored; `None` where it is not positive definite (a non-finite configuration).
     fn factor(&self, jp: &Matrix3x6<f64>) -> Option<MassFactor> {
         let mass = Matrix6::from_diagonal(&Vector6::from_column_slice(&self.d.inertia))
             + (jp.transpose() * jp) * self.hand.mass;

@@ -295,14 +295,10 @@ impl ContactFrame {
         let j = SlaveJoints { l0: q[0], l1: q[1], l2: q[2], theta0: q[3], theta1: q[4], theta2: q[5] };
         let fk = slave.fk_retrying(&j, Some(warm), newton).ok()?;
         let tip = slave.tip(&fk.g_ft);
-        let jacobians = slave.jacobian_space(&fk.theta_f, &j).ok().map(|(_, js)| {
-            let mut jp = Matrix3x6::zeros();
-            for i in 0..6 {
-                let w = Vector3::new(js[(3, i)], js[(4, i)], js[(5, i)]);
-                jp.set_column(i, &(Vector3::new(js[(0, i)], js[(1, i)], js[(2, i)]) + w.cross(&tip)));
-            }
-            (js, jp)
-        });
+        let jacobians = slave
+            .jacobian_space(&fk.theta_f, &j)
+            .ok()
+            .map(|(_, js)| (js, fulcrum_kinematics::se3::point_jacobian(&js, &tip)));
         Some(Self { joints: *q, tip, jacobians })
     }
 
@@ -584,6 +580,12 @@ impl SafeWorkstation {
         };
         let tip = frame.tip_at(&q);
         s.tip = tip;
+        // Joints that went non-finite after the cycle's exact solve give a non-finite tip, which
+        // the depth test below would take for no contact: fail closed, as a failed solve does.
+        if !tip.iter().all(|x| x.is_finite()) {
+            s.plant_failed = true;
+            return s.contact_joint_forces;
+        }
         let Some(tissue) = &self.tissue else { return [0.0; 7] };
         if !(tissue.depth(&tip) > 0.0) {
             s.contact_force = 0.0;
