@@ -5,6 +5,7 @@
 //! - [`master`]: the master, eqs. (40)-(42): forward kinematics, Jacobians, damped least-squares IK.
 //! - [`slave`]: the slave: Lemma 1 and Lemma 2 (inverse), eqs. (27)-(39) (forward, Newton), Jacobian.
 //! - [`workspace`]: the reachable region of the gross stage (Fig. 9), its size and precision.
+//! - [`geometry`]: distances between the robot's bodies as capsules.
 //! - [`description`]: the robot description file, with strict validation.
 //!
 //! Models are immutable and built once ([`Robot::new`]); every algorithm is a function of the
@@ -20,6 +21,7 @@
 
 pub mod description;
 pub mod error;
+pub mod geometry;
 pub mod master;
 pub mod se3;
 pub mod slave;

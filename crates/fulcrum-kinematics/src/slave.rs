@@ -151,6 +151,19 @@ pub struct SlaveModel {
     pub home_passive: PassiveState,
 }
 
+/// The slave's bodies as segments in F ([`SlaveModel::bodies`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SlaveBodies {
+    /// The instrument's shaft: tool base `P`, then the wrist joint.
+    pub shaft: [Vector3<f64>; 2],
+    /// The jaws: the wrist joint, then the gripper tip.
+    pub jaws: [Vector3<f64>; 2],
+    /// The five-DOF arm: its gimbal `M`, then the tool base's `W` origin.
+    pub arm: [Vector3<f64>; 2],
+    /// The two six-DOF arms: motor gimbal, then ball joint (`S1`, `S2`).
+    pub legs: [[Vector3<f64>; 2]; 2],
+}
+
 /// Passive-joint state of the parallel part, for the passive limits.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PassiveState {
@@ -193,6 +206,27 @@ impl SlaveModel {
         let d_home = 0.5 * (model.insertion[0] + model.insertion[1]);
         model.home_passive = model.parallel_geometry(&Vector3::z(), d_home).1;
         model
+    }
+
+    /// The bodies of the slave at a tool frame `g_ft` (F coordinates), as segments: the
+    /// instrument's shaft from the tool base `P` (eq. (15): `P = -(L - d) n_f`) to the wrist, its
+    /// jaws from the wrist to the gripper tip, and the gross stage outside the body, the five-DOF
+    /// arm from its gimbal `M` to the tool base's `W` origin and the two six-DOF arms from their
+    /// motor gimbals to the ball joints `S1`, `S2`. The gross stage depends only on the tool
+    /// arm's direction and insertion (Lemma 2), so the pose alone places every body.
+    pub fn bodies(&self, g_ft: &Se3) -> SlaveBodies {
+        let wrist = g_ft.p;
+        let d = wrist.norm();
+        let n = if d > 0.0 { wrist / d } else { Vector3::z() };
+        let p = -(self.l - d) * n;
+        let (par, _) = self.parallel_geometry(&n, d);
+        let w = p - par.r_fw * Vector3::new(0.0, self.p_wy, 0.0);
+        SlaveBodies {
+            shaft: [p, wrist],
+            jaws: [wrist, self.tip(g_ft)],
+            arm: [self.m_f, w],
+            legs: [[self.p_o1_f, w + par.r_fw * self.s1_w], [self.p_o2_f, w + par.r_fw * self.s2_w]],
+        }
     }
 
     /// The gripper tip in F for a tool frame: `g_ft (0, 0, wrist_to_gripper)`.
