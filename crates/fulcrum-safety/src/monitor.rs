@@ -148,6 +148,11 @@ pub enum Check {
     LinkRefused,
     /// The heartbeat was lost (the watchdog's).
     Heartbeat,
+    /// The setpoint brings the arm's bodies within the warning distance of another arm's
+    /// (a setup of several arms; raised by the guard between the arms).
+    SetpointProximity,
+    /// The measured bodies of two arms are within the pause distance.
+    Proximity,
 }
 
 /// A graded response.
@@ -169,11 +174,10 @@ impl Check {
     pub fn response(self) -> Response {
         use Check::*;
         match self {
-            SetpointRange | SetpointSpike | SetpointWorkspace | SetpointForbidden | SetpointKinematics => {
-                Response::Clamp
-            }
+            SetpointRange | SetpointSpike | SetpointWorkspace | SetpointForbidden | SetpointKinematics
+            | SetpointProximity => Response::Clamp,
             Workspace | Forbidden | PassiveJoint | Kinematics | TrackingError | TrocarForce | ForceLimiter
-            | LinkSilent => Response::Pause,
+            | LinkSilent | Proximity => Response::Pause,
             _ => Response::Stop,
         }
     }

@@ -222,6 +222,28 @@ impl ReplayMapping {
         }
     }
 
+    /// Fits one mapping to both hands of a recording, `[left, right]`: one scale (the larger
+    /// hand's largest excursion from its mean to `reach`) and one rotation (the recording's
+    /// directions kept in the console frame, turned into each master's base by `bases`, the
+    /// masters' base orientations in the console), so that the two hands move relative to each
+    /// other as recorded; each hand's mean lands at its master's home (the clutch anchors the
+    /// slave's motion at engagement, so where each hand sits shifts neither instrument).
+    pub fn fit_hands(
+        frames: &[Frame],
+        master: &fulcrum_kinematics::MasterModel,
+        reach: f64,
+        bases: [Matrix3<f64>; 2],
+    ) -> [Self; 2] {
+        let [l, r] = [Hand::Left, Hand::Right].map(|h| Self::fit(frames, h, master, reach));
+        let scale = l.scale.min(r.scale);
+        let home = master.fk(&[0.0; 6]);
+        [(l, bases[0]), (r, bases[1])].map(|(m, base)| {
+            let r_align = base.transpose();
+            let r0 = frames.first().map_or(Matrix3::identity(), |f| orthonormalize(&f.master[m.hand as usize].r));
+            Self { scale, r_align, r_tool: (r_align * r0).transpose() * home.r, ..m }
+        })
+    }
+
     /// The master handle pose asked for by one frame.
     pub fn handle_pose(&self, f: &Frame) -> fulcrum_kinematics::Se3 {
         let a = f.master[self.hand as usize];

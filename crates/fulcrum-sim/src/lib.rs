@@ -10,8 +10,10 @@
 //! - [`remote`]: each side's cycle as a process of its own, when the link is a network;
 //! - [`identify`]: the twin's physical parameters fitted to a robot's logs;
 //! - [`safety`]: the workstation with its heartbeat watchdog, safety monitor, force limiter, tissue
-//!   contact and injected faults; [`campaign`]: the fault campaign.
+//!   contact and injected faults; [`campaign`]: the fault campaign;
+//! - [`setup`] and [`bimanual`]: several arms in one patient, each through its port, in one loop.
 
+pub mod bimanual;
 pub mod campaign;
 pub mod delay_sweep;
 pub mod experiments;
@@ -23,6 +25,7 @@ pub mod remote;
 pub mod run;
 pub mod safety;
 pub mod scenario;
+pub mod setup;
 pub mod sweep;
 pub mod workstation;
 

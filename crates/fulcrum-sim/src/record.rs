@@ -242,6 +242,50 @@ impl Recorder for NoRecord {
     }
 }
 
+/// A recorder of several arms, each's cycles by its index ([`crate::bimanual`]).
+pub trait ArmsRecorder {
+    /// Records arm `k`'s cycle.
+    fn record_arm(
+        &mut self,
+        k: usize,
+        ws: &Workstation,
+        s: &WorkstationState,
+        events: &[TimedEvent],
+    ) -> Result<(), RecordError>;
+    /// Records arm `k`'s safety events.
+    fn record_arm_safety(&mut self, k: usize, events: &[fulcrum_safety::SafetyEvent]) -> Result<(), RecordError>;
+}
+
+impl ArmsRecorder for NoRecord {
+    fn record_arm(
+        &mut self,
+        _: usize,
+        _: &Workstation,
+        _: &WorkstationState,
+        _: &[TimedEvent],
+    ) -> Result<(), RecordError> {
+        Ok(())
+    }
+    fn record_arm_safety(&mut self, _: usize, _: &[fulcrum_safety::SafetyEvent]) -> Result<(), RecordError> {
+        Ok(())
+    }
+}
+
+impl<W: Write + Seek> ArmsRecorder for McapRecorder<W> {
+    fn record_arm(
+        &mut self,
+        k: usize,
+        ws: &Workstation,
+        s: &WorkstationState,
+        events: &[TimedEvent],
+    ) -> Result<(), RecordError> {
+        self.arm(k).record(ws, s, events)
+    }
+    fn record_arm_safety(&mut self, k: usize, events: &[fulcrum_safety::SafetyEvent]) -> Result<(), RecordError> {
+        self.arm(k).record_safety(events)
+    }
+}
+
 /// The channels of a log.
 #[derive(Clone, Copy, Debug)]
 struct Channels {
@@ -261,21 +305,43 @@ struct Channels {
 /// The previous cycle's positions, for the velocities: cycle, actual, measured, master joints.
 type Previous = (u64, [f64; 7], [f64; 7], [f64; 6]);
 
-/// An MCAP recorder.
-pub struct McapRecorder<W: Write + Seek> {
-    writer: mcap::Writer<W>,
+/// One arm's channels in a log, and what its velocities difference against.
+struct ArmLog {
+    /// The topics' prefix: empty for a one-arm log, `/arm1` in a setup's.
+    prefix: String,
     ch: Channels,
-    buf: Vec<u8>,
-    sequence: u32,
     previous: Option<Previous>,
     /// The force feedback's channels (`/master/measured_cv`, `/master/servo_cf`,
     /// `/slave/measured_cv`, `/slave/measured_cf`), added at the first cycle of a run with it.
     ports: Option<[u16; 4]>,
 }
 
+/// An MCAP recorder: one arm's topics (`/master/...`, `/slave/...`, `/events`,
+/// `/safety/events`), or, in a setup of several arms, each arm's under its own prefix
+/// (`/arm1/slave/measured_js`).
+pub struct McapRecorder<W: Write + Seek> {
+    writer: mcap::Writer<W>,
+    arms: Vec<ArmLog>,
+    buf: Vec<u8>,
+    sequence: u32,
+    /// The twist and wrench schemas, added with the first force-feedback channels.
+    port_schemas: Option<(u16, u16)>,
+}
+
+/// One arm's recorder in a log of several ([`McapRecorder::arm`]).
+pub struct ArmRecorder<'a, W: Write + Seek> {
+    log: &'a mut McapRecorder<W>,
+    arm: usize,
+}
+
 impl<W: Write + Seek> McapRecorder<W> {
     /// Starts a log on `w`; `metadata` (robot, scenario, seed...) goes into a metadata record.
     pub fn new(w: W, metadata: &BTreeMap<String, String>) -> Result<Self, RecordError> {
+        Self::with_arms(w, metadata, &[""])
+    }
+
+    /// Starts a log of several arms, each's topics under `/NAME` (an empty name: no prefix).
+    pub fn with_arms(w: W, metadata: &BTreeMap<String, String>, names: &[&str]) -> Result<Self, RecordError> {
         let opts = mcap::WriteOptions::new()
             .profile("")
             .library(concat!("fulcrum ", env!("CARGO_PKG_VERSION")))
@@ -288,48 +354,67 @@ impl<W: Write + Seek> McapRecorder<W> {
         let js_id = writer.add_schema("fulcrum.JointState", "jsonschema", joint_state_schema().as_bytes())?;
         let st_id = writer.add_schema("fulcrum.OperatingState", "jsonschema", state_schema().as_bytes())?;
         let log_id = writer.add_schema("foxglove.Log", "jsonschema", log_schema().as_bytes())?;
-        let mut add = |schema, topic: &str| writer.add_channel(schema, topic, "json", &none);
-        let ch = Channels {
-            master_js: add(js_id, "/master/measured_js")?,
-            master_cp: add(pose_id, "/master/measured_cp")?,
-            setpoint_js: add(js_id, "/slave/setpoint_js")?,
-            setpoint_cp: add(pose_id, "/slave/setpoint_cp")?,
-            measured_js: add(js_id, "/slave/measured_js")?,
-            measured_cp: add(pose_id, "/slave/measured_cp")?,
-            actual_js: add(js_id, "/slave/actual_js")?,
-            servo_jf: add(js_id, "/slave/servo_jf")?,
-            state: add(st_id, "/slave/operating_state")?,
-            events: add(log_id, "/events")?,
-            safety: add(log_id, "/safety/events")?,
-        };
+        let mut arms = Vec::with_capacity(names.len());
+        for name in names {
+            let prefix = if name.is_empty() { String::new() } else { format!("/{name}") };
+            let mut add = |schema, topic: &str| writer.add_channel(schema, &format!("{prefix}{topic}"), "json", &none);
+            let ch = Channels {
+                master_js: add(js_id, "/master/measured_js")?,
+                master_cp: add(pose_id, "/master/measured_cp")?,
+                setpoint_js: add(js_id, "/slave/setpoint_js")?,
+                setpoint_cp: add(pose_id, "/slave/setpoint_cp")?,
+                measured_js: add(js_id, "/slave/measured_js")?,
+                measured_cp: add(pose_id, "/slave/measured_cp")?,
+                actual_js: add(js_id, "/slave/actual_js")?,
+                servo_jf: add(js_id, "/slave/servo_jf")?,
+                state: add(st_id, "/slave/operating_state")?,
+                events: add(log_id, "/events")?,
+                safety: add(log_id, "/safety/events")?,
+            };
+            arms.push(ArmLog { prefix, ch, previous: None, ports: None });
+        }
         writer.write_metadata(&mcap::records::Metadata { name: "fulcrum.run".into(), metadata: metadata.clone() })?;
-        Ok(Self { writer, ch, buf: Vec::with_capacity(1024), sequence: 0, previous: None, ports: None })
+        Ok(Self { writer, arms, buf: Vec::with_capacity(1024), sequence: 0, port_schemas: None })
     }
 
-    /// The force feedback's channels, added the first time.
-    fn port_channels(&mut self) -> Result<[u16; 4], RecordError> {
-        if let Some(p) = self.ports {
+    /// The recorder of arm `k` (in the order of [`McapRecorder::with_arms`]).
+    pub fn arm(&mut self, k: usize) -> ArmRecorder<'_, W> {
+        assert!(k < self.arms.len(), "arm {k} of a log of {}", self.arms.len());
+        ArmRecorder { log: self, arm: k }
+    }
+
+    /// Arm `k`'s force feedback channels, added the first time.
+    fn port_channels(&mut self, k: usize) -> Result<[u16; 4], RecordError> {
+        if let Some(p) = self.arms[k].ports {
             return Ok(p);
         }
         let none = BTreeMap::new();
         let w = &mut self.writer;
-        let twist = w.add_schema(
-            "fulcrum.Twist",
-            "jsonschema",
-            vector_schema("Twist", "twist", ["linear", "angular"], "m/s, rad/s").as_bytes(),
-        )?;
-        let wrench = w.add_schema(
-            "fulcrum.Wrench",
-            "jsonschema",
-            vector_schema("Wrench", "wrench", ["force", "torque"], "N, N m").as_bytes(),
-        )?;
+        let (twist, wrench) = match self.port_schemas {
+            Some(s) => s,
+            None => {
+                let twist = w.add_schema(
+                    "fulcrum.Twist",
+                    "jsonschema",
+                    vector_schema("Twist", "twist", ["linear", "angular"], "m/s, rad/s").as_bytes(),
+                )?;
+                let wrench = w.add_schema(
+                    "fulcrum.Wrench",
+                    "jsonschema",
+                    vector_schema("Wrench", "wrench", ["force", "torque"], "N, N m").as_bytes(),
+                )?;
+                self.port_schemas = Some((twist, wrench));
+                (twist, wrench)
+            }
+        };
+        let prefix = &self.arms[k].prefix;
         let p = [
-            w.add_channel(twist, "/master/measured_cv", "json", &none)?,
-            w.add_channel(wrench, "/master/servo_cf", "json", &none)?,
-            w.add_channel(twist, "/slave/measured_cv", "json", &none)?,
-            w.add_channel(wrench, "/slave/measured_cf", "json", &none)?,
+            w.add_channel(twist, &format!("{prefix}/master/measured_cv"), "json", &none)?,
+            w.add_channel(wrench, &format!("{prefix}/master/servo_cf"), "json", &none)?,
+            w.add_channel(twist, &format!("{prefix}/slave/measured_cv"), "json", &none)?,
+            w.add_channel(wrench, &format!("{prefix}/slave/measured_cf"), "json", &none)?,
         ];
-        self.ports = Some(p);
+        self.arms[k].ports = Some(p);
         Ok(p)
     }
 
@@ -363,6 +448,17 @@ fn joint_state<'a>(
 
 impl<W: Write + Seek> Recorder for McapRecorder<W> {
     fn record_safety(&mut self, events: &[fulcrum_safety::SafetyEvent]) -> Result<(), RecordError> {
+        self.arm(0).record_safety(events)
+    }
+
+    fn record(&mut self, ws: &Workstation, s: &WorkstationState, events: &[TimedEvent]) -> Result<(), RecordError> {
+        self.arm(0).record(ws, s, events)
+    }
+}
+
+impl<W: Write + Seek> Recorder for ArmRecorder<'_, W> {
+    fn record_safety(&mut self, events: &[fulcrum_safety::SafetyEvent]) -> Result<(), RecordError> {
+        let channel = self.log.arms[self.arm].ch.safety;
         for e in events {
             let ns = (e.time_s * 1e9).round() as u64;
             let message = serde_json::to_string(e)?;
@@ -379,7 +475,7 @@ impl<W: Write + Seek> Recorder for McapRecorder<W> {
                 file: "",
                 line: 0,
             };
-            self.put(self.ch.safety, ns, &log)?;
+            self.log.put(channel, ns, &log)?;
         }
         Ok(())
     }
@@ -391,8 +487,10 @@ impl<W: Write + Seek> Recorder for McapRecorder<W> {
         let t = Time::from_nanos(ns);
         let actual = s.slave.actual;
         let master_q = s.master.device.q;
+        let arm = self.arm;
+        let log_ = &mut *self.log;
         // Velocities by difference with the previous cycle.
-        let (va, vm, vq) = match self.previous {
+        let (va, vm, vq) = match log_.arms[arm].previous {
             Some((c, a, m, q)) if c + 1 == cycle => {
                 let h = 1.0 / ws.dt;
                 (
@@ -403,20 +501,20 @@ impl<W: Write + Seek> Recorder for McapRecorder<W> {
             }
             _ => ([0.0; 7], [0.0; 7], [0.0; 6]),
         };
-        self.previous = Some((cycle, actual, s.slave.measured, master_q));
-        let ch = self.ch;
-        self.put(ch.master_js, ns, &joint_state(ns, "master", &MASTER_JOINT_NAMES, &master_q, &vq, &[]))?;
-        self.put(
+        log_.arms[arm].previous = Some((cycle, actual, s.slave.measured, master_q));
+        let ch = log_.arms[arm].ch;
+        log_.put(ch.master_js, ns, &joint_state(ns, "master", &MASTER_JOINT_NAMES, &master_q, &vq, &[]))?;
+        log_.put(
             ch.master_cp,
             ns,
             &PoseMsg { timestamp: t, frame_id: "master_base", pose: pose(&s.master.master_cp) },
         )?;
-        self.put(ch.setpoint_js, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &s.slave.setpoint, &[], &[]))?;
-        self.put(ch.setpoint_cp, ns, &PoseMsg { timestamp: t, frame_id: "fulcrum", pose: pose(&s.slave.setpoint_cp) })?;
-        self.put(ch.measured_js, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &s.slave.measured, &vm, &[]))?;
-        self.put(ch.measured_cp, ns, &PoseMsg { timestamp: t, frame_id: "fulcrum", pose: pose(&s.slave.measured_cp) })?;
-        self.put(ch.actual_js, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &actual, &va, &[]))?;
-        self.put(ch.servo_jf, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &[], &[], &s.slave.command))?;
+        log_.put(ch.setpoint_js, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &s.slave.setpoint, &[], &[]))?;
+        log_.put(ch.setpoint_cp, ns, &PoseMsg { timestamp: t, frame_id: "fulcrum", pose: pose(&s.slave.setpoint_cp) })?;
+        log_.put(ch.measured_js, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &s.slave.measured, &vm, &[]))?;
+        log_.put(ch.measured_cp, ns, &PoseMsg { timestamp: t, frame_id: "fulcrum", pose: pose(&s.slave.measured_cp) })?;
+        log_.put(ch.actual_js, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &actual, &va, &[]))?;
+        log_.put(ch.servo_jf, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &[], &[], &s.slave.command))?;
         let st = StateMsg {
             stamp: t,
             state: s.slave.machine.state,
@@ -425,9 +523,9 @@ impl<W: Write + Seek> Recorder for McapRecorder<W> {
             teleop_engaged: s.slave.machine.teleop_engaged,
             setpoint_clamped: s.slave.clamped,
         };
-        self.put(ch.state, ns, &st)?;
+        log_.put(ch.state, ns, &st)?;
         if ws.control.force_feedback.on() {
-            let [mcv, scf, scv, mcf] = self.port_channels()?;
+            let [mcv, scf, scv, mcf] = log_.port_channels(arm)?;
             let header = |frame_id| Header { stamp: t, frame_id };
             let twist = |frame_id, v: &[f64; 6]| TwistMsg {
                 header: header(frame_id),
@@ -437,10 +535,10 @@ impl<W: Write + Seek> Recorder for McapRecorder<W> {
                 header: header(frame_id),
                 wrench: WrenchBody { force: xyz(&w[..3]), torque: xyz(&w[3..]) },
             };
-            self.put(mcv, ns, &twist("master_base", &s.master.measured_cv))?;
-            self.put(scf, ns, &wrench("master_base", &s.master.servo_cf))?;
-            self.put(scv, ns, &twist("fulcrum", &s.slave.measured_cv))?;
-            self.put(mcf, ns, &wrench("fulcrum", &s.slave.measured_cf))?;
+            log_.put(mcv, ns, &twist("master_base", &s.master.measured_cv))?;
+            log_.put(scf, ns, &wrench("master_base", &s.master.servo_cf))?;
+            log_.put(scv, ns, &twist("fulcrum", &s.slave.measured_cv))?;
+            log_.put(mcf, ns, &wrench("fulcrum", &s.slave.measured_cf))?;
         }
         for e in events {
             let ens = (e.time_s * 1e9).round() as u64;
@@ -460,9 +558,9 @@ impl<W: Write + Seek> Recorder for McapRecorder<W> {
                 file: "",
                 line: 0,
             };
-            self.put(ch.events, ens.max(ns), &log)?;
+            log_.put(ch.events, ens.max(ns), &log)?;
         }
-        self.sequence = self.sequence.wrapping_add(1);
+        log_.sequence = log_.sequence.wrapping_add(1);
         Ok(())
     }
 }

@@ -446,11 +446,7 @@ fn drive<S, R: Recorder>(
     mut progress: impl FnMut(u64, u64),
 ) -> Result<(Vec<TimedEvent>, Trace, f64), RecordError> {
     let total = total_cycles(ws, scenario, opts);
-    let mut trace = Trace::default();
-    let ff = &ws.control.force_feedback;
-    if ff.on() {
-        trace.ports = Some(crate::metrics::PortTrace::new(ws.control.teleop.position_scale, ff.force_scale));
-    }
+    let mut trace = new_trace(ws);
     let (mut mark, mut safety_mark) = (0, 0);
     let start = std::time::Instant::now();
     for _ in 0..total {
@@ -462,18 +458,7 @@ fn drive<S, R: Recorder>(
         recorder.record_safety(&safety[safety_mark..])?;
         mark = events.len();
         safety_mark = safety.len();
-        trace.push(t, w.slave.setpoint, w.slave.measured, w.slave.actual, w.slave.machine.teleop_engaged);
-        if let Some(p) = &mut trace.ports {
-            let kinetic = (ws.plant.master.kinetic_energy(&w.master.device), ws.plant.kinetic_energy(&w.slave.plant));
-            p.push(
-                &w.master.servo_cf,
-                &w.master.measured_cv,
-                &w.slave.measured_cf,
-                &w.slave.measured_cv,
-                ws.dt,
-                kinetic,
-            );
-        }
+        trace_cycle(ws, w, t, &mut trace);
         if w.cycle.is_multiple_of(1000) {
             progress(w.cycle, total);
         }
@@ -481,6 +466,25 @@ fn drive<S, R: Recorder>(
     let wall = start.elapsed().as_secs_f64();
     progress(total, total);
     Ok((events, trace, wall))
+}
+
+/// An empty trace for a run on `ws` (with the ports' signals when it runs force feedback).
+pub(crate) fn new_trace(ws: &Workstation) -> Trace {
+    let mut trace = Trace::default();
+    let ff = &ws.control.force_feedback;
+    if ff.on() {
+        trace.ports = Some(crate::metrics::PortTrace::new(ws.control.teleop.position_scale, ff.force_scale));
+    }
+    trace
+}
+
+/// The trace of one cycle that began at `t`: tracking, and the ports' signals.
+pub(crate) fn trace_cycle(ws: &Workstation, w: &WorkstationState, t: f64, trace: &mut Trace) {
+    trace.push(t, w.slave.setpoint, w.slave.measured, w.slave.actual, w.slave.machine.teleop_engaged);
+    if let Some(p) = &mut trace.ports {
+        let kinetic = (ws.plant.master.kinetic_energy(&w.master.device), ws.plant.kinetic_energy(&w.slave.plant));
+        p.push(&w.master.servo_cf, &w.master.measured_cv, &w.slave.measured_cf, &w.slave.measured_cv, ws.dt, kinetic);
+    }
 }
 
 /// The summary of a finished run (the real-time factor left at 0: [`run`] times its loop).

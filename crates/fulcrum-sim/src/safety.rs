@@ -670,33 +670,17 @@ impl SafeWorkstation {
         }
     }
 
-    /// How far the true tip is past the safety boundary (m; 0 inside): the workspace's and the
-    /// forbidden regions'.
-    pub fn excursion(&self, s: &SafeState) -> f64 {
-        let ex = self.monitor.workspace_excess(&s.tip);
-        let (depth, _) = self.monitor.forbidden_depth(&s.tip);
-        ex.max(depth).max(0.0)
-    }
-}
-
-/// The safety system as the slave side's stage (Fig. 11): the control program's beats and the
-/// force limiter after it plans, the monitor on its own sensors, the grasp bound on the servos'
-/// commands, and the power stage under the watchdog at every plant step; the faults of a campaign
-/// strike where they would on the robot.
-impl SlaveStage for SafeWorkstation {
-    type State = SafeState;
-
-    fn workstation(s: &mut SafeState) -> &mut WorkstationState {
-        &mut s.ws
-    }
-
-    fn begin(&self, s: &mut SafeState, t: f64) -> bool {
-        s.contact_frame = None;
-        self.inject(s, t);
-        !self.active(s, FaultKind::ControllerHang, t, f64::INFINITY)
-    }
-
-    fn judge(&self, s: &mut SafeState, t: f64, ran: bool, events: &mut Vec<TimedEvent>) {
+    /// The safety system's judgement of a cycle ([`SlaveStage::judge`]): the control program's
+    /// beat and the force limiter, then `before_monitor` (when the control program ran), then the
+    /// monitor on its own sensors and its response.
+    pub fn judge_with(
+        &self,
+        s: &mut SafeState,
+        t: f64,
+        ran: bool,
+        events: &mut Vec<TimedEvent>,
+        before_monitor: impl FnOnce(&mut SafeState, &mut Vec<TimedEvent>),
+    ) {
         let ws = &self.ws;
         // The slave's control program beats, unless it hangs.
         if ran {
@@ -722,6 +706,11 @@ impl SlaveStage for SafeWorkstation {
         if s.ws.slave.machine.state == OperatingState::Fault && s.monitor.latched != Response::Stop {
             s.monitor.latched = Response::Stop;
             s.power_cut_at.get_or_insert(t);
+        }
+        // A stage between the control program and the monitor (the guard between two arms)
+        // changes the setpoint here, where the monitor judges what it passed on.
+        if ran {
+            before_monitor(s, events);
         }
         // The monitor, on its own sensors.
         let redundant = self.redundant(s, t);
@@ -770,6 +759,36 @@ impl SlaveStage for SafeWorkstation {
                 }
             }
         }
+    }
+
+    /// How far the true tip is past the safety boundary (m; 0 inside): the workspace's and the
+    /// forbidden regions'.
+    pub fn excursion(&self, s: &SafeState) -> f64 {
+        let ex = self.monitor.workspace_excess(&s.tip);
+        let (depth, _) = self.monitor.forbidden_depth(&s.tip);
+        ex.max(depth).max(0.0)
+    }
+}
+
+/// The safety system as the slave side's stage (Fig. 11): the control program's beats and the
+/// force limiter after it plans, the monitor on its own sensors, the grasp bound on the servos'
+/// commands, and the power stage under the watchdog at every plant step; the faults of a campaign
+/// strike where they would on the robot.
+impl SlaveStage for SafeWorkstation {
+    type State = SafeState;
+
+    fn workstation(s: &mut SafeState) -> &mut WorkstationState {
+        &mut s.ws
+    }
+
+    fn begin(&self, s: &mut SafeState, t: f64) -> bool {
+        s.contact_frame = None;
+        self.inject(s, t);
+        !self.active(s, FaultKind::ControllerHang, t, f64::INFINITY)
+    }
+
+    fn judge(&self, s: &mut SafeState, t: f64, ran: bool, events: &mut Vec<TimedEvent>) {
+        self.judge_with(s, t, ran, events, |_, _| {});
     }
 
     fn shape(&self, s: &mut SafeState, mut u: PlantInput) -> PlantInput {

@@ -22,6 +22,33 @@ pub const BUILT_IN: [(&str, &str); 3] = [
     ("palpation", include_str!("../../../scenarios/palpation.toml")),
 ];
 
+/// The built-in two-handed scenarios ([`TwoHandedScript`]): name and text.
+pub const BUILT_IN_TWO_HANDED: [(&str, &str); 2] = [
+    ("bimanual-suturing", include_str!("../../../scenarios/bimanual-suturing.toml")),
+    ("bimanual-knot-tying", include_str!("../../../scenarios/bimanual-knot-tying.toml")),
+];
+
+/// Whether a script's text is two-handed: it has `left` and `right` phases.
+fn is_two_handed(text: &str) -> bool {
+    toml::from_str::<toml::Table>(text).is_ok_and(|t| t.contains_key("left") || t.contains_key("right"))
+}
+
+/// A two-handed script (`scenarios/bimanual-*.toml`): the phases of each hand, each as in a
+/// one-handed script (offsets from its own master's start pose, in its own master's base frame).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TwoHandedScript {
+    /// Identification.
+    pub scenario: ScriptInfo,
+    /// The left hand's phases.
+    pub left: Vec<Phase>,
+    /// The right hand's phases.
+    pub right: Vec<Phase>,
+    /// Tissue, placed for each arm as for a one-handed script.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tissue: Option<ScenarioTissue>,
+}
+
 /// The scenario `fulcrum sim` runs without `--scenario`.
 pub const DEFAULT: &str = "suturing";
 
@@ -149,6 +176,9 @@ pub enum ScenarioError {
     /// A recording was refused.
     #[error(transparent)]
     Jigsaws(#[from] jigsaws::JigsawsError),
+    /// A two-handed script where one hand's is wanted.
+    #[error("{0} is a two-handed scenario: run it on a setup of two arms (`fulcrum sim --setup bimanual`)")]
+    TwoHanded(String),
 }
 
 /// The motion of a scenario.
@@ -181,34 +211,108 @@ pub struct Scenario {
 }
 
 impl Scenario {
-    /// Parses and checks a script; `origin` names it in errors.
+    /// Parses and checks a script; `origin` names it in errors. A two-handed script
+    /// ([`TwoHandedScript`]) is refused here: it runs on a setup of two arms ([`Scenario::hands`]).
     pub fn from_script_str(text: &str, origin: &str) -> Result<Self, ScenarioError> {
+        if is_two_handed(text) {
+            return Err(ScenarioError::TwoHanded(origin.into()));
+        }
         let script: Script = toml::from_str(text)
             .map_err(|e| ScenarioError::Parse { origin: origin.into(), message: e.to_string().trim_end().into() })?;
+        Self::from_script(script, origin, "phases")
+    }
+
+    /// A two-handed script's two hands, `[left, right]`, each a scenario of its own named
+    /// `NAME (left)` and `NAME (right)`; the two must last as long.
+    pub fn hands_from_str(text: &str, origin: &str) -> Result<[Self; 2], ScenarioError> {
+        let two: TwoHandedScript = toml::from_str(text)
+            .map_err(|e| ScenarioError::Parse { origin: origin.into(), message: e.to_string().trim_end().into() })?;
+        let hand = |phases: Vec<Phase>, side: &str| {
+            let script = Script {
+                scenario: ScriptInfo {
+                    name: format!("{} ({side})", two.scenario.name),
+                    description: two.scenario.description.clone(),
+                },
+                phases,
+                tissue: two.tissue,
+            };
+            Self::from_script(script, origin, side)
+        };
+        let [left, right] = [hand(two.left, "left")?, hand(two.right, "right")?];
+        if (left.duration() - right.duration()).abs() > 1e-9 {
+            return Err(ScenarioError::Value {
+                origin: origin.into(),
+                key: "right".into(),
+                value: format!("{} s", right.duration()),
+                reason: "the two hands' phases must last as long (the left's do not)",
+            });
+        }
+        Ok([left, right])
+    }
+
+    /// The scenarios of the two hands for a setup: a two-handed script's (built-in or a file), a
+    /// recording's two hands (mapped by one fit, [`ReplayMapping::fit_hands`]; `bases` are the
+    /// two masters' base orientations in the console), or a one-handed script played by both.
+    pub fn hands(
+        spec: &str,
+        master: &fulcrum_kinematics::MasterModel,
+        bases: [Matrix3<f64>; 2],
+    ) -> Result<[Self; 2], ScenarioError> {
+        if let Some((n, text)) = BUILT_IN_TWO_HANDED.iter().find(|(n, _)| *n == spec) {
+            return Self::hands_from_str(text, &format!("<built-in {n}>"));
+        }
+        if let Some(s) = Self::built_in(spec) {
+            return Ok([s.clone(), s]);
+        }
+        let path = Path::new(spec);
+        if !path.exists() {
+            return Err(ScenarioError::Unknown(spec.into()));
+        }
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ScenarioError::Io { path: path.display().to_string(), source })?;
+        let origin = path.display().to_string();
+        if path.extension().is_some_and(|e| e == "txt") {
+            let frames = jigsaws::parse(&text, &origin)?;
+            let name = path.file_stem().map_or(origin.clone(), |s| s.to_string_lossy().into_owned());
+            let [l, r] = ReplayMapping::fit_hands(&frames, master, REPLAY_REACH, bases);
+            return Ok([
+                Self::from_recording(&format!("{name} (left)"), &frames, l),
+                Self::from_recording(&format!("{name} (right)"), &frames, r),
+            ]);
+        }
+        if is_two_handed(&text) {
+            return Self::hands_from_str(&text, &origin);
+        }
+        let s = Self::from_script_str(&text, &origin)?;
+        Ok([s.clone(), s])
+    }
+
+    /// Checks a parsed script; its phases' keys are named under `phases_key`.
+    fn from_script(script: Script, origin: &str, phases_key: &str) -> Result<Self, ScenarioError> {
         let bad =
             |key: String, value: String, reason| ScenarioError::Value { origin: origin.into(), key, value, reason };
         if script.phases.is_empty() {
-            return Err(bad("phases".into(), "[]".into(), "at least one phase"));
+            return Err(bad(phases_key.into(), "[]".into(), "at least one phase"));
         }
         let mut starts = Vec::with_capacity(script.phases.len());
         let mut t = 0.0;
         for (i, p) in script.phases.iter().enumerate() {
             if !(p.duration.is_finite() && p.duration > 0.0) {
                 return Err(bad(
-                    format!("phases[{i}].duration"),
+                    format!("{phases_key}[{i}].duration"),
                     p.duration.to_string(),
                     "must be finite and positive",
                 ));
             }
             if !(0.0..=1.0).contains(&p.grip) {
-                return Err(bad(format!("phases[{i}].grip"), p.grip.to_string(), "must be in [0, 1]"));
+                return Err(bad(format!("{phases_key}[{i}].grip"), p.grip.to_string(), "must be in [0, 1]"));
             }
             for (k, v) in p.position_mm.iter().chain(&p.rotation_deg).enumerate() {
                 if !v.is_finite() {
                     let key = if k < 3 {
-                        format!("phases[{i}].position_mm[{k}]")
+                        format!("{phases_key}[{i}].position_mm[{k}]")
                     } else {
-                        format!("phases[{i}].rotation_deg[{}]", k - 3)
+                        format!("{phases_key}[{i}].rotation_deg[{}]", k - 3)
                     };
                     return Err(bad(key, v.to_string(), "must be finite"));
                 }
@@ -297,6 +401,9 @@ impl Scenario {
     ) -> Result<Self, ScenarioError> {
         if let Some(s) = Self::built_in(spec) {
             return Ok(s);
+        }
+        if BUILT_IN_TWO_HANDED.iter().any(|(n, _)| *n == spec) {
+            return Err(ScenarioError::TwoHanded(format!("<built-in {spec}>")));
         }
         let path = Path::new(spec);
         if path.exists() {

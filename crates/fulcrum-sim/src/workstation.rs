@@ -563,20 +563,7 @@ impl Workstation {
         robot.slave.check_limits(&home).map_err(WorkstationError::Home)?;
         let home_pose = robot.slave.fk(&home, None, &NewtonOptions::default()).map_err(WorkstationError::Home)?.g_ft;
         let handle_home = robot.master.fk(&[0.0; 6]);
-        let r_fm = control.r_fm();
-        // Orientation alignment: the handle at the master's zero configuration asks for the tool
-        // at the slave's home orientation (the stylus axis along the gripper's).
-        let r_handle_tool: Matrix3<f64> = (r_fm * handle_home.r).transpose() * home_pose.r;
-        // The tool at home with the wrist straight: theta_s5 = theta2 turns about the tool's y last
-        // but one (eq. (3)), so the straight tool is the home tool turned back by the home yaw.
-        let r_straight = home_pose.r * fulcrum_kinematics::se3::rot_y(-home.theta2);
-        let handle_to_tool = r_straight.transpose() * r_fm * handle_home.r;
-        let teleop = TeleopConfig {
-            r_fm,
-            r_handle_tool,
-            position_scale: control.teleop.position_scale,
-            engage_tolerance: control.teleop.engage_tolerance_deg.to_radians(),
-        };
+        let (teleop, handle_to_tool) = Self::mapping(&control, &home, &home_pose, &handle_home, control.r_fm());
         let sensors = &plant.description.sensors;
         let c = &control.calibration;
         let roll_calibration = Calibration::by_sweep(&sensors.roll_sensor, plant.roll.d.range, c.points, c.averages, 1)
@@ -603,6 +590,39 @@ impl Workstation {
             link_key: None,
             link_description,
         })
+    }
+
+    /// The teleoperation mapping for a master-to-fulcrum rotation `r_fm`, and the handle-to-tool
+    /// rotation of the straight wrist.
+    fn mapping(
+        control: &ControlDescription,
+        home: &SlaveJoints,
+        home_pose: &Se3,
+        handle_home: &Se3,
+        r_fm: Matrix3<f64>,
+    ) -> (TeleopConfig, Matrix3<f64>) {
+        // Orientation alignment: the handle at the master's zero configuration asks for the tool
+        // at the slave's home orientation (the stylus axis along the gripper's).
+        let r_handle_tool: Matrix3<f64> = (r_fm * handle_home.r).transpose() * home_pose.r;
+        // The tool at home with the wrist straight: theta_s5 = theta2 turns about the tool's y last
+        // but one (eq. (3)), so the straight tool is the home tool turned back by the home yaw.
+        let r_straight = home_pose.r * fulcrum_kinematics::se3::rot_y(-home.theta2);
+        let handle_to_tool = r_straight.transpose() * r_fm * handle_home.r;
+        let teleop = TeleopConfig {
+            r_fm,
+            r_handle_tool,
+            position_scale: control.teleop.position_scale,
+            engage_tolerance: control.teleop.engage_tolerance_deg.to_radians(),
+        };
+        (teleop, handle_to_tool)
+    }
+
+    /// Maps the master's motion to the fulcrum frame by `r_fm` in place of the robot file's
+    /// `control.teleop.master_to_fulcrum_deg` (a setup's mapping through its endoscope); the
+    /// handle at the master's zero configuration still asks for the tool at home.
+    pub fn remap(&mut self, r_fm: Matrix3<f64>) {
+        (self.teleop, self.handle_to_tool) =
+            Self::mapping(&self.control, &self.home, &self.home_pose, &self.handle_home, r_fm);
     }
 
     /// The workstation powered off at the home pose, the master at its zero configuration; the

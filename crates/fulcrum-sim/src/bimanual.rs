@@ -1,0 +1,611 @@
+//! The bimanual workstation: the arms of a [`Setup`] in one deterministic loop, each with its own
+//! master, link and safety system, and a guard between the arms on the distances of their bodies
+//! (`docs/bimanual.md`).
+//!
+//! Each servo cycle, the guard takes every arm's bodies at its measured pose (the snapshot), then
+//! runs each arm's cycle in the setup's order. In its slave's cycle, after the force limiter and
+//! before the arm's safety monitor (which judges what the guard passed on), the guard judges the
+//! setpoint against the other arms' snapshot:
+//!
+//! - measured, its bodies within `safety.pause_distance` of another arm's: the arm pauses and
+//!   holds where it is (the other arm, judging against this one, pauses too);
+//! - its way to its new setpoint (from its measured joints, straight in joint space: joints that
+//!   trail their setpoints sweep the bodies along it) within `safety.warning_distance` of another
+//!   arm's bodies, measured or on their way to the setpoint they hold, and closer than the way to
+//!   the setpoint it holds: the new setpoint is not passed on, the arm holds the last one (a
+//!   clamp; the gripper still follows the hand). A setpoint that keeps or opens the distance
+//!   passes.
+//!
+//! Both raise a safety event that names the two parts (`arm1 jaws / arm2 shaft`). Where the
+//! arms stay apart the guard changes nothing: each arm runs exactly as it would alone.
+
+use std::collections::BTreeMap;
+
+use fulcrum_control::{Command, OperatingState};
+use fulcrum_kinematics::SlaveJoints;
+use fulcrum_plant::PlantInput;
+use fulcrum_safety::{Check, Response, SafetyEvent};
+use serde::Serialize;
+
+use crate::record::{ArmsRecorder, RecordError};
+use crate::run::{RunOptions, SessionOptions, Summary, operator_input, power_up, summarise, total_cycles};
+use crate::safety::{SafeState, SafeWorkstation};
+use crate::scenario::Scenario;
+use crate::setup::{ArmBodies, Clearance, Setup, SetupSafety};
+use crate::workstation::{SlaveStage, TimedEvent, WorkstationState};
+
+/// Beyond the warning distance plus this (m) plus the two arms' sweeps ([`sweep`]) the guard does
+/// not compute the ways' bodies: no point of either arm can come within the warning distance
+/// there. It covers what a setpoint moves in one servo cycle (the monitor's spike check holds it
+/// to a fraction of a millimetre) with room to spare.
+pub const GUARD_MARGIN: f64 = 0.005;
+
+/// A bound on how far a body's point moves per metre of the gross stage's three leg lengths (the
+/// sum of their changes): a test samples the workspace for it.
+pub const LEG_LEVER: f64 = 3.0;
+
+/// A bound on how far any point of an arm's bodies moves along its way in joint space from `from`
+/// to `to` (m): [`LEG_LEVER`] times the legs' changes, and the wrist-to-gripper length times the
+/// three rotations' (the shaft turns about its own axis; the jaws, at most that long, swing).
+pub fn sweep(robot: &fulcrum_kinematics::Robot, from: &[f64; 7], to: &[f64; 7]) -> f64 {
+    let d = |k: usize| (to[k] - from[k]).abs();
+    let s = LEG_LEVER * (d(0) + d(1) + d(2)) + robot.slave.wrist_to_gripper * (d(3) + d(4) + d(5));
+    // A joint that is not finite sweeps anywhere.
+    if s.is_nan() { f64::INFINITY } else { s }
+}
+
+/// Points along the way from the measured joints to a setpoint at which the guard takes the
+/// clearance.
+pub const PATH_SAMPLES: usize = 4;
+
+/// The arms of a setup, each a workstation with its safety system, its master's motion mapped
+/// through the setup's endoscope.
+#[derive(Clone, Debug)]
+pub struct Bimanual {
+    /// The setup.
+    pub setup: Setup,
+    /// The arms, in the setup's order.
+    pub arms: Vec<SafeWorkstation>,
+}
+
+/// One arm's state: its workstation and safety system, and the guard's.
+#[derive(Clone, Debug)]
+pub struct ArmState {
+    /// The workstation and its safety system.
+    pub safe: SafeState,
+    /// The guard between the arms.
+    pub guard: GuardState,
+}
+
+/// The guard's state for one arm.
+#[derive(Clone, Debug, Default)]
+pub struct GuardState {
+    /// Whether a clamp is holding the setpoint.
+    pub clamping: bool,
+    /// Servo cycles whose setpoint the guard held.
+    pub clamped_cycles: u64,
+    /// The setpoint the servos held at the end of the previous cycle.
+    pub last: Option<[f64; 7]>,
+}
+
+/// A clearance to another arm.
+#[derive(Clone, Copy, Debug)]
+struct Near {
+    c: Clearance,
+    /// The other arm's index.
+    other: usize,
+}
+
+/// The guard as the arm's slave stage: the arm's own safety system, with the guard between the
+/// force limiter and the monitor.
+struct Guarded<'a> {
+    sw: &'a SafeWorkstation,
+    /// The arm's index.
+    me: usize,
+    /// Every arm's bodies at the start of the cycle (this arm's own is not used).
+    snapshot: &'a [Snapshot],
+    setup: &'a Setup,
+}
+
+impl Guarded<'_> {
+    /// The least clearance of `bodies` to the other arms' snapshot: their measured bodies and,
+    /// with `going`, also their way to their setpoints.
+    fn clearance(&self, bodies: &ArmBodies, going: bool) -> Option<Near> {
+        let mut least: Option<Near> = None;
+        for (k, other) in self.snapshot.iter().enumerate() {
+            if k == self.me {
+                continue;
+            }
+            let way: &[ArmBodies] = if going { &other.going } else { &[] };
+            for b in std::iter::once(&other.measured).chain(way) {
+                let c = bodies.clearance(b);
+                if least.is_none_or(|l| c.parts_distance < l.c.parts_distance || c.parts_distance.is_nan()) {
+                    least = Some(Near { c, other: k });
+                }
+            }
+        }
+        least
+    }
+
+    /// The two parts of a clearance, named.
+    fn parts(&self, n: &Near) -> String {
+        n.c.parts(&self.setup.arms[self.me].name, &self.setup.arms[n.other].name)
+    }
+
+    /// The least clearance to the other arms (and their ways) along this arm's way from its
+    /// measured joints to the setpoint `to`; `None` where a point's kinematics fail.
+    fn way_clearance(&self, safe: &SafeState, to: &[f64; 7]) -> Option<Near> {
+        let arm = &self.setup.arms[self.me];
+        let way = way_bodies(&self.sw.ws, arm, self.setup.safety.stage_radius, &safe.ws.slave, to)?;
+        let mut least: Option<Near> = None;
+        for b in &way {
+            let n = self.clearance(b, true)?;
+            if least.is_none_or(|l| n.c.parts_distance < l.c.parts_distance || n.c.parts_distance.is_nan()) {
+                least = Some(n);
+            }
+        }
+        least
+    }
+
+    fn guard(&self, safe: &mut SafeState, g: &mut GuardState, t: f64, events: &mut Vec<TimedEvent>) {
+        let SetupSafety { warning_distance, pause_distance, .. } = self.setup.safety;
+        let arm = &self.setup.arms[self.me];
+        let measured = ArmBodies::at(&arm.robot, &safe.ws.slave.measured_cp, &arm.port, self.setup.safety.stage_radius);
+        let Some(now) = self.clearance(&measured, false) else { return };
+        if !(now.c.parts_distance >= pause_distance) {
+            // Too close, measured: pause and hold where it is.
+            if safe.ws.slave.machine.state == OperatingState::Enabled {
+                let _ = self.sw.ws.command(&mut safe.ws, Command::Pause, events);
+                safe.paused_at.get_or_insert(t);
+                safe.events.push(SafetyEvent {
+                    time_s: t,
+                    check: Check::Proximity,
+                    what: self.parts(&now),
+                    value: now.c.parts_distance,
+                    limit: pause_distance,
+                    response: Response::Pause,
+                });
+            }
+            let slave = &mut safe.ws.slave;
+            let held = slave.measured;
+            slave.setpoint[..6].copy_from_slice(&held[..6]);
+            return;
+        }
+        let asked = safe.ws.slave.setpoint;
+        let others =
+            self.snapshot.iter().enumerate().filter(|(k, _)| *k != self.me).map(|(_, o)| o.sweep).fold(0.0, f64::max);
+        let reach = sweep(&arm.robot, &safe.ws.slave.measured, &asked) + others;
+        if now.c.parts_distance >= warning_distance + GUARD_MARGIN + reach {
+            g.clamping = false;
+            return;
+        }
+        // Near: judge the way to the setpoint from where the arm is (its joints trail their
+        // setpoints, the hydraulic roll by a tenth of a second: on the way the jaws sweep),
+        // against the other arms where they are and on their ways to their setpoints.
+        let held = g.last.unwrap_or(safe.ws.slave.measured);
+        let asked_clear = self.way_clearance(safe, &asked);
+        let hold = match &asked_clear {
+            // A setpoint whose kinematics fail is not passed on (the monitor reports it).
+            None => true,
+            Some(c) if c.c.parts_distance >= warning_distance => false,
+            // Inside the warning distance: passed only if it keeps or opens the distance against
+            // the way to the setpoint held instead.
+            Some(c) => self.way_clearance(safe, &held).is_none_or(|h| !(c.c.parts_distance >= h.c.parts_distance)),
+        };
+        if hold {
+            safe.ws.slave.setpoint[..6].copy_from_slice(&held[..6]);
+            g.clamped_cycles += 1;
+            if !g.clamping {
+                g.clamping = true;
+                let (what, value) =
+                    asked_clear.map_or((self.parts(&now), f64::NAN), |c| (self.parts(&c), c.c.parts_distance));
+                safe.events.push(SafetyEvent {
+                    time_s: t,
+                    check: Check::SetpointProximity,
+                    what,
+                    value,
+                    limit: warning_distance,
+                    response: Response::Clamp,
+                });
+            }
+        } else {
+            g.clamping = false;
+        }
+    }
+}
+
+/// An arm's bodies along its way in joint space from its measured joints to the setpoint `to`,
+/// at [`PATH_SAMPLES`] points past the measured ones (`to` the last); `None` where the setpoint's
+/// forward kinematics fail. One Newton solve: the gross stage's angles are the measured pose's
+/// (`theta_f`) and the setpoint's at the ends, and between them interpolated with the joints (the
+/// serial part above them is closed form).
+fn way_bodies(
+    ws: &crate::workstation::Workstation,
+    arm: &crate::setup::Arm,
+    stage_radius: f64,
+    slave: &crate::workstation::SlaveSideState,
+    to: &[f64; 7],
+) -> Option<Vec<ArmBodies>> {
+    use fulcrum_kinematics::SlaveModel;
+    let from = &slave.measured;
+    let end = SlaveJoints::from_array(std::array::from_fn(|k| to[k]));
+    let tf_to = ws.robot.slave.fk_retrying(&end, Some(&slave.theta_f), &ws.newton).ok()?.theta_f;
+    let tf_from = slave.theta_f;
+    Some(
+        (1..=PATH_SAMPLES)
+            .map(|i| {
+                let f = i as f64 / PATH_SAMPLES as f64;
+                let q = SlaveJoints::from_array(std::array::from_fn(|k| from[k] + f * (to[k] - from[k])));
+                let tf: [f64; 4] = std::array::from_fn(|k| tf_from[k] + f * (tf_to[k] - tf_from[k]));
+                let g = SlaveModel::serial_fk(&SlaveModel::theta_s(&tf, &q));
+                ArmBodies::at(&arm.robot, &g, &arm.port, stage_radius)
+            })
+            .collect(),
+    )
+}
+
+impl SlaveStage for Guarded<'_> {
+    type State = ArmState;
+
+    fn workstation(s: &mut ArmState) -> &mut WorkstationState {
+        &mut s.safe.ws
+    }
+
+    fn begin(&self, s: &mut ArmState, t: f64) -> bool {
+        self.sw.begin(&mut s.safe, t)
+    }
+
+    fn judge(&self, s: &mut ArmState, t: f64, ran: bool, events: &mut Vec<TimedEvent>) {
+        let ArmState { safe, guard } = s;
+        // After the force limiter, before the monitor: the monitor judges what the guard passed.
+        self.sw.judge_with(safe, t, ran, events, |safe, events| {
+            if safe.ws.slave.machine.state != OperatingState::Fault {
+                self.guard(safe, guard, t, events);
+            }
+        });
+        guard.last = Some(safe.ws.slave.setpoint);
+    }
+
+    fn shape(&self, s: &mut ArmState, u: PlantInput) -> PlantInput {
+        self.sw.shape(&mut s.safe, u)
+    }
+
+    fn held(&self, s: &mut ArmState) -> Option<PlantInput> {
+        self.sw.held(&mut s.safe)
+    }
+
+    fn actuate(&self, s: &mut ArmState, t: f64, u: PlantInput) -> PlantInput {
+        self.sw.actuate(&mut s.safe, t, u)
+    }
+
+    fn substep(&self, s: &mut ArmState, tp: f64, u: &mut PlantInput, events: &mut Vec<TimedEvent>) {
+        self.sw.substep(&mut s.safe, tp, u, events);
+    }
+
+    fn end(&self, s: &mut ArmState) {
+        self.sw.end(&mut s.safe);
+    }
+}
+
+/// Why the arms could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum BimanualError {
+    /// An arm's workstation was refused.
+    #[error("{arm}: {source}")]
+    Arm {
+        /// The arm.
+        arm: String,
+        /// Why.
+        source: Box<crate::safety::SafeWorkstationError>,
+    },
+    /// The arms' servo periods differ: one loop cannot run them.
+    #[error("{arm} servos at {hz} Hz and {first} at {first_hz} Hz: the arms of a setup share one servo rate")]
+    Rate {
+        /// The arm that differs.
+        arm: String,
+        /// Its rate.
+        hz: f64,
+        /// The first arm.
+        first: String,
+        /// Its rate.
+        first_hz: f64,
+    },
+}
+
+impl Bimanual {
+    /// Every arm's workstation with its safety system, its master mapped through the endoscope,
+    /// the session's link and force feedback applied.
+    pub fn new(setup: Setup, session: &SessionOptions) -> Result<Self, BimanualError> {
+        let mut arms = Vec::with_capacity(setup.arms.len());
+        for a in &setup.arms {
+            let mut sw = SafeWorkstation::new(a.robot.clone(), None)
+                .map_err(|source| BimanualError::Arm { arm: a.name.clone(), source: Box::new(source) })?;
+            sw.ws.remap(a.r_fm);
+            session.apply(&mut sw.ws);
+            arms.push(sw);
+        }
+        let first = &arms[0].ws;
+        for (a, sw) in setup.arms.iter().zip(&arms) {
+            if (sw.ws.dt - first.dt).abs() > 1e-12 {
+                return Err(BimanualError::Rate {
+                    arm: a.name.clone(),
+                    hz: 1.0 / sw.ws.dt,
+                    first: setup.arms[0].name.clone(),
+                    first_hz: 1.0 / first.dt,
+                });
+            }
+        }
+        Ok(Self { setup, arms })
+    }
+
+    /// Places each arm's scenario's tissue, if it has one, relative to that arm's tip at home.
+    pub fn place_tissue(&mut self, scenarios: &[Scenario]) {
+        for (sw, sc) in self.arms.iter_mut().zip(scenarios) {
+            sw.tissue = sc.tissue().map(|t| crate::campaign::scenario_tissue(&sw.ws, &t));
+        }
+    }
+
+    /// The noise seed of arm `k` in a run of seed `seed`: `seed + k`, so that the first arm's is
+    /// the run's and no two arms share one.
+    pub fn arm_seed(seed: u64, k: usize) -> u64 {
+        seed.wrapping_add(k as u64)
+    }
+
+    /// Every arm's bodies at its measured pose and, near another arm, along its way to the
+    /// setpoint it holds (the last the guard passed on).
+    pub fn snapshot(&self, states: &[ArmState]) -> Vec<Snapshot> {
+        let r = self.setup.safety.stage_radius;
+        let measured: Vec<ArmBodies> = self
+            .setup
+            .arms
+            .iter()
+            .zip(states)
+            .map(|(a, s)| ArmBodies::at(&a.robot, &s.safe.ws.slave.measured_cp, &a.port, r))
+            .collect();
+        let near = self.setup.safety.warning_distance + GUARD_MARGIN;
+        let sweeps: Vec<f64> = self
+            .setup
+            .arms
+            .iter()
+            .zip(states)
+            .map(|(a, s)| sweep(&a.robot, &s.safe.ws.slave.measured, &s.safe.ws.slave.setpoint))
+            .collect();
+        (0..measured.len())
+            .map(|k| {
+                let is_near = (0..measured.len()).any(|j| {
+                    j != k
+                        && !(measured[k].clearance(&measured[j]).parts_distance
+                            >= near + sweeps[k] + sweeps[j] + GUARD_MARGIN)
+                });
+                let slave = &states[k].safe.ws.slave;
+                // A way whose kinematics fail is taken as the setpoint alone: the measured bodies
+                // still stand.
+                let going = if is_near {
+                    way_bodies(&self.arms[k].ws, &self.setup.arms[k], r, slave, &slave.setpoint).unwrap_or_default()
+                } else {
+                    Vec::new()
+                };
+                Snapshot { measured: measured[k], going, sweep: sweeps[k] }
+            })
+            .collect()
+    }
+
+    /// One servo cycle of every arm, in the setup's order, each judged against the others'
+    /// bodies at the cycle's start.
+    pub fn cycle(
+        &self,
+        states: &mut [ArmState],
+        inputs: &[crate::workstation::OperatorInput],
+        events: &mut [Vec<TimedEvent>],
+    ) -> Vec<Snapshot> {
+        let snapshot = self.snapshot(states);
+        for (k, sw) in self.arms.iter().enumerate() {
+            let stage = Guarded { sw, me: k, snapshot: &snapshot, setup: &self.setup };
+            sw.ws.cycle_with(&stage, &mut states[k], &inputs[k], &mut events[k]);
+        }
+        snapshot
+    }
+}
+
+/// An arm's bodies at the start of a cycle, as the other arms' guards judge against them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Snapshot {
+    /// At the measured pose.
+    pub measured: ArmBodies,
+    /// Along the way to the setpoint it holds, where it is near another arm (empty otherwise).
+    pub going: Vec<ArmBodies>,
+    /// The [`sweep`] of that way (m).
+    pub sweep: f64,
+}
+
+/// The summary of a run of a setup (`fulcrum sim --setup`, `summary.json`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct BimanualSummary {
+    /// The setup's name.
+    pub setup: String,
+    /// Simulated time (s).
+    pub duration_s: f64,
+    /// Simulated seconds per wall-clock second of the loop, every arm together.
+    pub realtime_factor: f64,
+    /// The run's seed (arm `k`'s noise is seeded `seed + k`).
+    pub seed: u64,
+    /// Servo cycles.
+    pub cycles: u64,
+    /// Each arm's one-arm summary, by name.
+    pub arms: BTreeMap<String, Summary>,
+    /// The least distance between two instruments' surfaces (shafts and jaws) over the run,
+    /// measured (mm).
+    pub min_instrument_distance_mm: f64,
+    /// The least distance between two arms' bodies where a gross stage's part is one of them
+    /// (mm).
+    pub min_stage_distance_mm: f64,
+    /// The two parts at the least distance of all.
+    pub closest_parts: String,
+    /// Servo cycles whose setpoint the guard held, by arm.
+    pub proximity_clamped_cycles: BTreeMap<String, u64>,
+    /// The guard's events (clamps and pauses), every arm's, in time order.
+    pub collision_events: Vec<SafetyEvent>,
+}
+
+/// Everything a run of a setup produces.
+#[derive(Clone, Debug)]
+pub struct BimanualOutput {
+    /// The summary.
+    pub summary: BimanualSummary,
+    /// Each arm's tracking trace.
+    pub traces: Vec<crate::metrics::Trace>,
+    /// Each arm's final state.
+    pub states: Vec<ArmState>,
+}
+
+/// Runs a setup, arm `k` on `scenarios[k]` (its master's hand), every cycle of every arm
+/// recorded; `progress(done, total)` every 1000 cycles. Arms whose motion ends earlier hold
+/// its last pose until the longest ends.
+pub fn run<R: ArmsRecorder>(
+    b: &Bimanual,
+    scenarios: &[Scenario],
+    opts: &RunOptions,
+    recorder: &mut R,
+    mut progress: impl FnMut(u64, u64),
+) -> Result<BimanualOutput, RecordError> {
+    assert_eq!(scenarios.len(), b.arms.len(), "one scenario per arm");
+    let n = b.arms.len();
+    let mut states: Vec<ArmState> = b
+        .arms
+        .iter()
+        .enumerate()
+        .map(|(k, sw)| ArmState {
+            safe: sw.initial_state(Bimanual::arm_seed(opts.seed, k), None),
+            guard: GuardState::default(),
+        })
+        .collect();
+    let mut events: Vec<Vec<TimedEvent>> = (0..n).map(|_| Vec::with_capacity(64)).collect();
+    for (sw, s) in b.arms.iter().zip(&mut states) {
+        power_up(&sw.ws, &mut s.safe.ws);
+    }
+    let total = b.arms.iter().zip(scenarios).map(|(sw, sc)| total_cycles(&sw.ws, sc, opts)).max().unwrap_or(0);
+    let mut traces: Vec<_> = b.arms.iter().map(|sw| crate::run::new_trace(&sw.ws)).collect();
+    let mut marks = vec![(0usize, 0usize); n];
+    let (mut min_instruments, mut min_stages) = (f64::INFINITY, f64::INFINITY);
+    let mut closest = (f64::INFINITY, String::new());
+    let start = std::time::Instant::now();
+    let mut inputs = Vec::with_capacity(n);
+    for _ in 0..total {
+        let times: Vec<f64> = b.arms.iter().zip(&states).map(|(sw, s)| sw.ws.time(&s.safe.ws)).collect();
+        inputs.clear();
+        inputs.extend(b.arms.iter().zip(scenarios).zip(&times).map(|((sw, sc), t)| operator_input(&sw.ws, sc, *t)));
+        let snapshot = b.cycle(&mut states, &inputs, &mut events);
+        // The distances measured at the cycle's start, every pair.
+        for i in 0..n {
+            for j in i + 1..n {
+                let c = snapshot[i].measured.clearance(&snapshot[j].measured);
+                min_instruments = min_nan(min_instruments, c.instruments);
+                min_stages = min_nan(min_stages, c.stages);
+                if c.parts_distance < closest.0 || c.parts_distance.is_nan() {
+                    closest = (c.parts_distance, c.parts(&b.setup.arms[i].name, &b.setup.arms[j].name));
+                }
+            }
+        }
+        for k in 0..n {
+            let ws = &b.arms[k].ws;
+            let s = &states[k].safe;
+            recorder.record_arm(k, ws, &s.ws, &events[k][marks[k].0..])?;
+            recorder.record_arm_safety(k, &s.events[marks[k].1..])?;
+            marks[k] = (events[k].len(), s.events.len());
+            crate::run::trace_cycle(ws, &s.ws, times[k], &mut traces[k]);
+        }
+        let cycle = states[0].safe.ws.cycle;
+        if cycle.is_multiple_of(1000) {
+            progress(cycle, total);
+        }
+    }
+    let wall = start.elapsed().as_secs_f64();
+    progress(total, total);
+    let mut arms = BTreeMap::new();
+    let mut clamped = BTreeMap::new();
+    let mut collision_events = Vec::new();
+    for (k, (sw, s)) in b.arms.iter().zip(&states).enumerate() {
+        let name = b.setup.arms[k].name.clone();
+        let arm_opts = RunOptions { seed: Bimanual::arm_seed(opts.seed, k), ..*opts };
+        let mut summary =
+            summarise(&sw.ws, &scenarios[k], &arm_opts, &s.safe.ws, &traces[k], std::mem::take(&mut events[k]));
+        summary.safety = true;
+        summary.safety_events = Some(s.safe.events.clone());
+        summary.realtime_factor = summary.duration_s / wall.max(1e-9);
+        collision_events.extend(
+            s.safe.events.iter().filter(|e| matches!(e.check, Check::Proximity | Check::SetpointProximity)).cloned(),
+        );
+        clamped.insert(name.clone(), s.guard.clamped_cycles);
+        arms.insert(name, summary);
+    }
+    collision_events.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+    let cycles = states[0].safe.ws.cycle;
+    let duration_s = cycles as f64 * b.arms[0].ws.dt;
+    let summary = BimanualSummary {
+        setup: b.setup.name.clone(),
+        duration_s,
+        realtime_factor: duration_s / wall.max(1e-9),
+        seed: opts.seed,
+        cycles,
+        arms,
+        min_instrument_distance_mm: min_instruments * 1e3,
+        min_stage_distance_mm: min_stages * 1e3,
+        closest_parts: closest.1,
+        proximity_clamped_cycles: clamped,
+        collision_events,
+    };
+    Ok(BimanualOutput { summary, traces, states })
+}
+
+/// The lesser, NaN winning: a distance that failed is never taken for clear.
+fn min_nan(a: f64, b: f64) -> f64 {
+    if b < a || b.is_nan() { b } else { a }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fulcrum_kinematics::slave::NewtonOptions;
+    use nalgebra::Vector3;
+
+    /// [`sweep`] bounds how far any end of the bodies moves between two configurations (so any
+    /// point along the straight way between them, each segment's points lying between its ends),
+    /// over the workspace about home.
+    #[test]
+    fn the_sweep_bounds_every_bodys_motion() {
+        let robot = fulcrum_kinematics::Robot::berkeley_ucsf_1999();
+        let home = crate::workstation::Workstation::new(robot.clone()).unwrap().home;
+        let mut rng = 0x9E3779B97F4A7C15u64;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let ends = |b: &ArmBodies| -> Vec<Vector3<f64>> { b.0.iter().flat_map(|c| [c.a, c.b]).collect() };
+        let (mut checked, mut worst) = (0, 0.0f64);
+        for _ in 0..2000 {
+            let mut q = home.to_array();
+            for (k, x) in q.iter_mut().enumerate() {
+                *x += if k < 3 { 0.04 * next() } else { 0.8 * next() };
+            }
+            let mut to = q;
+            for (k, x) in to.iter_mut().enumerate() {
+                *x += if k < 3 { 0.01 * next() } else { 0.5 * next() };
+            }
+            let fk = |q: &[f64; 6]| robot.slave.fk(&SlaveJoints::from_array(*q), None, &NewtonOptions::default());
+            let (Ok(a), Ok(b)) = (fk(&q), fk(&to)) else { continue };
+            let id = fulcrum_kinematics::Se3::identity();
+            let (ba, bb) = (ArmBodies::at(&robot, &a.g_ft, &id, 0.02), ArmBodies::at(&robot, &b.g_ft, &id, 0.02));
+            let moved = ends(&ba).iter().zip(ends(&bb)).map(|(x, y)| (x - y).norm()).fold(0.0, f64::max);
+            let q7 = |q: [f64; 6]| [q[0], q[1], q[2], q[3], q[4], q[5], 0.0];
+            let bound = sweep(&robot, &q7(q), &q7(to));
+            assert!(moved <= bound, "{q:?} -> {to:?}: moved {moved} m, bound {bound} m");
+            worst = worst.max(moved / bound);
+            checked += 1;
+        }
+        assert!(checked > 1000, "{checked}");
+        // The bound is not loose beyond use.
+        assert!(worst > 0.2, "{worst}");
+    }
+}

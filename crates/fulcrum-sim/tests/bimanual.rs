@@ -1,0 +1,285 @@
+//! The bimanual workstation: two arms in one loop, as alone where they keep apart, and the guard
+//! between them where their motions would collide.
+
+mod common;
+
+use fulcrum_safety::{Check, Response};
+use fulcrum_sim::bimanual::{self, Bimanual};
+use fulcrum_sim::jigsaws::{self, ArmSample, Frame};
+use fulcrum_sim::record::NoRecord;
+use fulcrum_sim::run::{RunOptions, SessionOptions, run_safe};
+use fulcrum_sim::safety::SafeWorkstation;
+use fulcrum_sim::scenario::Scenario;
+use fulcrum_sim::setup::Setup;
+
+/// A script of one hand: after the grasp, the hand moves `dx_mm` along the console's x (toward
+/// the other hand when the two are of opposite sign), and holds there.
+fn sideways(name: &str, dx_mm: f64) -> Scenario {
+    let text = format!(
+        r#"
+[scenario]
+name = "{name}"
+description = "a hand moving {dx_mm} mm sideways"
+
+[[phases]]
+name = "grasp"
+what = "close the jaws"
+duration = 0.3
+position_mm = [0.0, 0.0, 0.0]
+rotation_deg = [0.0, 0.0, 0.0]
+grip = 1.0
+
+[[phases]]
+name = "across"
+what = "toward the other instrument"
+duration = 1.5
+position_mm = [{dx_mm}, 0.0, 0.0]
+rotation_deg = [0.0, 0.0, 0.0]
+grip = 1.0
+
+[[phases]]
+name = "hold"
+what = "push on"
+duration = 1.0
+position_mm = [{dx_mm}, 0.0, 0.0]
+rotation_deg = [0.0, 0.0, 0.0]
+grip = 1.0
+"#
+    );
+    Scenario::from_script_str(&text, name).unwrap()
+}
+
+fn arms() -> Bimanual {
+    Bimanual::new(Setup::resolve("bimanual").unwrap(), &SessionOptions::default()).unwrap()
+}
+
+/// Where the arms keep apart, a two-arm run is two one-arm runs: every number of each arm's
+/// summary is the one the arm gives alone, but the real-time factor.
+#[test]
+fn a_two_arm_run_apart_is_two_one_arm_runs() {
+    let b = arms();
+    let scenarios = [Scenario::built_in("suturing").unwrap(), Scenario::built_in("suturing").unwrap()];
+    let opts = RunOptions { duration: Some(2.5), seed: 3 };
+    let out = bimanual::run(&b, &scenarios, &opts, &mut NoRecord, |_, _| {}).unwrap();
+    let s = &out.summary;
+    assert!(s.collision_events.is_empty(), "{:?}", s.collision_events);
+    assert!(
+        s.min_instrument_distance_mm > b.setup.safety.warning_distance * 1e3 + 5.0,
+        "{}",
+        s.min_instrument_distance_mm
+    );
+    assert!(s.min_stage_distance_mm > s.min_instrument_distance_mm.min(100.0), "{}", s.min_stage_distance_mm);
+    for (k, arm) in b.setup.arms.iter().enumerate() {
+        let sw: &SafeWorkstation = &b.arms[k];
+        let alone_opts = RunOptions { seed: Bimanual::arm_seed(opts.seed, k), ..opts };
+        let alone = run_safe(sw, &scenarios[k], &alone_opts, None, &mut NoRecord, |_, _| {}).unwrap();
+        let mut together = s.arms[&arm.name].clone();
+        together.realtime_factor = alone.summary.realtime_factor;
+        assert_eq!(together, alone.summary, "{}", arm.name);
+        assert!(together.engaged_s > 1.5, "{}: engaged {} s", arm.name, together.engaged_s);
+    }
+    // The two arms are not one run twice: their noise differs.
+    let (a, c) = (&s.arms["arm1"], &s.arms["arm2"]);
+    assert_ne!(a.joints["theta1"].rms_error, c.joints["theta1"].rms_error);
+}
+
+/// Hands that would carry the two instruments through each other: the guard holds each arm's
+/// setpoint at the warning distance, the instruments never come within the pause distance, and
+/// the events name the parts.
+#[test]
+fn motions_that_would_collide_are_clamped_at_the_warning_distance() {
+    let b = arms();
+    let scenarios = [sideways("left across", 80.0), sideways("right across", -80.0)];
+    let opts = RunOptions { duration: None, seed: 1 };
+    let out = bimanual::run(&b, &scenarios, &opts, &mut NoRecord, |_, _| {}).unwrap();
+    let s = &out.summary;
+    let sf = b.setup.safety;
+    // Unguarded, each tip would move 40 mm toward the other: the 42 mm between them at home would
+    // close and cross.
+    assert!(!s.collision_events.is_empty());
+    let first = &s.collision_events[0];
+    assert_eq!((first.check, first.response), (Check::SetpointProximity, Response::Clamp), "{first:?}");
+    assert!(first.what.contains("arm1") && first.what.contains("arm2"), "{}", first.what);
+    assert!(first.what.contains("jaws"), "{}", first.what);
+    assert!(
+        s.collision_events.iter().all(|e| e.check == Check::SetpointProximity),
+        "no pause: {:?}",
+        s.collision_events
+    );
+    // Held at the warning distance, less what the measured pose trails or overshoots.
+    assert!(s.min_instrument_distance_mm > sf.pause_distance * 1e3, "{}", s.min_instrument_distance_mm);
+    assert!(s.min_instrument_distance_mm < sf.warning_distance * 1e3 + 2.0, "{}", s.min_instrument_distance_mm);
+    for name in ["arm1", "arm2"] {
+        assert!(s.proximity_clamped_cycles[name] > 500, "{name}: {:?}", s.proximity_clamped_cycles);
+        let arm = &s.arms[name];
+        // Still engaged and enabled: a clamp is not a pause.
+        assert!(arm.engaged_s > 2.5, "{name}: {}", arm.engaged_s);
+    }
+    for st in &out.states {
+        assert_eq!(st.safe.ws.slave.machine.state, fulcrum_control::OperatingState::Enabled);
+    }
+}
+
+/// What the setpoints do not predict (here the patient shifts and a port with it, the arms
+/// engaged and near): measured within the pause distance, both arms pause, and the event names
+/// the two parts.
+#[test]
+fn bodies_within_the_pause_distance_pause_both_arms() {
+    let mut b = arms();
+    let scenarios = [sideways("left across", 80.0), sideways("right across", -80.0)];
+    let opts = RunOptions { duration: Some(1.5), seed: 1 };
+    let out = bimanual::run(&b, &scenarios, &opts, &mut NoRecord, |_, _| {}).unwrap();
+    let mut states = out.states;
+    assert!(out.summary.collision_events.iter().all(|e| e.check == Check::SetpointProximity));
+    // The second port slides 6 mm toward the first.
+    b.setup.arms[1].port.p.x -= 0.006;
+    let mut events = vec![Vec::new(), Vec::new()];
+    for _ in 0..3 {
+        let inputs: Vec<_> = b
+            .arms
+            .iter()
+            .zip(&scenarios)
+            .zip(&states)
+            .map(|((sw, sc), s)| fulcrum_sim::run::operator_input(&sw.ws, sc, sw.ws.time(&s.safe.ws)))
+            .collect();
+        b.cycle(&mut states, &inputs, &mut events);
+    }
+    for (k, st) in states.iter().enumerate() {
+        assert_eq!(st.safe.ws.slave.machine.state, fulcrum_control::OperatingState::Paused, "arm {k}");
+        let e = st.safe.events.iter().find(|e| e.check == Check::Proximity).expect("a proximity event");
+        assert_eq!(e.response, Response::Pause);
+        assert!(e.value < b.setup.safety.pause_distance, "{e:?}");
+        assert!(e.what.contains("arm1") && e.what.contains("arm2"), "{}", e.what);
+    }
+}
+
+/// The built-in two-handed scenarios run on the built-in setup with every arm engaged, each
+/// hand on its own master, and the guard never acting (their motions keep the instruments
+/// apart: the distances the scenarios' comments give).
+#[test]
+fn the_two_handed_scenarios_run_and_keep_apart() {
+    let b = arms();
+    let identity = nalgebra::Matrix3::identity();
+    for (name, _) in fulcrum_sim::scenario::BUILT_IN_TWO_HANDED {
+        let hands = Scenario::hands(name, &b.setup.arms[0].robot.master, [identity; 2]).unwrap();
+        assert_eq!(hands[0].name, format!("{name} (left)"));
+        assert_eq!(hands[1].name, format!("{name} (right)"));
+        assert_eq!(hands[0].duration(), hands[1].duration());
+        // The left master (arm1's) plays the left hand.
+        assert_eq!(b.setup.arms[0].hand, fulcrum_sim::setup::HandName::Left);
+        let out = bimanual::run(&b, &hands, &RunOptions { duration: None, seed: 1 }, &mut NoRecord, |_, _| {}).unwrap();
+        let s = &out.summary;
+        assert!(s.collision_events.is_empty(), "{name}: {:?}", s.collision_events);
+        assert!(
+            s.min_instrument_distance_mm > b.setup.safety.warning_distance * 1e3 + 2.0,
+            "{name}: {}",
+            s.min_instrument_distance_mm
+        );
+        for (arm, summary) in &s.arms {
+            assert!(summary.engaged_s > hands[0].duration() - 0.1, "{name} {arm}: engaged {} s", summary.engaged_s);
+            // The monitor may clamp a fast setpoint for a cycle (the right's suturing through the
+            // second port's mapping turns the tool faster than its spike bound); nothing pauses.
+            let se = summary.safety_events.as_ref().unwrap();
+            assert!(
+                se.iter().all(|e| e.response == Response::Clamp && e.check == Check::SetpointSpike),
+                "{name} {arm}: {se:?}"
+            );
+        }
+        // The one-arm form refuses a two-handed scenario, naming what to do.
+        let e = Scenario::resolve(name, jigsaws::Hand::Right, None, &b.setup.arms[0].robot.master).unwrap_err();
+        assert!(e.to_string().contains("--setup"), "{e}");
+    }
+}
+
+/// A recording's two hands, mapped by one fit: one scale and one rotation for both, so that the
+/// hands' relative motion is the recorded one, scaled; each hand's mean at its master's home.
+#[test]
+fn a_recordings_two_hands_share_one_mapping() {
+    let frames: Vec<Frame> = (0..300)
+        .map(|k| {
+            let t = k as f64 / jigsaws::RATE_HZ;
+            let arm = |x0: f64, amp: f64| ArmSample {
+                p: nalgebra::Vector3::new(x0 + amp * t.sin(), 0.02 * (2.0 * t).sin(), 0.3 + 0.01 * t.cos()),
+                r: fulcrum_kinematics::se3::rot_z(0.2 * t),
+                v: nalgebra::Vector3::zeros(),
+                w: nalgebra::Vector3::zeros(),
+                gripper: 0.3 + 0.2 * (3.0 * t).sin(),
+            };
+            Frame { master: [arm(-0.08, 0.03), arm(0.08, 0.015)], instrument: [arm(0.0, 0.0), arm(0.0, 0.0)] }
+        })
+        .collect();
+    let dir = std::env::temp_dir().join(format!("fulcrum-bimanual-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("two-hands.txt");
+    std::fs::write(&path, jigsaws::format(&frames)).unwrap();
+    let b = arms();
+    let master = &b.setup.arms[0].robot.master;
+    let identity = nalgebra::Matrix3::identity();
+    let hands = Scenario::hands(path.to_str().unwrap(), master, [identity; 2]).unwrap();
+    let maps = hands.clone().map(|h| match h.motion {
+        fulcrum_sim::scenario::Motion::Replay { mapping, .. } => mapping,
+        _ => panic!("a replay"),
+    });
+    assert_eq!((maps[0].hand, maps[1].hand), (jigsaws::Hand::Left, jigsaws::Hand::Right));
+    assert_eq!(maps[0].scale, maps[1].scale);
+    // The larger hand's excursion fills the reach: the left's (3 cm against 1.5 cm).
+    let one = jigsaws::ReplayMapping::fit(&frames, jigsaws::Hand::Left, master, 0.05);
+    let both = jigsaws::ReplayMapping::fit_hands(&frames, master, 0.05, [identity; 2]);
+    assert_eq!(both[0].scale, one.scale);
+    // The hands' relative displacement is the recorded one, scaled.
+    let (f0, f1) = (&frames[0], &frames[150]);
+    let rel = |f: &Frame| both[1].handle_pose(f).p - both[0].handle_pose(f).p;
+    let recorded = (f1.master[1].p - f1.master[0].p) - (f0.master[1].p - f0.master[0].p);
+    assert!(((rel(f1) - rel(f0)) - recorded * both[0].scale).norm() < 1e-12);
+    // And it runs on the two arms.
+    let out =
+        bimanual::run(&b, &hands, &RunOptions { duration: Some(3.0), seed: 1 }, &mut NoRecord, |_, _| {}).unwrap();
+    for (arm, summary) in &out.summary.arms {
+        assert!(summary.engaged_s > 2.5, "{arm}: {}", summary.engaged_s);
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The shared recorded trials, both hands replayed on the two arms.
+#[test]
+#[ignore = "needs the recorded JIGSAWS trials (FULCRUM_JIGSAWS_DIR or ../shared/data/jigsaws)"]
+fn the_recorded_trials_replay_with_both_hands() {
+    let b = arms();
+    let identity = nalgebra::Matrix3::identity();
+    for file in ["Suturing_D005.txt", "Knot_Tying_D004.txt"] {
+        let path = common::recorded(file);
+        let hands = Scenario::hands(path.to_str().unwrap(), &b.setup.arms[0].robot.master, [identity; 2]).unwrap();
+        let out =
+            bimanual::run(&b, &hands, &RunOptions { duration: Some(20.0), seed: 1 }, &mut NoRecord, |_, _| {}).unwrap();
+        let s = &out.summary;
+        eprintln!(
+            "{file}: instruments {:.1} mm apart at the least ({}), {} guard events",
+            s.min_instrument_distance_mm,
+            s.closest_parts,
+            s.collision_events.len()
+        );
+        // The recorded hands bring the instruments together (the knot's throws): the guard holds
+        // them apart; where the slow joints carry them on (docs/bimanual.md), both arms pause
+        // before the instruments touch.
+        assert!(s.min_instrument_distance_mm > 0.0, "{file}: {}", s.min_instrument_distance_mm);
+        let paused = s.collision_events.iter().any(|e| e.check == Check::Proximity);
+        for (arm, summary) in &s.arms {
+            assert!(summary.joints["l0"].motion_rms > 0.5, "{file} {arm}: the arm barely moved");
+            if paused {
+                let se = summary.safety_events.as_ref().unwrap();
+                assert!(
+                    se.iter()
+                        .any(|e| e.check == Check::Proximity && e.what.contains("arm1") && e.what.contains("arm2")),
+                    "{file} {arm}"
+                );
+            } else {
+                assert!(summary.engaged_s > 19.0, "{file} {arm}: engaged {} s", summary.engaged_s);
+                assert!(
+                    s.min_instrument_distance_mm > b.setup.safety.pause_distance * 1e3,
+                    "{file}: {}",
+                    s.min_instrument_distance_mm
+                );
+            }
+        }
+    }
+}
