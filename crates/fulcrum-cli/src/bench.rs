@@ -39,6 +39,8 @@ struct BenchReport {
     sim_realtime_factor_unlogged: f64,
     sim_realtime_factor_tissue: f64,
     tissue_contact_s: f64,
+    sim_realtime_factor_one_arm: f64,
+    sim_realtime_factor_two_arms: f64,
     campaign_speedup: f64,
     campaign_threads: usize,
     campaign_serial_s: f64,
@@ -184,6 +186,7 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
     let (sim_realtime_factor_logged, sim_realtime_factor_unlogged) = realtime_factors(robot, args.quick)?;
     let (campaign_serial_s, campaign_parallel_s) = campaign_times(robot, args.quick)?;
     let (sim_realtime_factor_tissue, tissue_contact_s) = tissue_realtime_factor(robot, args.quick)?;
+    let (sim_realtime_factor_one_arm, sim_realtime_factor_two_arms) = two_arm_realtime_factors(args.quick)?;
     let report = BenchReport {
         master_fk_ns,
         master_fk_jacobian_ns,
@@ -200,6 +203,8 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
         sim_realtime_factor_unlogged,
         sim_realtime_factor_tissue,
         tissue_contact_s,
+        sim_realtime_factor_one_arm,
+        sim_realtime_factor_two_arms,
         campaign_speedup: campaign_serial_s / campaign_parallel_s.max(1e-9),
         campaign_threads: rayon::current_num_threads(),
         campaign_serial_s,
@@ -234,6 +239,13 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
         format!("in contact with tissue ({:.1} s)", report.tissue_contact_s),
         report.sim_realtime_factor_tissue,
         ">= 300"
+    );
+    println!("{:<34} {:>12.1} {:>12}", "one arm of the setup, safety on", report.sim_realtime_factor_one_arm, "-");
+    println!(
+        "{:<34} {:>12.1} {:>12}",
+        "two arms (setup bimanual)",
+        report.sim_realtime_factor_two_arms,
+        format!(">= {:.1}", 0.5 * report.sim_realtime_factor_one_arm)
     );
     println!(
         "{:<34} {:>12.2} {:>12}",
@@ -345,6 +357,28 @@ fn tissue_realtime_factor(robot: &Robot, quick: bool) -> Result<(f64, f64), Stri
         return Err("bench: the tissue run never touched the tissue".into());
     }
     Ok((cycles as f64 * ws.dt / wall.max(1e-9), in_contact as f64 * ws.dt))
+}
+
+/// The real-time factors of the built-in two-arm setup on the default scenario (both hands) and
+/// of its first arm alone with its safety system, the same span, unlogged: the best of three
+/// runs each, alternated, against the machine's noise.
+fn two_arm_realtime_factors(quick: bool) -> Result<(f64, f64), String> {
+    use fulcrum_sim::bimanual::{self, Bimanual};
+    use fulcrum_sim::record::NoRecord;
+    let setup = fulcrum_sim::setup::Setup::resolve("bimanual").map_err(|e| e.to_string())?;
+    let b = Bimanual::new(setup, &Default::default()).map_err(|e| e.to_string())?;
+    let sc = fulcrum_sim::Scenario::built_in(fulcrum_sim::scenario::DEFAULT).expect("the default scenario is built in");
+    let scenarios = [sc.clone(), sc.clone()];
+    let opts = fulcrum_sim::RunOptions { duration: Some(if quick { 1.0 } else { 10.0 }), seed: 1 };
+    let (mut one, mut two) = (0.0f64, 0.0f64);
+    for _ in 0..3 {
+        let alone = fulcrum_sim::run::run_safe(&b.arms[0], &sc, &opts, None, &mut NoRecord, |_, _| {})
+            .map_err(|e| e.to_string())?;
+        one = one.max(alone.summary.realtime_factor);
+        let both = bimanual::run(&b, &scenarios, &opts, &mut NoRecord, |_, _| {}).map_err(|e| e.to_string())?;
+        two = two.max(both.summary.realtime_factor);
+    }
+    Ok((one, two))
 }
 
 /// Wall time (s) of one fault campaign on one thread and on every core (rayon's global pool):

@@ -134,7 +134,7 @@ fn main() -> ExitCode {
         Command::Kin { command } => kin::run(&robot, command),
         Command::Workspace(args) => workspace_cmd::run(&robot, &args),
         Command::Experiment { command } => experiment_cmd::run(&robot, command),
-        Command::Sim(args) => sim_cmd::run(&robot, &args),
+        Command::Sim(args) => sim_cmd::run(&robot, cli.robot.is_some(), &args),
         Command::Plot(args) => sim_cmd::plot_log(&args),
         Command::Identify(args) => identify_cmd::run(&robot.description, cli.robot.as_deref(), &args),
         Command::Slave(args) => remote_cmd::slave(&robot, &args),

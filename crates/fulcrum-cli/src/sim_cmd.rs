@@ -33,10 +33,16 @@ pub enum HandArg {
 
 #[derive(Args)]
 pub struct SimArgs {
-    /// A built-in scenario (suturing, knot-tying, palpation), a script (.toml) or a JIGSAWS
-    /// recording (.txt).
+    /// A built-in scenario (suturing, knot-tying, palpation; with --setup also the two-handed
+    /// bimanual-suturing and bimanual-knot-tying), a script (.toml) or a JIGSAWS recording
+    /// (.txt; with --setup, both of its hands).
     #[arg(long, default_value = scenario::DEFAULT, value_name = "NAME|FILE")]
     scenario: String,
+    /// Run a setup of several arms in one patient (a built-in one, `bimanual`, or a file,
+    /// `setups/*.toml`): every arm in one loop with the guard between them, a two-handed
+    /// scenario's hands on their masters (a one-handed one on every master). docs/bimanual.md.
+    #[arg(long, value_name = "NAME|FILE", conflicts_with_all = ["fault", "no_safety", "hand", "replay_scale", "replay_offset_mm", "replay_align_deg"])]
+    setup: Option<String>,
     /// Force feedback to the master, in place of the robot file's
     /// (`control.force_feedback.architecture`): none, position-error (the slave's position error,
     /// Fig. 11), pp (position-position: the slave's pose against the master's now), pf
@@ -224,19 +230,19 @@ pub fn checked(
     Ok((fault, link, sc, opts))
 }
 
-pub fn run(robot: &Robot, a: &SimArgs) -> Result<(), String> {
+pub fn run(robot: &Robot, robot_given: bool, a: &SimArgs) -> Result<(), String> {
+    if let Some(spec) = &a.setup {
+        if robot_given {
+            return Err(format!("--robot with --setup {spec}: the setup names each arm's robot (its arm[k].robot)"));
+        }
+        return run_setup(spec, a);
+    }
     let (fault, link, sc, opts) = checked(robot, a)?;
     let session = SessionOptions { safety: !a.no_safety, fault, link, architecture: a.architecture };
     let ws = fulcrum_sim::run::session_workstation(robot, &session)?;
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     let total = fulcrum_sim::run::total_cycles(&ws, &sc, &opts);
-    let bar = ProgressBar::new(total);
-    bar.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {percent:>3}% simulated {pos}/{len} ms, eta {eta}")
-            .map_err(|e| e.to_string())?
-            .progress_chars("=> "),
-    );
-    bar.set_message(format!("{} on {}", sc.name, robot.description.robot.name));
+    let bar = progress_bar(total, format!("{} on {}", sc.name, robot.description.robot.name))?;
     let progress = |done: u64, _| bar.set_position(done);
     let log_path = a.out.join("run.mcap");
     let start = Instant::now();
@@ -299,6 +305,189 @@ pub fn run(robot: &Robot, a: &SimArgs) -> Result<(), String> {
     }
     if !a.no_log {
         println!("log: {} (fulcrum plot {} redraws the plots)", log_path.display(), log_path.display());
+    }
+    Ok(())
+}
+
+/// The progress bar of a run.
+fn progress_bar(total: u64, message: String) -> Result<ProgressBar, String> {
+    let bar = ProgressBar::new(total);
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {percent:>3}% simulated {pos}/{len} ms, eta {eta}")
+            .map_err(|e| e.to_string())?
+            .progress_chars("=> "),
+    );
+    bar.set_message(message);
+    Ok(bar)
+}
+
+/// `fulcrum sim --setup`: every arm of the setup in one loop; a summary with each arm's one-arm
+/// summary and the distances between the arms, a report and plots per arm, one log with each
+/// arm's topics under its name.
+fn run_setup(spec: &str, a: &SimArgs) -> Result<(), String> {
+    use fulcrum_sim::bimanual::{self, Bimanual};
+    let setup = fulcrum_sim::setup::Setup::resolve(spec).map_err(|e| format!("--setup {spec}: {e}"))?;
+    let first = setup.arms[0].robot.clone();
+    let mut imp = a.impairment.impairment()?;
+    if let Some(rt) = a.round_trip_ms {
+        if !(0.0..=20_000.0).contains(&rt) {
+            return Err(format!("--round-trip-ms {rt}: must be within [0, 20000]"));
+        }
+        imp.delay = rt * 0.5e-3;
+    }
+    for arm in &setup.arms {
+        a.impairment.check_staleness(&arm.robot, &imp)?;
+    }
+    let link = SimLink { command: imp, feedback: imp };
+    // Each arm plays its master's hand of the scenario.
+    let find = |hand| setup.arms.iter().find(|arm| arm.hand == hand).map(|arm| arm.master_base.r);
+    let identity = nalgebra::Matrix3::identity();
+    let bases = [
+        find(fulcrum_sim::setup::HandName::Left).unwrap_or(identity),
+        find(fulcrum_sim::setup::HandName::Right).unwrap_or(identity),
+    ];
+    let hands = Scenario::hands(&a.scenario, &first.master, bases).map_err(|e| format!("--scenario: {e}"))?;
+    let scenarios: Vec<Scenario> = setup
+        .arms
+        .iter()
+        .map(|arm| hands[(arm.hand == fulcrum_sim::setup::HandName::Right) as usize].clone())
+        .collect();
+    let opts = RunOptions { duration: a.duration, seed: a.seed };
+    for sc in &scenarios {
+        fulcrum_sim::run::motion_duration(sc, &opts)?;
+    }
+    let session = SessionOptions { safety: true, fault: None, link, architecture: a.architecture };
+    let mut b = Bimanual::new(setup, &session).map_err(|e| e.to_string())?;
+    b.place_tissue(&scenarios);
+    let names: Vec<String> = b.setup.arms.iter().map(|arm| arm.name.clone()).collect();
+    std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+    let total = b
+        .arms
+        .iter()
+        .zip(&scenarios)
+        .map(|(sw, sc)| fulcrum_sim::run::total_cycles(&sw.ws, sc, &opts))
+        .max()
+        .unwrap_or(0);
+    let bar = progress_bar(total, format!("{} on {} ({} arms)", a.scenario, b.setup.name, names.len()))?;
+    let progress = |done: u64, _| bar.set_position(done);
+    let log_path = a.out.join("run.mcap");
+    let start = Instant::now();
+    let out = if a.no_log {
+        bimanual::run(&b, &scenarios, &opts, &mut NoRecord, progress).map_err(|e| e.to_string())?
+    } else {
+        let file = File::create(&log_path).map_err(|e| format!("{}: {e}", log_path.display()))?;
+        let mut meta = record::sim_metadata(&b.setup.arms[0].robot, &scenarios[0], a.seed);
+        meta.insert("setup".into(), b.setup.name.clone());
+        for (arm, sc) in b.setup.arms.iter().zip(&scenarios) {
+            meta.insert(format!("{}.robot", arm.name), arm.robot.description.robot.name.clone());
+            meta.insert(format!("{}.scenario", arm.name), sc.name.clone());
+            meta.insert(format!("{}.master", arm.name), arm.master.clone());
+        }
+        let refs: Vec<&str> = names.iter().map(String::as_str).collect();
+        let mut rec = McapRecorder::with_arms(BufWriter::new(file), &meta, &refs).map_err(|e| e.to_string())?;
+        let out = bimanual::run(&b, &scenarios, &opts, &mut rec, progress).map_err(|e| e.to_string())?;
+        rec.finish().map_err(|e| e.to_string())?;
+        out
+    };
+    let wall = start.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    let summary = &out.summary;
+    let json = serde_json::to_string_pretty(summary).map_err(|e| e.to_string())?;
+    std::fs::write(a.out.join("summary.json"), format!("{json}\n")).map_err(|e| e.to_string())?;
+    let mut r = format!(
+        "# fulcrum sim: {} on the setup {}\n\n{}\n\nSeed {} (arm k's noise seeded {} + k), {} servo cycles ({} s simulated), real-time factor {:.0} for all {} arms together.\n\n## Between the arms\n\nLeast distance between the instruments' surfaces (shafts and jaws) {:.1} mm; between any two bodies where a gross stage's part is one {:.1} mm; the closest two parts: {}. The guard clamps a setpoint closing within {:.1} mm and pauses both arms within {:.1} mm, measured (`docs/bimanual.md`).\n\n",
+        a.scenario,
+        summary.setup,
+        b.setup.description,
+        summary.seed,
+        summary.seed,
+        summary.cycles,
+        summary.duration_s,
+        summary.realtime_factor,
+        names.len(),
+        summary.min_instrument_distance_mm,
+        summary.min_stage_distance_mm,
+        summary.closest_parts,
+        b.setup.safety.warning_distance * 1e3,
+        b.setup.safety.pause_distance * 1e3,
+    );
+    r += "| arm | master | scenario | clamped by the guard (cycles) |\n|---|---|---|---|\n";
+    for (arm, sc) in b.setup.arms.iter().zip(&scenarios) {
+        r += &format!(
+            "| [{}](#{}) | {} | {} | {} |\n",
+            arm.name, arm.name, arm.master, sc.name, summary.proximity_clamped_cycles[&arm.name]
+        );
+    }
+    r += "\n| time (s) | check | parts | distance (mm) | bound (mm) | response |\n|---|---|---|---|---|---|\n";
+    for e in &summary.collision_events {
+        r += &format!(
+            "| {:.4} | {:?} | {} | {:.2} | {:.2} | {:?} |\n",
+            e.time_s,
+            e.check,
+            e.what,
+            e.value * 1e3,
+            e.limit * 1e3,
+            e.response
+        );
+    }
+    let mut written = Vec::new();
+    for (k, (arm, sc)) in b.setup.arms.iter().zip(&scenarios).enumerate() {
+        let s = &summary.arms[&arm.name];
+        let page = report(s, sc, None)
+            .replacen("# fulcrum sim:", &format!("# {}: fulcrum sim:", arm.name), 1)
+            .replace("](tracking.svg)", &format!("](tracking-{}.svg)", arm.name))
+            .replace("](forces.svg)", &format!("](forces-{}.svg)", arm.name));
+        r += &format!("\n<a id=\"{}\"></a>\n\n{}", arm.name, page.replace("\n# ", "\n## ").replacen("# ", "## ", 1));
+        let tr = &out.traces[k];
+        let title = format!("{}: {}", arm.name, sc.name);
+        written.extend(
+            plot::png_and_svg(
+                &a.out.join(format!("tracking-{}", arm.name)),
+                (1400, 1400),
+                &TrackingFigure { trace: tr, title: &title },
+            )
+            .map_err(|e| format!("{e} (summary.json and the log were written to {})", a.out.display()))?,
+        );
+        if let (Some(ports), Some(ff)) = (&tr.ports, &s.force_feedback) {
+            written.extend(
+                plot::png_and_svg(
+                    &a.out.join(format!("forces-{}", arm.name)),
+                    (1400, 900),
+                    &ForceFigure { time: &tr.time, ports, title: &format!("{title}, {}", ff.architecture) },
+                )
+                .map_err(|e| format!("{e} (summary.json and the log were written to {})", a.out.display()))?,
+            );
+        }
+    }
+    if !a.no_log {
+        r += &format!("\nLog: `{}` (MCAP; each arm's topics under `/<arm>/`).\n", log_path.display());
+    }
+    std::fs::write(a.out.join("report.md"), r).map_err(|e| e.to_string())?;
+    if a.json {
+        println!("{json}");
+        return Ok(());
+    }
+    for name in &names {
+        println!("{name}:\n{}", table(&summary.arms[name]));
+    }
+    println!(
+        "between the arms: instruments {:.1} mm apart at the least, stages {:.1} mm ({}); the guard held {} setpoints, {} events",
+        summary.min_instrument_distance_mm,
+        summary.min_stage_distance_mm,
+        summary.closest_parts,
+        summary.proximity_clamped_cycles.values().sum::<u64>(),
+        summary.collision_events.len()
+    );
+    println!(
+        "{:.1} s simulated in {:.2} s (real-time factor of the loop {:.0}, {} arms)",
+        summary.duration_s,
+        wall,
+        summary.realtime_factor,
+        names.len()
+    );
+    println!("wrote {}/summary.json, report.md and {} plots", a.out.display(), written.len());
+    if !a.no_log {
+        println!("log: {} (each arm's topics under /<arm>/)", log_path.display());
     }
     Ok(())
 }

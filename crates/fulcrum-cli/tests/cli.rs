@@ -165,6 +165,8 @@ fn bench_json_reports_every_kernel_with_zero_allocations() {
         "campaign_serial_s",
         "sim_realtime_factor_tissue",
         "tissue_contact_s",
+        "sim_realtime_factor_one_arm",
+        "sim_realtime_factor_two_arms",
     ] {
         assert!(v[k].as_f64().unwrap() > 0.0, "{k}");
     }
@@ -811,4 +813,60 @@ fn sweep_writes_the_table_and_the_plot_and_refuses_a_bad_key_before_running() {
     assert!(err.contains("control.servo.linear.kq") && err.contains("no such key"), "{err}");
     assert!(out.stdout.is_empty(), "nothing ran");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `fulcrum sim --setup`: both arms in one run, the summary per arm and between them, a page and
+/// plots per arm, one log with each arm's topics under its name; and its refusals.
+#[test]
+fn sim_runs_a_setup_of_two_arms_and_refuses_what_does_not_fit_it() {
+    let dir = std::env::temp_dir().join(format!("fulcrum-setup-test-{}", std::process::id()));
+    let d = dir.to_str().unwrap();
+    let out = fulcrum(
+        &["sim", "--setup", "bimanual", "--scenario", "bimanual-knot-tying", "--duration", "1.5", "--json", "--out", d],
+        "",
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["setup"], "bimanual");
+    for arm in ["arm1", "arm2"] {
+        let a = &v["arms"][arm];
+        assert!(a["joints"]["theta1"]["rms_error"].as_f64().unwrap() >= 0.0, "{arm}");
+        assert!(a["engaged_s"].as_f64().unwrap() > 0.5, "{arm}");
+    }
+    assert_eq!(v["arms"]["arm1"]["scenario"], "bimanual-knot-tying (left)");
+    assert_eq!(v["arms"]["arm2"]["scenario"], "bimanual-knot-tying (right)");
+    assert!(v["min_instrument_distance_mm"].as_f64().unwrap() > 8.0);
+    assert!(v["min_stage_distance_mm"].as_f64().unwrap() > 8.0);
+    assert!(v["collision_events"].as_array().unwrap().is_empty());
+    for f in ["summary.json", "report.md", "tracking-arm1.png", "tracking-arm2.svg", "run.mcap"] {
+        assert!(dir.join(f).exists(), "{f}");
+    }
+    let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(report.contains("## Between the arms") && report.contains("# arm2: fulcrum sim"), "{report}");
+    let topics = fulcrum_sim::record::read_topics(&std::fs::read(dir.join("run.mcap")).unwrap()).unwrap();
+    for t in ["/arm1/slave/measured_js", "/arm2/slave/measured_js", "/arm2/master/measured_cp", "/arm1/events"] {
+        assert!(topics.contains_key(t), "{t}: {:?}", topics.keys().collect::<Vec<_>>());
+    }
+    assert!(!topics.contains_key("/slave/measured_js"));
+    std::fs::remove_dir_all(&dir).ok();
+    // Refusals name what is wrong.
+    for (args, says) in [
+        (
+            &[
+                "--robot",
+                concat!(env!("CARGO_MANIFEST_DIR"), "/../../robots/berkeley-ucsf-1999.toml"),
+                "sim",
+                "--setup",
+                "bimanual",
+            ][..],
+            "the setup names each arm's robot",
+        ),
+        (&["sim", "--setup", "nowhere"][..], "no setup `nowhere`"),
+        (&["sim", "--scenario", "bimanual-suturing", "--duration", "0.1"][..], "two-handed"),
+        (&["sim", "--setup", "bimanual", "--fault", "encoder_jump@1"][..], "--fault"),
+    ] {
+        let out = fulcrum(args, "");
+        let e = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && e.contains(says), "{args:?}: {e}");
+    }
 }
