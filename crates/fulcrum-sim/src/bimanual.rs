@@ -11,10 +11,10 @@
 //!   holds where it is (the other arm, judging against this one, pauses too);
 //! - its way to its new setpoint (from its measured joints, straight in joint space: joints that
 //!   trail their setpoints sweep the bodies along it) within `safety.warning_distance` of another
-//!   arm's bodies, measured or on their way to the setpoint they hold, and closer than the way to
-//!   the setpoint it holds: the new setpoint is not passed on, the arm holds the last one (a
-//!   clamp; the gripper still follows the hand). A setpoint that keeps or opens the distance
-//!   passes.
+//!   arm's bodies, measured or on their way to the setpoint they hold, and closer somewhere than
+//!   the arm is now: the new setpoint is not passed on, the arm holds the last one (a clamp; the
+//!   gripper still follows the hand), or, where the way to that one closes in too, only as far
+//!   along it as keeps the distance. A setpoint whose way keeps or opens the distance passes.
 //!
 //! Both raise a safety event that names the two parts (`arm1 jaws / arm2 shaft`). Where the
 //! arms stay apart the guard changes nothing: each arm runs exactly as it would alone.
@@ -54,9 +54,19 @@ pub fn sweep(robot: &fulcrum_kinematics::Robot, from: &[f64; 7], to: &[f64; 7]) 
     if s.is_nan() { f64::INFINITY } else { s }
 }
 
-/// Points along the way from the measured joints to a setpoint at which the guard takes the
-/// clearance.
-pub const PATH_SAMPLES: usize = 4;
+/// The longest step between two points along the way from the measured joints to a setpoint at
+/// which the guard takes the clearance, as the [`sweep`] bounds it (m): between two points no body
+/// comes closer than half of it less.
+pub const WAY_STEP: f64 = 0.003;
+
+/// The most points along a way's leg.
+pub const WAY_POINTS_MAX: usize = 8;
+
+/// The number of points along the way from `from` to `to`, at most [`WAY_STEP`] apart.
+fn way_points(robot: &fulcrum_kinematics::Robot, from: &[f64; 7], to: &[f64; 7]) -> usize {
+    let n = (sweep(robot, from, to) / WAY_STEP).ceil();
+    if n >= WAY_POINTS_MAX as f64 { WAY_POINTS_MAX } else { (n as usize).max(1) }
+}
 
 /// The arms of a setup, each a workstation with its safety system, its master's motion mapped
 /// through the setup's endoscope.
@@ -110,15 +120,19 @@ struct Guarded<'a> {
 impl Guarded<'_> {
     /// The least clearance of `bodies` to the other arms' snapshot: their measured bodies and,
     /// with `going`, also their way to their setpoints.
-    fn clearance(&self, bodies: &ArmBodies, going: bool) -> Option<Near> {
+    ///
+    /// On the ways only the instruments move far (the rotations turn them; the legs change little
+    /// in a cycle): there, with `full` false, the instruments alone are compared, and the gross
+    /// stages where the arms are and at the setpoint.
+    fn clearance(&self, bodies: &ArmBodies, going: bool, full: bool) -> Option<Near> {
         let mut least: Option<Near> = None;
         for (k, other) in self.snapshot.iter().enumerate() {
             if k == self.me {
                 continue;
             }
             let way: &[ArmBodies] = if going { &other.going } else { &[] };
-            for b in std::iter::once(&other.measured).chain(way) {
-                let c = bodies.clearance(b);
+            for (i, b) in std::iter::once(&other.measured).chain(way).enumerate() {
+                let c = if full && i == 0 { bodies.clearance(b) } else { bodies.instruments_clearance(b) };
                 if least.is_none_or(|l| c.parts_distance < l.c.parts_distance || c.parts_distance.is_nan()) {
                     least = Some(Near { c, other: k });
                 }
@@ -135,11 +149,8 @@ impl Guarded<'_> {
     /// The least clearance to the other arms (and their ways) along this arm's way from its
     /// measured joints to the setpoint `to`; `None` where a point's kinematics fail.
     fn way_clearance(&self, safe: &SafeState, to: &[f64; 7]) -> Option<Near> {
-        let arm = &self.setup.arms[self.me];
-        let way = way_bodies(&self.sw.ws, arm, self.setup.safety.stage_radius, &safe.ws.slave, to)?;
         let mut least: Option<Near> = None;
-        for b in &way {
-            let n = self.clearance(b, true)?;
+        for n in self.way_clearances(safe, to)?.0 {
             if least.is_none_or(|l| n.c.parts_distance < l.c.parts_distance || n.c.parts_distance.is_nan()) {
                 least = Some(n);
             }
@@ -147,14 +158,27 @@ impl Guarded<'_> {
         least
     }
 
+    /// The clearance at each of the ways' points ([`way_bodies`]), in order, and how many of them
+    /// are the straight way's.
+    fn way_clearances(&self, safe: &SafeState, to: &[f64; 7]) -> Option<(Vec<Near>, usize)> {
+        let arm = &self.setup.arms[self.me];
+        let (way, straight) = way_bodies(&self.sw.ws, arm, self.setup.safety.stage_radius, &safe.ws.slave, to)?;
+        let points = way.iter().enumerate().map(|(i, b)| self.clearance(b, true, i + 1 == straight));
+        Some((points.collect::<Option<Vec<_>>>()?, straight))
+    }
+
     fn guard(&self, safe: &mut SafeState, g: &mut GuardState, t: f64, events: &mut Vec<TimedEvent>) {
         let SetupSafety { warning_distance, pause_distance, .. } = self.setup.safety;
         let arm = &self.setup.arms[self.me];
         let measured = ArmBodies::at(&arm.robot, &safe.ws.slave.measured_cp, &arm.port, self.setup.safety.stage_radius);
-        let Some(now) = self.clearance(&measured, false) else { return };
+        let Some(now) = self.clearance(&measured, false, true) else { return };
         if !(now.c.parts_distance >= pause_distance) {
-            // Too close, measured: pause and hold where it is.
+            // Too close, measured: pause and hold where it is (once: following the measured joints
+            // every cycle would follow the analog roll sensor's noise).
             if safe.ws.slave.machine.state == OperatingState::Enabled {
+                let slave = &mut safe.ws.slave;
+                let held = slave.measured;
+                slave.setpoint[..6].copy_from_slice(&held[..6]);
                 let _ = self.sw.ws.command(&mut safe.ws, Command::Pause, events);
                 safe.paused_at.get_or_insert(t);
                 safe.events.push(SafetyEvent {
@@ -166,9 +190,6 @@ impl Guarded<'_> {
                     response: Response::Pause,
                 });
             }
-            let slave = &mut safe.ws.slave;
-            let held = slave.measured;
-            slave.setpoint[..6].copy_from_slice(&held[..6]);
             return;
         }
         let asked = safe.ws.slave.setpoint;
@@ -188,12 +209,26 @@ impl Guarded<'_> {
             // A setpoint whose kinematics fail is not passed on (the monitor reports it).
             None => true,
             Some(c) if c.c.parts_distance >= warning_distance => false,
-            // Inside the warning distance: passed only if it keeps or opens the distance against
-            // the way to the setpoint held instead.
-            Some(c) => self.way_clearance(safe, &held).is_none_or(|h| !(c.c.parts_distance >= h.c.parts_distance)),
+            // Inside the warning distance: passed only if nothing on its way comes closer than the
+            // arm is now (it keeps or opens the distance).
+            Some(c) => !(c.c.parts_distance >= now.c.parts_distance),
         };
         if hold {
-            safe.ws.slave.setpoint[..6].copy_from_slice(&held[..6]);
+            // Hold the last setpoint, or, where its own way closes inside the warning distance
+            // too (the trailing joints still carry the arm on toward it), only as far along that
+            // way as keeps the distance: the trailing joints are stopped where they are safe.
+            let keep = warning_distance.min(now.c.parts_distance);
+            let (along, straight) = match self.way_clearances(safe, &held) {
+                // Where the roll-last way closes in, the arm stops where it is.
+                Some((way, straight)) if way[straight..].iter().all(|n| n.c.parts_distance >= keep) => {
+                    (way[..straight].iter().take_while(|n| n.c.parts_distance >= keep).count(), straight)
+                }
+                _ => (0, 1),
+            };
+            let m = safe.ws.slave.measured;
+            let f = along as f64 / straight as f64;
+            let stop: [f64; 7] = std::array::from_fn(|k| m[k] + f * (held[k] - m[k]));
+            safe.ws.slave.setpoint[..6].copy_from_slice(&stop[..6]);
             g.clamped_cycles += 1;
             if !g.clamping {
                 g.clamping = true;
@@ -215,33 +250,45 @@ impl Guarded<'_> {
 }
 
 /// An arm's bodies along its way in joint space from its measured joints to the setpoint `to`,
-/// at [`PATH_SAMPLES`] points past the measured ones (`to` the last); `None` where the setpoint's
-/// forward kinematics fail. One Newton solve: the gross stage's angles are the measured pose's
-/// (`theta_f`) and the setpoint's at the ends, and between them interpolated with the joints (the
-/// serial part above them is closed form).
+/// at [`way_points`] points past the measured ones: first the straight way (`to` its last
+/// point; their number is the second value), then the way on which the hydraulic roll, the joint
+/// that trails its setpoint most (the paper's 135 ms, Sec. V), moves last: every other joint to
+/// `to` with the roll where it is, then the roll. `None` where the setpoint's forward kinematics
+/// fail. One Newton solve: the gross stage's angles are the measured pose's (`theta_f`) and the
+/// setpoint's at the ends, between them interpolated with the legs (the serial part above them is
+/// closed form).
 fn way_bodies(
     ws: &crate::workstation::Workstation,
     arm: &crate::setup::Arm,
     stage_radius: f64,
     slave: &crate::workstation::SlaveSideState,
     to: &[f64; 7],
-) -> Option<Vec<ArmBodies>> {
+) -> Option<(Vec<ArmBodies>, usize)> {
     use fulcrum_kinematics::SlaveModel;
-    let from = &slave.measured;
+    const ROLL: usize = 4;
+    let from = slave.measured;
     let end = SlaveJoints::from_array(std::array::from_fn(|k| to[k]));
     let tf_to = ws.robot.slave.fk_retrying(&end, Some(&slave.theta_f), &ws.newton).ok()?.theta_f;
     let tf_from = slave.theta_f;
-    Some(
-        (1..=PATH_SAMPLES)
-            .map(|i| {
-                let f = i as f64 / PATH_SAMPLES as f64;
-                let q = SlaveJoints::from_array(std::array::from_fn(|k| from[k] + f * (to[k] - from[k])));
-                let tf: [f64; 4] = std::array::from_fn(|k| tf_from[k] + f * (tf_to[k] - tf_from[k]));
-                let g = SlaveModel::serial_fk(&SlaveModel::theta_s(&tf, &q));
-                ArmBodies::at(&arm.robot, &g, &arm.port, stage_radius)
-            })
-            .collect(),
-    )
+    let mut mid = *to;
+    mid[ROLL] = from[ROLL];
+    let mut out = Vec::new();
+    // A leg from `a` to `b`, the gross stage's angles from `ta` to `tb`.
+    let mut leg = |a: &[f64; 7], b: &[f64; 7], ta: &[f64; 4], tb: &[f64; 4]| {
+        let n = way_points(&arm.robot, a, b);
+        for i in 1..=n {
+            let f = i as f64 / n as f64;
+            let q = SlaveJoints::from_array(std::array::from_fn(|k| a[k] + f * (b[k] - a[k])));
+            let tf: [f64; 4] = std::array::from_fn(|k| ta[k] + f * (tb[k] - ta[k]));
+            let g = SlaveModel::serial_fk(&SlaveModel::theta_s(&tf, &q));
+            out.push(ArmBodies::at(&arm.robot, &g, &arm.port, stage_radius));
+        }
+        n
+    };
+    let straight = leg(&from, to, &tf_from, &tf_to);
+    leg(&from, &mid, &tf_from, &tf_to);
+    leg(&mid, to, &tf_to, &tf_to);
+    Some((out, straight))
 }
 
 impl SlaveStage for Guarded<'_> {
@@ -381,7 +428,9 @@ impl Bimanual {
                 // A way whose kinematics fail is taken as the setpoint alone: the measured bodies
                 // still stand.
                 let going = if is_near {
-                    way_bodies(&self.arms[k].ws, &self.setup.arms[k], r, slave, &slave.setpoint).unwrap_or_default()
+                    way_bodies(&self.arms[k].ws, &self.setup.arms[k], r, slave, &slave.setpoint)
+                        .map(|(w, _)| w)
+                        .unwrap_or_default()
                 } else {
                     Vec::new()
                 };

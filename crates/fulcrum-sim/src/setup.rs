@@ -468,6 +468,16 @@ impl ArmBodies {
     /// shaft and jaws) and those with a stage part in them. A pair whose bounding spheres lie
     /// farther apart than the least distance found so far is not computed (it cannot be less).
     pub fn clearance(&self, other: &ArmBodies) -> Clearance {
+        self.clearance_of(other, PARTS.len())
+    }
+
+    /// [`ArmBodies::clearance`] of the instruments alone (shaft and jaws against shaft and jaws;
+    /// `stages` stays infinite).
+    pub fn instruments_clearance(&self, other: &ArmBodies) -> Clearance {
+        self.clearance_of(other, 2)
+    }
+
+    fn clearance_of(&self, other: &ArmBodies, parts: usize) -> Clearance {
         let sphere = |c: &Capsule| (0.5 * (c.a + c.b), 0.5 * (c.b - c.a).norm() + c.radius);
         let mine = self.0.map(|c| sphere(&c));
         let theirs = other.0.map(|c| sphere(&c));
@@ -477,8 +487,8 @@ impl ArmBodies {
             parts_distance: f64::INFINITY,
             pair: (0, 0),
         };
-        for (i, a) in self.0.iter().enumerate() {
-            for (j, b) in other.0.iter().enumerate() {
+        for (i, a) in self.0.iter().enumerate().take(parts) {
+            for (j, b) in other.0.iter().enumerate().take(parts) {
                 let best = if is_instrument(i) && is_instrument(j) { &mut c.instruments } else { &mut c.stages };
                 // The bound is never above the distance; a NaN bound computes the pair.
                 let bound = (mine[i].0 - theirs[j].0).norm() - mine[i].1 - theirs[j].1;
@@ -557,11 +567,8 @@ mod tests {
     #[test]
     fn both_arms_reach_the_site_between_them() {
         let s = Setup::resolve("bimanual").unwrap();
-        let homes: Vec<Se3> = s
-            .arms
-            .iter()
-            .map(|a| crate::workstation::Workstation::new(a.robot.clone()).unwrap().home_pose)
-            .collect();
+        let homes: Vec<Se3> =
+            s.arms.iter().map(|a| crate::workstation::Workstation::new(a.robot.clone()).unwrap().home_pose).collect();
         let tip_at_home = |k: usize| s.arms[k].port.transform_point(&s.arms[k].robot.slave.tip(&homes[k]));
         let site = 0.5 * (tip_at_home(0) + tip_at_home(1));
         assert!(site.x.abs() < 1e-9 && site.y.abs() < 1e-9, "{site}");
