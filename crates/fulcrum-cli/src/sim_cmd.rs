@@ -395,7 +395,7 @@ fn run_setup(spec: &str, a: &SimArgs) -> Result<(), String> {
     let json = serde_json::to_string_pretty(summary).map_err(|e| e.to_string())?;
     std::fs::write(a.out.join("summary.json"), format!("{json}\n")).map_err(|e| e.to_string())?;
     let mut r = format!(
-        "# fulcrum sim: {} on the setup {}\n\n{}\n\nSeed {} (arm k's noise seeded {} + k), {} servo cycles ({} s simulated), real-time factor {:.0} for all {} arms together.\n\n## Between the arms\n\nLeast distance between the instruments' surfaces (shafts and jaws) {:.1} mm; between any two bodies where a gross stage's part is one {:.1} mm; the closest two parts: {}. The guard clamps a setpoint closing within {:.1} mm and pauses both arms within {:.1} mm, measured (`docs/bimanual.md`).\n\n",
+        "# fulcrum sim: {} on the setup {}\n\n{}\n\nSeed {} (arm k's noise seeded {} + k), {} servo cycles ({:.1} s simulated), real-time factor {:.0} for all {} arms together.\n\n## Between the arms\n\nLeast distance between the instruments' surfaces (shafts and jaws) {:.1} mm; between any two bodies where a gross stage's part is one {:.1} mm; the closest two parts: {}. The guard clamps a setpoint closing within {:.1} mm and pauses both arms within {:.1} mm, measured (`docs/bimanual.md`).\n\n",
         a.scenario,
         summary.setup,
         b.setup.description,
@@ -418,7 +418,11 @@ fn run_setup(spec: &str, a: &SimArgs) -> Result<(), String> {
             arm.name, arm.name, arm.master, sc.name, summary.proximity_clamped_cycles[&arm.name]
         );
     }
-    r += "\n| time (s) | check | parts | distance (mm) | bound (mm) | response |\n|---|---|---|---|---|---|\n";
+    r += if summary.collision_events.is_empty() {
+        "\nThe guard neither held a setpoint nor paused an arm.\n"
+    } else {
+        "\n| time (s) | check | parts | distance (mm) | bound (mm) | response |\n|---|---|---|---|---|---|\n"
+    };
     for e in &summary.collision_events {
         r += &format!(
             "| {:.4} | {:?} | {} | {:.2} | {:.2} | {:?} |\n",
@@ -437,7 +441,7 @@ fn run_setup(spec: &str, a: &SimArgs) -> Result<(), String> {
             .replacen("# fulcrum sim:", &format!("# {}: fulcrum sim:", arm.name), 1)
             .replace("](tracking.svg)", &format!("](tracking-{}.svg)", arm.name))
             .replace("](forces.svg)", &format!("](forces-{}.svg)", arm.name));
-        r += &format!("\n<a id=\"{}\"></a>\n\n{}", arm.name, page.replace("\n# ", "\n## ").replacen("# ", "## ", 1));
+        r += &format!("\n<a id=\"{}\"></a>\n\n{}", arm.name, page.replace("\n## ", "\n### ").replacen("# ", "## ", 1));
         let tr = &out.traces[k];
         let title = format!("{}: {}", arm.name, sc.name);
         written.extend(
