@@ -96,6 +96,21 @@ pub struct SideArgs {
     /// variables need both sides to say `wave` (the slave moves by the waves).
     #[arg(long, value_name = "NAME", value_parser = crate::sim_cmd::parse_architecture)]
     architecture: Option<fulcrum_control::force_feedback::Architecture>,
+    /// A setup of several arms, as `fulcrum sim --setup` (docs/bimanual.md): the slave runs the
+    /// setup's arm `--arm` (its robot, its master's motion mapped through the setup's
+    /// endoscope); the master drives every arm of the setup at once, each on its own key
+    /// expressions `fulcrum/<arm>/...` and with its master's hand of the scenario.
+    #[arg(long, value_name = "NAME|FILE")]
+    setup: Option<String>,
+}
+
+/// The setup a side runs (`--setup`), refused with `--robot` (the setup names each arm's robot).
+fn side_setup(a: &SideArgs, robot_given: bool) -> Result<Option<fulcrum_sim::setup::Setup>, String> {
+    let Some(spec) = &a.setup else { return Ok(None) };
+    if robot_given {
+        return Err(format!("--robot with --setup {spec}: the setup names each arm's robot (its arm[k].robot)"));
+    }
+    fulcrum_sim::setup::Setup::resolve(spec).map(Some).map_err(|e| format!("--setup {spec}: {e}"))
 }
 
 impl SideArgs {
@@ -183,10 +198,23 @@ struct SlaveReport {
 }
 
 /// `fulcrum slave`: the robot side, its plant the simulation on the wall clock.
-pub fn slave(robot: &Robot, a: &SlaveArgs) -> Result<(), String> {
+pub fn slave(robot: &Robot, robot_given: bool, a: &SlaveArgs) -> Result<(), String> {
     let side = &a.side;
+    // In a setup, this arm's robot and mapping.
+    let setup = side_setup(side, robot_given)?;
+    let arm = match &setup {
+        Some(st) => Some(st.arms.iter().find(|x| x.name == side.net.arm).ok_or_else(|| {
+            let names: Vec<&str> = st.arms.iter().map(|x| x.name.as_str()).collect();
+            format!("--arm {}: the setup {} has the arms {}", side.net.arm, st.name, names.join(", "))
+        })?),
+        None => None,
+    };
+    let robot = arm.map_or(robot, |x| &x.robot);
     let (imp, key, net) = prepare(robot, side)?;
     let mut sw = SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?;
+    if let Some(x) = arm {
+        sw.ws.remap(x.r_fm);
+    }
     if let Some(arch) = side.architecture {
         sw.ws.control.force_feedback.architecture = arch;
     }
@@ -391,133 +419,230 @@ struct ClockReport {
 /// Cycles the master sends with the clutch released before it leaves (20 ms at 1 kHz).
 const RELEASE_CYCLES: u32 = 20;
 
-/// `fulcrum master`: the console, driven by a scenario as `fulcrum sim` is.
-pub fn master(robot: &Robot, a: &MasterArgs) -> Result<(), String> {
-    let side = &a.side;
-    let (imp, key, net) = prepare(robot, side)?;
-    let hand = match a.hand {
-        HandArg::Left => Hand::Left,
-        HandArg::Right => Hand::Right,
-    };
-    let sc: Scenario = Scenario::resolve(&a.scenario, hand, None, &robot.master).map_err(|e| e.to_string())?;
-    let mut ws = Workstation {
-        link: SimLink { command: imp, feedback: Impairment::default() },
-        link_key: Some(key),
-        ..Workstation::new(robot.clone()).map_err(|e| e.to_string())?
-    };
-    if let Some(arch) = side.architecture {
-        ws.control.force_feedback.architecture = arch;
-    }
-    let rt = request_realtime();
-    let link = NetLink::open(&net, &side.net.arm, Direction::Command).map_err(|e| e.to_string())?;
-    let stop = stop_flag()?;
-    eprintln!("master {}: {rt}", side.net.arm);
-    let mut s = ws.initial_state(side.seed);
-    // A new session for every start of the console: a restarted master is a new one.
-    s.master.session = rand::random();
-    fulcrum_sim::run::power_up(&ws, &mut s);
-    let motion = side.duration.unwrap_or_else(|| fulcrum_sim::run::motion_start(&ws) + sc.duration());
-    let mut runner = Runner::new(Duration::from_secs_f64(ws.dt));
-    let start = Instant::now();
-    let mut operator = ScriptedOperator::default();
-    let mut sent = 0u64;
-    let mut last_echo = f64::NEG_INFINITY;
-    let mut rtts = Vec::with_capacity((motion / ws.dt) as usize + 1);
-    let mut shown = None;
-    let mut refusals = 0;
-    let mut max_hand: f64 = 0.0;
-    let mut arrived = Vec::with_capacity(MAX_FRAMES_PER_CYCLE);
-    while !stop.load(Ordering::Relaxed) && start.elapsed().as_secs_f64() < motion {
-        let t = ws.time(&s);
-        let mut input = fulcrum_sim::run::operator_input(&ws, &sc, t);
-        operator.operate(&ws, &mut s, &mut input, t);
-        take_arrived(&mut arrived, &mut || link.try_receive().map(|a| a.frame));
+/// One arm's master side in the console process: its workstation's master half, its scenario,
+/// its link, and what it has seen.
+struct MasterArm {
+    name: String,
+    ws: Workstation,
+    s: fulcrum_sim::WorkstationState,
+    sc: Scenario,
+    link: NetLink,
+    operator: ScriptedOperator,
+    sent: u64,
+    last_echo: f64,
+    rtts: Vec<f64>,
+    shown: Option<(OperatingState, bool, bool)>,
+    refusals: u8,
+    max_hand: f64,
+    arrived: Vec<Frame>,
+}
+
+impl MasterArm {
+    /// One servo cycle: the hand, the command sent, the feedback taken; `engage: false` lets go
+    /// of the clutch.
+    fn tick(&mut self, side: &SideArgs, release: bool) {
+        let t = self.ws.time(&self.s);
+        let mut input = fulcrum_sim::run::operator_input(&self.ws, &self.sc, t);
+        if release {
+            input = OperatorInput { engage: false, ..input };
+        } else {
+            self.operator.operate(&self.ws, &mut self.s, &mut input, t);
+        }
+        let link = &self.link;
+        take_arrived(&mut self.arrived, &mut || link.try_receive().map(|a| a.frame));
         let now = side.clock();
-        master_tick(&ws, &mut s, &input, now, &arrived, &mut |f: &Frame| {
+        let sent = &mut self.sent;
+        master_tick(&self.ws, &mut self.s, &input, now, &self.arrived, &mut |f: &Frame| {
             if link.send(f) {
-                sent += 1;
+                *sent += 1;
             }
         });
-        let f = &s.master.servo_cf;
-        max_hand = max_hand.max((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt());
+        if release {
+            return;
+        }
+        let f = &self.s.master.servo_cf;
+        self.max_hand = self.max_hand.max((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt());
         // The round trip of each exchange the master side measured the clocks on: a command of
         // its own that the slave's feedback echoed, once.
-        if let Some((t1, t4)) = s.master.clock.last_exchange
-            && t1 > last_echo
+        if let Some((t1, t4)) = self.s.master.clock.last_exchange
+            && t1 > self.last_echo
         {
-            rtts.push((t4 - t1) * 1e3);
-            last_echo = t1;
+            self.rtts.push((t4 - t1) * 1e3);
+            self.last_echo = t1;
         }
-        if let Some(fb) = s.master.feedback {
+        if let Some(fb) = self.s.master.feedback {
             let view = Some((fb.state, fb.is_homed, fb.teleop_engaged));
-            if view != shown {
+            if view != self.shown {
                 eprintln!(
                     "master {}: slave {:?}{}{}",
-                    side.net.arm,
+                    self.name,
                     fb.state,
                     if fb.is_homed { ", homed" } else { "" },
                     if fb.teleop_engaged { ", teleoperation engaged" } else { "" }
                 );
-                shown = view;
+                self.shown = view;
             }
-            if fb.engage_refusals != refusals {
-                refusals = fb.engage_refusals;
-                eprintln!("master {}: the slave refused to engage (its standard error and log say why)", side.net.arm);
+            if fb.engage_refusals != self.refusals {
+                self.refusals = fb.engage_refusals;
+                eprintln!("master {}: the slave refused to engage (its standard error and log say why)", self.name);
             }
+        }
+    }
+
+    fn report(mut self, overruns: u64, rt: &str) -> MasterReport {
+        self.link.close();
+        self.rtts.sort_by(f64::total_cmp);
+        let (s, rtts) = (&self.s, &self.rtts);
+        let fb = s.master.feedback;
+        MasterReport {
+            cycles: s.cycle,
+            sent: self.sent,
+            feedback_received: s.master.receiver.accepted,
+            round_trip_ms: RoundTrip {
+                p50: quantile(rtts, 0.5),
+                p99: quantile(rtts, 0.99),
+                p999: quantile(rtts, 0.999),
+            },
+            clock: ClockReport {
+                offset_ms: s.master.clock.offset() * 1e3,
+                bounds_ms: s.master.clock.bounds().map(|(lo, hi)| [lo * 1e3, hi * 1e3]),
+                samples: s.master.clock.samples,
+            },
+            overruns,
+            state: fb.map(|f| f.state),
+            teleop_engaged: fb.is_some_and(|f| f.teleop_engaged),
+            engage_refusals: fb.map_or(0, |f| f.engage_refusals),
+            max_hand_force_n: self.max_hand,
+            realtime: rt.to_string(),
+        }
+    }
+}
+
+/// `fulcrum master --setup --json`: every arm's report.
+#[derive(Serialize)]
+struct MastersReport {
+    setup: String,
+    arms: BTreeMap<String, MasterReport>,
+}
+
+/// `fulcrum master`: the console, driven by a scenario as `fulcrum sim` is; with `--setup`, one
+/// master side per arm of the setup, all in this process on one servo clock.
+pub fn master(robot: &Robot, robot_given: bool, a: &MasterArgs) -> Result<(), String> {
+    let side = &a.side;
+    let setup = side_setup(side, robot_given)?;
+    // (name, robot, mapping, scenario) of each arm this console drives.
+    let mut plan: Vec<(String, Robot, Option<nalgebra::Matrix3<f64>>, Scenario)> = Vec::new();
+    match &setup {
+        None => {
+            let hand = match a.hand {
+                HandArg::Left => Hand::Left,
+                HandArg::Right => Hand::Right,
+            };
+            let sc = Scenario::resolve(&a.scenario, hand, None, &robot.master).map_err(|e| e.to_string())?;
+            plan.push((side.net.arm.clone(), robot.clone(), None, sc));
+        }
+        Some(st) => {
+            use fulcrum_sim::setup::HandName;
+            let base =
+                |h| st.arms.iter().find(|x| x.hand == h).map_or(nalgebra::Matrix3::identity(), |x| x.master_base.r);
+            let hands =
+                Scenario::hands(&a.scenario, &st.arms[0].robot.master, [base(HandName::Left), base(HandName::Right)])
+                    .map_err(|e| format!("--scenario: {e}"))?;
+            for x in &st.arms {
+                let sc = hands[(x.hand == HandName::Right) as usize].clone();
+                plan.push((x.name.clone(), x.robot.clone(), Some(x.r_fm), sc));
+            }
+        }
+    }
+    let rt = request_realtime();
+    let mut arms = Vec::with_capacity(plan.len());
+    let mut motion: f64 = 0.0;
+    for (name, robot, r_fm, sc) in plan {
+        let (imp, key, net) = prepare(&robot, side)?;
+        let mut ws = Workstation {
+            link: SimLink { command: imp, feedback: Impairment::default() },
+            link_key: Some(key),
+            ..Workstation::new(robot).map_err(|e| e.to_string())?
+        };
+        if let Some(r) = r_fm {
+            ws.remap(r);
+        }
+        if let Some(arch) = side.architecture {
+            ws.control.force_feedback.architecture = arch;
+        }
+        let link = NetLink::open(&net, &name, Direction::Command).map_err(|e| e.to_string())?;
+        eprintln!("master {name}: {rt}");
+        let mut s = ws.initial_state(side.seed);
+        // A new session for every start of the console: a restarted master is a new one.
+        s.master.session = rand::random();
+        fulcrum_sim::run::power_up(&ws, &mut s);
+        motion = motion.max(side.duration.unwrap_or_else(|| fulcrum_sim::run::motion_start(&ws) + sc.duration()));
+        let cycles = (motion / ws.dt) as usize + 1;
+        arms.push(MasterArm {
+            name,
+            ws,
+            s,
+            sc,
+            link,
+            operator: ScriptedOperator::default(),
+            sent: 0,
+            last_echo: f64::NEG_INFINITY,
+            rtts: Vec::with_capacity(cycles),
+            shown: None,
+            refusals: 0,
+            max_hand: 0.0,
+            arrived: Vec::with_capacity(MAX_FRAMES_PER_CYCLE),
+        });
+    }
+    let dt = arms[0].ws.dt;
+    if let Some(x) = arms.iter().find(|x| (x.ws.dt - dt).abs() > 1e-12) {
+        return Err(format!("{}: the arms of a setup share one servo rate", x.name));
+    }
+    let stop = stop_flag()?;
+    let mut runner = Runner::new(Duration::from_secs_f64(dt));
+    let start = Instant::now();
+    while !stop.load(Ordering::Relaxed) && start.elapsed().as_secs_f64() < motion {
+        for x in &mut arms {
+            x.tick(side, false);
         }
         runner.wait();
     }
     // The operator lets go of the clutch before leaving: the slave disengages as after a clutch,
     // then finds the link silent.
     for _ in 0..RELEASE_CYCLES {
-        let t = ws.time(&s);
-        let input = OperatorInput { engage: false, ..fulcrum_sim::run::operator_input(&ws, &sc, t) };
-        take_arrived(&mut arrived, &mut || link.try_receive().map(|a| a.frame));
-        master_tick(&ws, &mut s, &input, side.clock(), &arrived, &mut |f: &Frame| {
-            if link.send(f) {
-                sent += 1;
-            }
-        });
+        for x in &mut arms {
+            x.tick(side, true);
+        }
         runner.wait();
     }
-    link.close();
-    rtts.sort_by(f64::total_cmp);
-    let fb = s.master.feedback;
-    let report = MasterReport {
-        cycles: s.cycle,
-        sent,
-        feedback_received: s.master.receiver.accepted,
-        round_trip_ms: RoundTrip {
-            p50: quantile(&rtts, 0.5),
-            p99: quantile(&rtts, 0.99),
-            p999: quantile(&rtts, 0.999),
-        },
-        clock: ClockReport {
-            offset_ms: s.master.clock.offset() * 1e3,
-            bounds_ms: s.master.clock.bounds().map(|(lo, hi)| [lo * 1e3, hi * 1e3]),
-            samples: s.master.clock.samples,
-        },
-        overruns: runner.overruns,
-        state: fb.map(|f| f.state),
-        teleop_engaged: fb.is_some_and(|f| f.teleop_engaged),
-        engage_refusals: fb.map_or(0, |f| f.engage_refusals),
-        max_hand_force_n: max_hand,
-        realtime: rt,
-    };
-    print_report(&report, side.json, || {
+    let overruns = runner.overruns;
+    let reports: Vec<(String, MasterReport)> =
+        arms.into_iter().map(|x| (x.name.clone(), x.report(overruns, &rt))).collect();
+    let line = |name: &str, r: &MasterReport| {
         format!(
             "master {}: {} commands sent, {} feedback received, round trip p50 {:.2} ms p99 {:.2} ms p99.9 {:.2} ms, slave clock {:+.3} ms from this one, {} overruns; slave {:?}",
-            side.net.arm,
-            report.sent,
-            report.feedback_received,
-            report.round_trip_ms.p50,
-            report.round_trip_ms.p99,
-            report.round_trip_ms.p999,
-            report.clock.offset_ms,
-            report.overruns,
-            report.state
+            name,
+            r.sent,
+            r.feedback_received,
+            r.round_trip_ms.p50,
+            r.round_trip_ms.p99,
+            r.round_trip_ms.p999,
+            r.clock.offset_ms,
+            r.overruns,
+            r.state
         )
-    })
+    };
+    match setup {
+        None => {
+            let (name, report) = reports.into_iter().next().expect("one arm");
+            print_report(&report, side.json, || line(&name, &report))
+        }
+        Some(st) => {
+            let text = reports.iter().map(|(n, r)| line(n, r)).collect::<Vec<_>>().join("\n");
+            let all = MastersReport { setup: st.name.clone(), arms: reports.into_iter().collect() };
+            print_report(&all, side.json, || text)
+        }
+    }
 }
 
 /// `fulcrum link echo`.

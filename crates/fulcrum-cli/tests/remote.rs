@@ -663,3 +663,63 @@ fn link_bench_measures_both_transports_each_way_and_reports_the_ratio() {
     let ratio = n(&v, "zenoh.p99_us") / n(&v, "udp.p99_us");
     assert!((n(&v, "p99_ratio") - ratio).abs() < 1e-9, "{v}");
 }
+
+/// A setup of two arms across processes: a slave per arm (`--setup bimanual --arm NAME`), each on
+/// its own key expressions, and one master process driving both hands.
+#[test]
+fn one_master_process_drives_the_two_arms_of_a_setup() {
+    let _one = one_at_a_time();
+    let dir = Dir::new("setup");
+    let (ep1, ep2) = (format!("tcp/127.0.0.1:{}", port()), format!("tcp/127.0.0.1:{}", port()));
+    let s1 = slave(&ep1, &dir, &["--duration", "7", "--setup", "bimanual", "--arm", "arm1"]);
+    let s2 = slave(&ep2, &dir, &["--duration", "7", "--setup", "bimanual", "--arm", "arm2"]);
+    let mut m = start(
+        &[
+            "master",
+            "--connect",
+            &ep1,
+            "--connect",
+            &ep2,
+            "--setup",
+            "bimanual",
+            "--scenario",
+            "bimanual-knot-tying",
+            "--duration",
+            "3",
+        ],
+        &dir.secret(),
+    );
+    m.wait_for("master arm2: slave Enabled, homed, teleoperation engaged", Duration::from_secs(15));
+    let (mr, _) = m.report();
+    assert_eq!(mr["setup"], "bimanual");
+    for (arm, s) in [("arm1", s1), ("arm2", s2)] {
+        let r = &mr["arms"][arm];
+        let cycles = n(r, "cycles");
+        assert!(cycles >= 2900.0, "{arm}: {r}");
+        assert_eq!(n(r, "sent"), cycles, "{arm}");
+        assert_eq!(r["state"], "ENABLED", "{arm}: {r}");
+        assert_eq!(n(r, "engage_refusals"), 0.0, "{arm}");
+        let (sr, _) = s.report();
+        // Each slave heard its own master side, and only that: what it received was sent to it,
+        // sealed, in order, fresh.
+        arrived(n(r, "sent"), &sr);
+        assert_eq!(n(&sr, "commands.accepted"), n(&sr, "commands.received"), "{arm}: {sr}");
+        assert!(n(&sr, "max_setpoint_step_mm") > 0.001, "{arm}: the arm did not move: {sr}");
+    }
+    // An arm the setup does not have is refused, naming the arms; so is --robot with --setup.
+    let out = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args(["slave", "--listen", &ep1, "--setup", "bimanual", "--arm", "arm3", "--secret"])
+        .arg(dir.secret())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("--arm arm3") && err.contains("arm1, arm2"), "{err}");
+    let robot = concat!(env!("CARGO_MANIFEST_DIR"), "/../../robots/berkeley-ucsf-1999.toml");
+    let out = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args(["--robot", robot, "master", "--connect", &ep1, "--setup", "bimanual", "--secret"])
+        .arg(dir.secret())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("the setup names each arm's robot"), "{err}");
+}
