@@ -208,13 +208,9 @@ impl ImpairmentArgs {
     }
 }
 
-/// The checks of a run's arguments, before anything is built: the fault, the link's impairment,
-/// the scenario (and a replay's mapping), the motion's length. Every refusal names the flag.
-pub fn checked(
-    robot: &Robot,
-    a: &SimArgs,
-) -> Result<(Option<fulcrum_sim::safety::Fault>, SimLink, Scenario, RunOptions), String> {
-    let fault = a.fault.as_deref().map(parse_fault).transpose()?;
+/// The in-process link the flags ask for (`--delay-ms` and the others, or `--round-trip-ms`),
+/// both directions alike, checked against every robot's staleness bound.
+fn sim_link(robots: &[Robot], a: &SimArgs) -> Result<SimLink, String> {
     let mut imp = a.impairment.impairment()?;
     if let Some(rt) = a.round_trip_ms {
         if !(0.0..=20_000.0).contains(&rt) {
@@ -222,8 +218,20 @@ pub fn checked(
         }
         imp.delay = rt * 0.5e-3;
     }
-    a.impairment.check_staleness(robot, &imp)?;
-    let link = SimLink { command: imp, feedback: imp };
+    for robot in robots {
+        a.impairment.check_staleness(robot, &imp)?;
+    }
+    Ok(SimLink { command: imp, feedback: imp })
+}
+
+/// The checks of a run's arguments, before anything is built: the fault, the link's impairment,
+/// the scenario (and a replay's mapping), the motion's length. Every refusal names the flag.
+pub fn checked(
+    robot: &Robot,
+    a: &SimArgs,
+) -> Result<(Option<fulcrum_sim::safety::Fault>, SimLink, Scenario, RunOptions), String> {
+    let fault = a.fault.as_deref().map(parse_fault).transpose()?;
+    let link = sim_link(std::slice::from_ref(robot), a)?;
     let sc = scenario_for(robot, a)?;
     let opts = RunOptions { duration: a.duration, seed: a.seed };
     fulcrum_sim::run::motion_duration(&sc, &opts)?;
@@ -328,17 +336,8 @@ fn run_setup(spec: &str, a: &SimArgs) -> Result<(), String> {
     use fulcrum_sim::bimanual::{self, Bimanual};
     let setup = fulcrum_sim::setup::Setup::resolve(spec).map_err(|e| format!("--setup {spec}: {e}"))?;
     let first = setup.arms[0].robot.clone();
-    let mut imp = a.impairment.impairment()?;
-    if let Some(rt) = a.round_trip_ms {
-        if !(0.0..=20_000.0).contains(&rt) {
-            return Err(format!("--round-trip-ms {rt}: must be within [0, 20000]"));
-        }
-        imp.delay = rt * 0.5e-3;
-    }
-    for arm in &setup.arms {
-        a.impairment.check_staleness(&arm.robot, &imp)?;
-    }
-    let link = SimLink { command: imp, feedback: imp };
+    let robots: Vec<Robot> = setup.arms.iter().map(|arm| arm.robot.clone()).collect();
+    let link = sim_link(&robots, a)?;
     // Each arm plays its master's hand of the scenario.
     let find = |hand| setup.arms.iter().find(|arm| arm.hand == hand).map(|arm| arm.master_base.r);
     let identity = nalgebra::Matrix3::identity();

@@ -106,6 +106,16 @@ struct Near {
     other: usize,
 }
 
+impl Near {
+    /// The lesser of the two, NaN (a distance that failed) winning: never taken for clear.
+    fn least(a: Option<Near>, b: Near) -> Option<Near> {
+        match a {
+            Some(a) if !(b.c.parts_distance < a.c.parts_distance || b.c.parts_distance.is_nan()) => Some(a),
+            _ => Some(b),
+        }
+    }
+}
+
 /// The guard as the arm's slave stage: the arm's own safety system, with the guard between the
 /// force limiter and the monitor.
 struct Guarded<'a> {
@@ -133,9 +143,7 @@ impl Guarded<'_> {
             let way: &[ArmBodies] = if going { &other.going } else { &[] };
             for (i, b) in std::iter::once(&other.measured).chain(way).enumerate() {
                 let c = if full && i == 0 { bodies.clearance(b) } else { bodies.instruments_clearance(b) };
-                if least.is_none_or(|l| c.parts_distance < l.c.parts_distance || c.parts_distance.is_nan()) {
-                    least = Some(Near { c, other: k });
-                }
+                least = Near::least(least, Near { c, other: k });
             }
         }
         least
@@ -151,9 +159,7 @@ impl Guarded<'_> {
     fn way_clearance(&self, safe: &SafeState, to: &[f64; 7]) -> Option<Near> {
         let mut least: Option<Near> = None;
         for n in self.way_clearances(safe, to)?.0 {
-            if least.is_none_or(|l| n.c.parts_distance < l.c.parts_distance || n.c.parts_distance.is_nan()) {
-                least = Some(n);
-            }
+            least = Near::least(least, n);
         }
         least
     }
@@ -538,9 +544,10 @@ pub fn run<R: ArmsRecorder>(
     let (mut min_instruments, mut min_stages) = (f64::INFINITY, f64::INFINITY);
     let mut closest = (f64::INFINITY, String::new());
     let start = std::time::Instant::now();
-    let mut inputs = Vec::with_capacity(n);
+    let (mut inputs, mut times) = (Vec::with_capacity(n), Vec::with_capacity(n));
     for _ in 0..total {
-        let times: Vec<f64> = b.arms.iter().zip(&states).map(|(sw, s)| sw.ws.time(&s.safe.ws)).collect();
+        times.clear();
+        times.extend(b.arms.iter().zip(&states).map(|(sw, s)| sw.ws.time(&s.safe.ws)));
         inputs.clear();
         inputs.extend(b.arms.iter().zip(scenarios).zip(&times).map(|((sw, sc), t)| operator_input(&sw.ws, sc, *t)));
         let snapshot = b.cycle(&mut states, &inputs, &mut events);
@@ -616,6 +623,8 @@ mod tests {
     use super::*;
     use fulcrum_kinematics::slave::NewtonOptions;
     use nalgebra::Vector3;
+    use rand::{Rng, SeedableRng};
+    use rand_pcg::Pcg64;
 
     /// [`sweep`] bounds how far any end of the bodies moves between two configurations (so any
     /// point along the straight way between them, each segment's points lying between its ends),
@@ -624,13 +633,8 @@ mod tests {
     fn the_sweep_bounds_every_bodys_motion() {
         let robot = fulcrum_kinematics::Robot::berkeley_ucsf_1999();
         let home = crate::workstation::Workstation::new(robot.clone()).unwrap().home;
-        let mut rng = 0x9E3779B97F4A7C15u64;
-        let mut next = || {
-            rng ^= rng << 13;
-            rng ^= rng >> 7;
-            rng ^= rng << 17;
-            (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut rng = Pcg64::seed_from_u64(7);
+        let mut next = || rng.random_range(-0.5..0.5);
         let ends = |b: &ArmBodies| -> Vec<Vector3<f64>> { b.0.iter().flat_map(|c| [c.a, c.b]).collect() };
         let (mut checked, mut worst) = (0, 0.0f64);
         for _ in 0..2000 {

@@ -179,8 +179,6 @@ pub struct Arm {
     pub name: String,
     /// Its robot.
     pub robot: Robot,
-    /// The robot as the file named it.
-    pub robot_spec: String,
     /// Its port: `g_PF`.
     pub port: Se3,
     /// The master driving it: its name, hand and base in the console (`g_CB`).
@@ -366,7 +364,6 @@ impl Setup {
             arms.push(Arm {
                 name: a.name.clone(),
                 robot,
-                robot_spec: a.robot.clone(),
                 port,
                 master: m.name.clone(),
                 hand: m.hand,
@@ -614,16 +611,13 @@ mod tests {
     /// all 25 pairs, per kind.
     #[test]
     fn the_clearance_is_the_least_over_every_pair() {
+        use rand::{Rng, SeedableRng};
+        use rand_pcg::Pcg64;
         let s = Setup::resolve("bimanual").unwrap();
         let robot = &s.arms[0].robot;
         let home = crate::workstation::Workstation::new(robot.clone()).unwrap().home_pose;
-        let mut rng = 0x2545F4914F6CDD1Du64;
-        let mut next = || {
-            rng ^= rng << 13;
-            rng ^= rng >> 7;
-            rng ^= rng << 17;
-            (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut rng = Pcg64::seed_from_u64(5);
+        let mut next = || rng.random_range(-0.5..0.5);
         for _ in 0..200 {
             let mut g = [home, home];
             for g in &mut g {
