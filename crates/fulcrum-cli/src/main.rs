@@ -2,6 +2,7 @@
 
 mod alloc;
 mod bench;
+mod console;
 mod experiment_cmd;
 mod identify_cmd;
 mod kin;
@@ -68,6 +69,9 @@ enum Command {
     /// The console as a process of its own: the master device driven by a scenario, sending
     /// commands to a `fulcrum slave` over the network (Zenoh).
     Master(remote_cmd::MasterArgs),
+    /// The operator console in the browser: the workstation live on the wall clock, driven from a
+    /// web page (3D view, live plots, buttons, keyboard, emergency stop) over a WebSocket.
+    Console(console::ConsoleArgs),
     /// Runs `fulcrum sim` sessions over a grid of robot-file values (by dotted key), scenarios and
     /// seeds, on every core: one CSV and JSON table of the summaries and a plot of chosen metrics.
     Sweep(sweep_cmd::SweepArgs),
@@ -142,6 +146,7 @@ fn main() -> ExitCode {
         Command::Link { command } => link(command),
         Command::Safety { command } => safety_cmd::run(&robot, command),
         Command::Bench(args) => bench::run(&robot, &args),
+        Command::Console(args) => console::run(&robot, &args),
         Command::Sweep(args) => sweep_cmd::run(cli.robot.as_deref(), &args),
     };
     match result {

@@ -153,6 +153,8 @@ pub enum Check {
     SetpointProximity,
     /// The measured bodies of two arms are within the pause distance.
     Proximity,
+    /// The operator pressed the emergency stop (the console's button or key).
+    EmergencyStop,
 }
 
 /// A graded response.

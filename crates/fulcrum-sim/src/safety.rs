@@ -761,6 +761,46 @@ impl SafeWorkstation {
         }
     }
 
+    /// The operator's emergency stop (the console's button, wired to the power stage, not a
+    /// command over the link): the power stage is cut from the next plant step on and stays cut,
+    /// FAULT, as the monitor's own stop, and the press is a safety event. Only a new session
+    /// powers the slave again.
+    pub fn emergency_stop(&self, s: &mut SafeState, what: &str, events: &mut Vec<TimedEvent>) {
+        let t = self.ws.time(&s.ws);
+        s.events.push(SafetyEvent {
+            time_s: t,
+            check: Check::EmergencyStop,
+            what: what.into(),
+            value: 1.0,
+            limit: 0.0,
+            response: Response::Stop,
+        });
+        s.monitor.latched = Response::Stop;
+        s.power_cut_at.get_or_insert(t);
+        if s.ws.slave.machine.state != OperatingState::Fault {
+            self.ws.fault(&mut s.ws, events);
+        }
+    }
+
+    /// The operator's console went away (its connection dropped): the slave pauses and holds,
+    /// as the link's supervision pauses it when the master falls silent, and says so.
+    pub fn operator_lost(&self, s: &mut SafeState, what: &str, events: &mut Vec<TimedEvent>) {
+        let t = self.ws.time(&s.ws);
+        if s.ws.slave.machine.state != OperatingState::Enabled {
+            return;
+        }
+        s.events.push(SafetyEvent {
+            time_s: t,
+            check: Check::LinkSilent,
+            what: what.into(),
+            value: 0.0,
+            limit: 0.0,
+            response: Response::Pause,
+        });
+        let _ = self.ws.command(&mut s.ws, Command::Pause, events);
+        s.paused_at.get_or_insert(t);
+    }
+
     /// How far the true tip is past the safety boundary (m; 0 inside): the workspace's and the
     /// forbidden regions'.
     pub fn excursion(&self, s: &SafeState) -> f64 {

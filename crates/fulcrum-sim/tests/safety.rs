@@ -308,3 +308,71 @@ fn the_tip_advanced_by_its_jacobian_over_a_servo_cycle_stays_far_inside_the_tiss
         lo * 1e3
     );
 }
+
+/// The operator's input of a console whose hand rests on the handle at its home pose.
+fn resting(sw: &SafeWorkstation, engage: bool) -> fulcrum_sim::workstation::OperatorInput {
+    use fulcrum_plant::master_device::HandIntent;
+    use nalgebra::Vector3;
+    fulcrum_sim::workstation::OperatorInput {
+        hand: HandIntent { pose: sw.ws.handle_home, velocity: Vector3::zeros(), angular_velocity: Vector3::zeros() },
+        grip: 0.0,
+        engage,
+    }
+}
+
+/// Powers and homes the slave, then engages, by the console's presses.
+fn engaged(sw: &SafeWorkstation) -> (fulcrum_sim::safety::SafeState, Vec<fulcrum_sim::workstation::TimedEvent>) {
+    let mut s = sw.initial_state(7, None);
+    let mut events = Vec::new();
+    fulcrum_sim::run::power_up(&sw.ws, &mut s.ws);
+    let homing = (sw.ws.control.homing_duration / sw.ws.dt) as usize + 200;
+    for _ in 0..homing {
+        sw.cycle(&mut s, &resting(sw, false), &mut events);
+    }
+    for _ in 0..100 {
+        sw.cycle(&mut s, &resting(sw, true), &mut events);
+    }
+    assert!(s.ws.slave.machine.is_homed && s.ws.slave.machine.teleop_engaged, "{events:?}");
+    (s, events)
+}
+
+#[test]
+fn the_emergency_stop_cuts_the_power_at_the_next_plant_step_and_keeps_it_cut() {
+    use fulcrum_control::OperatingState;
+    let sw = sw();
+    let (mut s, mut events) = engaged(&sw);
+    assert!(s.powered);
+    sw.emergency_stop(&mut s, "console", &mut events);
+    assert_eq!(s.ws.slave.machine.state, OperatingState::Fault);
+    assert!(!s.ws.slave.machine.teleop_engaged);
+    let e = s.events.last().expect("the press is a safety event");
+    assert_eq!((e.check, e.response, e.what.as_str()), (Check::EmergencyStop, Response::Stop, "console"));
+    // The very next servo cycle runs unpowered, and so does every later one, whatever is pressed.
+    sw.cycle(&mut s, &resting(&sw, true), &mut events);
+    assert!(!s.powered);
+    sw.ws.request(&mut s.ws, fulcrum_link::StateCommand::Disable);
+    sw.ws.request(&mut s.ws, fulcrum_link::StateCommand::Enable);
+    for _ in 0..200 {
+        sw.cycle(&mut s, &resting(&sw, true), &mut events);
+        assert!(!s.powered);
+    }
+}
+
+#[test]
+fn a_lost_console_pauses_the_slave_where_it_is() {
+    use fulcrum_control::OperatingState;
+    let sw = sw();
+    let (mut s, mut events) = engaged(&sw);
+    let held = s.ws.slave.setpoint;
+    sw.operator_lost(&mut s, "console", &mut events);
+    assert_eq!(s.ws.slave.machine.state, OperatingState::Paused);
+    assert!(!s.ws.slave.machine.teleop_engaged);
+    let e = s.events.last().expect("the loss is a safety event");
+    assert_eq!((e.check, e.response), (Check::LinkSilent, Response::Pause));
+    for _ in 0..100 {
+        sw.cycle(&mut s, &resting(&sw, true), &mut events);
+    }
+    assert!(s.powered, "a pause holds under power");
+    let moved = held.iter().zip(&s.ws.slave.setpoint).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(moved < 1e-3, "the setpoint moved {moved} while paused");
+}

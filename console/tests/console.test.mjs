@@ -1,0 +1,201 @@
+// The console in a real browser: Debian's Chromium, headless, driven by playwright-core, against
+// a real `fulcrum console` process on loopback. FULCRUM_BIN names the binary (default: the
+// workspace's target/debug/fulcrum), CHROMIUM the browser (default /usr/bin/chromium).
+
+import { test, before, after } from "node:test";
+import assert from "node:assert/strict";
+import { spawn } from "node:child_process";
+import { createInterface } from "node:readline";
+import { fileURLToPath } from "node:url";
+import path from "node:path";
+import fs from "node:fs";
+import { chromium } from "playwright-core";
+
+const here = path.dirname(fileURLToPath(import.meta.url));
+const root = path.resolve(here, "../..");
+const bin = process.env.FULCRUM_BIN ?? path.join(root, "target/debug/fulcrum");
+const web = path.join(root, "console/dist");
+const shots = path.join(root, "target/console-test");
+
+/** Starts `fulcrum console` and resolves with the process and its address line. */
+function startConsole(args = []) {
+  const child = spawn(bin, ["console", "--json", "--web", web, "--duration", "300", ...args], {
+    stdio: ["ignore", "pipe", "inherit"],
+  });
+  return new Promise((resolve, reject) => {
+    const lines = createInterface({ input: child.stdout });
+    lines.once("line", (line) => resolve({ child, ...JSON.parse(line) }));
+    child.once("exit", (code) => reject(new Error(`fulcrum console exited with ${code}`)));
+  });
+}
+
+function stop(c) {
+  return new Promise((resolve) => {
+    if (c.child.exitCode !== null) return resolve();
+    c.child.once("exit", resolve);
+    c.child.kill("SIGTERM");
+  });
+}
+
+let browser;
+before(async () => {
+  fs.mkdirSync(shots, { recursive: true });
+  browser = await chromium.launch({
+    executablePath: process.env.CHROMIUM ?? "/usr/bin/chromium",
+    args: ["--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-background-networking"],
+  });
+});
+after(async () => {
+  await browser?.close();
+});
+
+/** Waits until the page's last state frame satisfies `ok` (a function of it, run in the page). */
+async function until(page, ok, what, timeout = 20000) {
+  try {
+    await page.waitForFunction(ok, null, { timeout, polling: 50 });
+  } catch (e) {
+    const last = await page.evaluate(() => window.fulcrum.last && { state: window.fulcrum.last.state, homed: window.fulcrum.last.homed, engaged: window.fulcrum.last.engaged, powered: window.fulcrum.last.powered });
+    throw new Error(`${what}: not within ${timeout} ms; last state ${JSON.stringify(last)}`);
+  }
+}
+
+/** Distinct colours in a PNG, counted in the page from the screenshot itself. */
+async function colours(page, png) {
+  return page.evaluate(async (b64) => {
+    const img = new Image();
+    img.src = `data:image/png;base64,${b64}`;
+    await img.decode();
+    const c = document.createElement("canvas");
+    c.width = img.width;
+    c.height = img.height;
+    const ctx = c.getContext("2d");
+    ctx.drawImage(img, 0, 0);
+    const d = ctx.getImageData(0, 0, c.width, c.height).data;
+    const seen = new Set();
+    for (let i = 0; i < d.length; i += 4 * 7) seen.add((d[i] << 16) | (d[i + 1] << 8) | d[i + 2]);
+    return seen.size;
+  }, png.toString("base64"));
+}
+
+const tip = (page) => page.evaluate(() => window.fulcrum.last.tip);
+const distance = (a, b) => Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]);
+
+test("the page loads, renders the slave, and drives it through its own buttons and keys", async () => {
+  const c = await startConsole(["--port", "0"]);
+  const page = await browser.newPage({ viewport: { width: 1280, height: 800 } });
+  try {
+    await page.goto(c.url);
+    await until(page, () => window.fulcrum.hello && window.fulcrum.last, "the first state");
+    assert.equal(await page.textContent("#role"), "operator");
+    // The 3D view renders: its screenshot is a picture, not one colour.
+    await page.waitForTimeout(500);
+    const shot = await page.locator("#view").screenshot({ path: path.join(shots, "view.png") });
+    const n = await colours(page, shot);
+    assert.ok(n > 50, `the 3D view has ${n} colours: blank`);
+    // Enable, home, engage, through the page's own buttons.
+    await page.click("#enable");
+    await until(page, () => window.fulcrum.last.state === "ENABLED", "enabled");
+    await page.click("#home");
+    await until(page, () => window.fulcrum.last.homed && !window.fulcrum.last.busy, "homed");
+    await page.click("#engage");
+    await until(page, () => window.fulcrum.last.engaged, "engaged");
+    // A held key moves the hand, and the slave follows it.
+    const before = await tip(page);
+    await page.keyboard.down("ArrowRight");
+    await page.waitForTimeout(1200);
+    await page.keyboard.up("ArrowRight");
+    await page.waitForTimeout(500);
+    const after = await tip(page);
+    assert.ok(distance(before, after) > 2e-3, `the tip moved ${distance(before, after)} m under the key`);
+    // A drag on the pad moves it too.
+    const pad = await page.locator("#pad").boundingBox();
+    await page.mouse.move(pad.x + pad.width / 2, pad.y + pad.height / 2);
+    await page.mouse.down();
+    await page.mouse.move(pad.x + pad.width / 2, pad.y + pad.height / 2 - 60, { steps: 5 });
+    await page.waitForTimeout(1000);
+    await page.mouse.up();
+    await page.waitForTimeout(500);
+    const dragged = await tip(page);
+    assert.ok(distance(after, dragged) > 2e-3, `the tip moved ${distance(after, dragged)} m under the drag`);
+    await page.screenshot({ path: path.join(shots, "console.png") });
+    // The emergency stop (Space): the slave is stopped and unpowered, and the page says so.
+    await page.keyboard.press("Space");
+    await until(page, () => window.fulcrum.last.state === "FAULT" && !window.fulcrum.last.powered, "stopped");
+    const stopRecord = await page.evaluate(() => window.fulcrum.last.stop);
+    assert.ok(stopRecord.cycles_after_arrival <= 1, JSON.stringify(stopRecord));
+    assert.equal(await page.textContent("#state"), "FAULT");
+    assert.match(await page.textContent("#events"), /SAFETY emergency_stop/);
+    const still = await tip(page);
+    await page.keyboard.down("ArrowLeft");
+    await page.waitForTimeout(800);
+    await page.keyboard.up("ArrowLeft");
+    assert.ok(distance(still, await tip(page)) < 1e-3, "the stopped slave moved");
+  } finally {
+    await page.close();
+    await stop(c);
+  }
+});
+
+test("the page reconnects by itself after the console restarts, and a dropped operator pauses the slave", async () => {
+  let c = await startConsole(["--port", "0"]);
+  const port = c.port;
+  const page = await browser.newPage();
+  const observer = await browser.newPage();
+  try {
+    await page.goto(c.url);
+    await until(page, () => window.fulcrum.last, "the first state");
+    await observer.goto(c.url);
+    await until(observer, () => window.fulcrum.last, "the observer's first state");
+    assert.equal(await observer.textContent("#role"), "observer");
+    assert.ok(await observer.isDisabled("#enable"), "an observer's buttons are off");
+    await page.click("#enable");
+    await until(observer, () => window.fulcrum.last.state === "ENABLED", "enabled");
+    // The operator's page goes: the slave pauses, as on a link loss.
+    await page.close();
+    await until(observer, () => window.fulcrum.last.state === "PAUSED", "paused after the operator left");
+    // The console restarts on the same port: the page finds it again by itself.
+    await stop(c);
+    await until(observer, () => !window.fulcrum.connected, "the page saw the console go");
+    c = await startConsole(["--port", String(port)]);
+    await until(observer, () => window.fulcrum.connected && window.fulcrum.reconnects >= 1 && window.fulcrum.last.session === 1 && window.fulcrum.last.state === "DISABLED", "reconnected");
+    assert.match(await observer.textContent("#connection"), /reconnected/);
+    // Back as the first page of the new console: the operator.
+    assert.equal(await observer.textContent("#role"), "operator");
+  } finally {
+    await observer.close();
+    await stop(c);
+  }
+});
+
+test("bound beyond loopback, the page asks for the token and nothing is served without it", async () => {
+  const c = await startConsole(["--port", "0", "--bind", "0.0.0.0"]);
+  assert.ok(c.token, "a token is printed");
+  const context = await browser.newContext();
+  const page = await context.newPage();
+  try {
+    const bare = `http://127.0.0.1:${c.port}/`;
+    const r = await page.goto(bare);
+    assert.equal(r.status(), 401);
+    assert.match(await page.textContent("body"), /access token/);
+    assert.equal(await page.evaluate(() => typeof window.fulcrum), "undefined");
+    // A wrong token: refused again.
+    await page.fill("#token", "0123456789abcdef0123456789abcdef");
+    await Promise.all([page.waitForNavigation(), page.click("#login")]);
+    assert.match(await page.textContent("body"), /access token/);
+    // Without the cookie, the WebSocket is refused too.
+    const opened = await page.evaluate((port) => new Promise((resolve) => {
+      const ws = new WebSocket(`ws://127.0.0.1:${port}/ws`);
+      ws.onopen = () => resolve(true);
+      ws.onerror = () => resolve(false);
+    }), c.port);
+    assert.equal(opened, false);
+    // The right one opens the console.
+    await page.fill("#token", c.token);
+    await Promise.all([page.waitForNavigation(), page.click("#login")]);
+    await until(page, () => window.fulcrum && window.fulcrum.last, "the console behind the token");
+    assert.equal(await page.textContent("#role"), "operator");
+  } finally {
+    await context.close();
+    await stop(c);
+  }
+});

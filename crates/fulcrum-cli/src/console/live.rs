@@ -1,0 +1,543 @@
+//! The workstation live on the wall clock, as the console drives it: the operator's presses and
+//! hand motion in, the state the page draws out.
+//!
+//! The console stands where the surgeon sits: its presses (enable, home, pause, resume, disable)
+//! cross the link as the scripted console's do, its hand moves the master's handle, its clutch is
+//! the engage level the master sends. The emergency stop is not a command over the link: it is
+//! wired to the slave's power stage ([`SafeWorkstation::emergency_stop`]), applied at the start of
+//! the servo cycle after the press arrives.
+
+use std::time::Instant;
+
+use fulcrum_kinematics::se3::{Se3, exp3};
+use fulcrum_link::StateCommand;
+use fulcrum_plant::master_device::HandIntent;
+use fulcrum_safety::SafetyEvent;
+use fulcrum_sim::safety::{SafeState, SafeWorkstation};
+use fulcrum_sim::workstation::{OperatorInput, TimedEvent};
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+/// Fastest hand the console asks for (m/s): a quick surgeon's hand.
+pub const MAX_SPEED: f64 = 0.25;
+/// Fastest hand rotation the console asks for (rad/s).
+pub const MAX_ANGULAR_SPEED: f64 = 2.0;
+/// How far the hand may go from the handle's home pose along each axis of the master's base
+/// frame (m): the master's own reach about its home.
+pub const HAND_REACH: f64 = 0.08;
+/// A hand velocity holds this long after the message that set it (s): a page that stops sending
+/// (a lost connection, a key held as the tab lost focus) stops the hand.
+pub const DEADMAN_S: f64 = 0.25;
+/// Least and largest motion scale the console sets (slave motion over master motion).
+pub const SCALE_RANGE: [f64; 2] = [0.05, 1.0];
+
+/// What the operator does at the console: one message of the page (`{"op": ...}`).
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+#[serde(tag = "op", rename_all = "snake_case")]
+pub enum Request {
+    /// CRTK `enable`.
+    Enable,
+    /// CRTK `disable`.
+    Disable,
+    /// CRTK `home`.
+    Home,
+    /// CRTK `pause`.
+    Pause,
+    /// CRTK `resume`.
+    Resume,
+    /// Engage teleoperation (the engage level the master sends, while the clutch is not held).
+    Engage,
+    /// Disengage teleoperation.
+    Disengage,
+    /// The clutch pressed or released: pressed, the master moves without the slave.
+    Clutch {
+        /// Whether it is held.
+        pressed: bool,
+    },
+    /// The emergency stop.
+    Stop,
+    /// A new session: the slave powered down and its state fresh (the way out of an emergency
+    /// stop, as a robot's power cycle).
+    Restart,
+    /// The hand's velocity in the master's base frame, held for [`DEADMAN_S`].
+    Move {
+        /// Linear (m/s).
+        v: [f64; 3],
+        /// Angular (rad/s).
+        #[serde(default)]
+        w: [f64; 3],
+    },
+    /// The grip, 0 open to 1 closed.
+    Grip {
+        /// The grip.
+        value: f64,
+    },
+    /// The motion scale (slave over master), set while teleoperation is not engaged.
+    Scale {
+        /// The scale.
+        value: f64,
+    },
+    /// The page measures its round trip to the console: answered at once with `pong`.
+    Ping {
+        /// The page's number for it.
+        id: u64,
+    },
+}
+
+impl Request {
+    /// Parses one message, checking its values: an error names the key and the value.
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let r: Self = serde_json::from_str(text).map_err(|e| format!("not a console request: {e}"))?;
+        let speed = |key: &str, x: &[f64; 3], max: f64| {
+            let norm = x.iter().map(|a| a * a).sum::<f64>().sqrt();
+            if x.iter().all(|a| a.is_finite()) && norm <= max {
+                Ok(())
+            } else {
+                Err(format!("{key} = {x:?}: must be finite and of magnitude at most {max}"))
+            }
+        };
+        match r {
+            Self::Move { v, w } => {
+                speed("move.v", &v, MAX_SPEED)?;
+                speed("move.w", &w, MAX_ANGULAR_SPEED)?;
+            }
+            Self::Grip { value } if !(0.0..=1.0).contains(&value) => {
+                return Err(format!("grip.value = {value}: must be in [0, 1]"));
+            }
+            Self::Scale { value } if !(SCALE_RANGE[0]..=SCALE_RANGE[1]).contains(&value) => {
+                return Err(format!("scale.value = {value}: must be in [{}, {}]", SCALE_RANGE[0], SCALE_RANGE[1]));
+            }
+            _ => {}
+        }
+        Ok(r)
+    }
+}
+
+/// How the last emergency stop went: from the press's arrival at the console to the servo cycle
+/// that cut the power.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct StopRecord {
+    /// The servo cycle that applied it.
+    pub cycle: u64,
+    /// Servo cycles from the arrival to the cycle that applied it.
+    pub cycles_after_arrival: u64,
+    /// Wall time from the arrival to the application (ms).
+    pub latency_ms: f64,
+}
+
+/// The live session: the workstation, its state and the operator's hand.
+pub struct Live {
+    /// The workstation with its safety system.
+    pub sw: SafeWorkstation,
+    /// Its state.
+    pub s: SafeState,
+    seed: u64,
+    sessions: u64,
+    hand: Se3,
+    v: Vector3<f64>,
+    w: Vector3<f64>,
+    moved_at: u64,
+    grip: f64,
+    engage: bool,
+    clutch: bool,
+    events: Vec<TimedEvent>,
+    safety_sent: usize,
+    notes: Vec<String>,
+    /// The last emergency stop.
+    pub stop: Option<StopRecord>,
+}
+
+impl Live {
+    /// A session on `sw`, its noise drawn from `seed`.
+    pub fn new(sw: SafeWorkstation, seed: u64) -> Self {
+        let s = sw.initial_state(seed, None);
+        let hand = sw.ws.handle_home;
+        Self {
+            sw,
+            s,
+            seed,
+            sessions: 1,
+            hand,
+            v: Vector3::zeros(),
+            w: Vector3::zeros(),
+            moved_at: 0,
+            grip: 0.0,
+            engage: false,
+            clutch: false,
+            events: Vec::with_capacity(64),
+            safety_sent: 0,
+            notes: Vec::new(),
+            stop: None,
+        }
+    }
+
+    /// Applies one request between servo cycles; `arrived` is when and at which cycle it came.
+    pub fn apply(&mut self, r: Request, arrived: (Instant, u64)) {
+        let press = |l: &mut Self, c| l.sw.ws.request(&mut l.s.ws, c);
+        match r {
+            Request::Enable => press(self, StateCommand::Enable),
+            Request::Disable => press(self, StateCommand::Disable),
+            Request::Home => press(self, StateCommand::Home),
+            Request::Pause => press(self, StateCommand::Pause),
+            Request::Resume => press(self, StateCommand::Resume),
+            Request::Engage => self.engage = true,
+            Request::Disengage => self.engage = false,
+            Request::Clutch { pressed } => self.clutch = pressed,
+            Request::Stop => {
+                self.sw.emergency_stop(&mut self.s, "console", &mut self.events);
+                self.engage = false;
+                let cycle = self.s.ws.cycle;
+                self.stop = Some(StopRecord {
+                    cycle,
+                    cycles_after_arrival: cycle.saturating_sub(arrived.1),
+                    latency_ms: arrived.0.elapsed().as_secs_f64() * 1e3,
+                });
+            }
+            Request::Restart => {
+                self.s = self.sw.initial_state(self.seed.wrapping_add(self.sessions), None);
+                self.sessions += 1;
+                self.hand = self.sw.ws.handle_home;
+                (self.v, self.w) = (Vector3::zeros(), Vector3::zeros());
+                (self.engage, self.clutch, self.grip) = (false, false, 0.0);
+                self.safety_sent = 0;
+                self.notes.push(format!("session {} started: the slave is powered down", self.sessions));
+            }
+            Request::Move { v, w } => {
+                self.v = Vector3::from(v);
+                self.w = Vector3::from(w);
+                self.moved_at = self.s.ws.cycle;
+            }
+            Request::Grip { value } => self.grip = value,
+            Request::Scale { value } => {
+                if self.s.ws.slave.machine.teleop_engaged && !self.clutch {
+                    self.notes.push(format!(
+                        "scale {value} refused: the motion scale changes only while teleoperation is disengaged or the clutch is held"
+                    ));
+                } else {
+                    self.sw.ws.teleop.position_scale = value;
+                    self.notes.push(format!("motion scale {value}"));
+                }
+            }
+            Request::Ping { .. } => {}
+        }
+    }
+
+    /// The console went away: the slave pauses, the hand stops and lets go of the clutch.
+    pub fn operator_lost(&mut self) {
+        self.sw.operator_lost(&mut self.s, "console", &mut self.events);
+        (self.v, self.w, self.engage) = (Vector3::zeros(), Vector3::zeros(), false);
+        self.notes.push("the operator's page disconnected: the slave paused".into());
+    }
+
+    /// One servo cycle: the hand moves, the workstation cycles.
+    pub fn step(&mut self) {
+        let dt = self.sw.ws.dt;
+        if (self.s.ws.cycle - self.moved_at) as f64 * dt > DEADMAN_S {
+            (self.v, self.w) = (Vector3::zeros(), Vector3::zeros());
+        }
+        let home = self.sw.ws.handle_home.p;
+        let mut v = self.v;
+        for k in 0..3 {
+            let next = self.hand.p[k] + v[k] * dt;
+            let clamped = next.clamp(home[k] - HAND_REACH, home[k] + HAND_REACH);
+            if clamped != next {
+                v[k] = 0.0;
+            }
+            self.hand.p[k] = clamped;
+        }
+        let angle = self.w.norm() * dt;
+        if angle > 0.0 {
+            self.hand.r = exp3(&self.w.normalize(), angle) * self.hand.r;
+        }
+        let input = OperatorInput {
+            hand: HandIntent { pose: self.hand, velocity: v, angular_velocity: self.w },
+            grip: self.grip,
+            engage: self.engage && !self.clutch,
+        };
+        self.sw.cycle(&mut self.s, &input, &mut self.events);
+    }
+
+    /// What the page is told once, on connecting: the robot, its limits and the scene.
+    pub fn hello(&self, role: &'static str) -> Hello {
+        let ws = &self.sw.ws;
+        let d = &self.sw.monitor.d;
+        Hello {
+            kind: "hello",
+            role,
+            robot: ws.robot.description.robot.name.clone(),
+            period_s: ws.dt,
+            joints: ["l0", "l1", "l2", "theta0", "theta1", "theta2", "gripper"],
+            joint_limits: d.joint_limits,
+            workspace: Workspace {
+                tip_distance: d.tip_distance,
+                cone_half_angle_deg: d.cone_half_angle_deg,
+                forbidden: d.forbidden.iter().map(|f| (f.name.clone(), f.centre, f.radius)).collect(),
+            },
+            tissue: self.sw.tissue.as_ref().map(|t| Tissue {
+                surface_point: t.surface_point,
+                surface_normal: t.surface_normal,
+                inclusion_centre: t.inclusion_centre,
+                inclusion_radius: t.inclusion_radius,
+            }),
+            r_fm: matrix(&ws.teleop.r_fm),
+            handle_home: pose(&ws.handle_home),
+            hand_reach: HAND_REACH,
+            scale_range: SCALE_RANGE,
+        }
+    }
+
+    /// The state now, with what happened since the last call (events, notes).
+    pub fn frame(&mut self, stats: Stats, ws_clients: usize) -> StateFrame {
+        let ws = &self.sw.ws;
+        let s = &self.s;
+        let m = &s.ws.slave.machine;
+        let slave = &ws.robot.slave;
+        let b = slave.bodies(&s.ws.slave.measured_cp);
+        let v3 = |x: &Vector3<f64>| [x.x, x.y, x.z];
+        let t_link = ws.link_time(&s.ws);
+        let events = std::mem::take(&mut self.events);
+        let safety = s.events.get(self.safety_sent..).unwrap_or_default().to_vec();
+        self.safety_sent = s.events.len();
+        StateFrame {
+            kind: "state",
+            t: ws.time(&s.ws),
+            cycle: s.ws.cycle,
+            session: self.sessions,
+            state: m.state.crtk(),
+            homed: m.is_homed,
+            busy: m.is_busy,
+            engaged: m.teleop_engaged,
+            powered: s.powered,
+            clutch: self.clutch,
+            engage: self.engage,
+            grip: self.grip,
+            scale: ws.teleop.position_scale,
+            setpoint: s.ws.slave.setpoint,
+            measured: s.ws.slave.measured,
+            tip: v3(&slave.tip(&s.ws.slave.measured_cp)),
+            setpoint_tip: v3(&slave.tip(&s.ws.slave.setpoint_cp)),
+            bodies: Bodies {
+                shaft: b.shaft.map(|x| v3(&x)),
+                jaws: b.jaws.map(|x| v3(&x)),
+                arm: b.arm.map(|x| v3(&x)),
+                legs: b.legs.map(|l| l.map(|x| v3(&x))),
+            },
+            tool: pose(&s.ws.slave.measured_cp),
+            handle: pose(&s.ws.master.master_cp),
+            hand: pose(&self.hand),
+            hand_force: [s.ws.master.servo_cf[0], s.ws.master.servo_cf[1], s.ws.master.servo_cf[2]],
+            contact_force: v3(&s.contact_vector),
+            link_rtt_ms: s.ws.master.feedback.as_ref().map(|fb| (t_link - fb.acknowledged_sent) * 1e3),
+            events,
+            safety,
+            notes: std::mem::take(&mut self.notes),
+            stop: self.stop,
+            stats,
+            clients: ws_clients,
+        }
+    }
+}
+
+/// A pose for the page: position and the rotation matrix by rows.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Pose {
+    /// Position (m).
+    pub p: [f64; 3],
+    /// Rotation, row-major.
+    pub r: [f64; 9],
+}
+
+fn matrix(r: &nalgebra::Matrix3<f64>) -> [f64; 9] {
+    std::array::from_fn(|k| r[(k / 3, k % 3)])
+}
+
+fn pose(g: &Se3) -> Pose {
+    Pose { p: [g.p.x, g.p.y, g.p.z], r: matrix(&g.r) }
+}
+
+/// The safety monitor's workspace boundary in F: the tip's distance band from the fulcrum, its
+/// cone about F z, and the forbidden spheres.
+#[derive(Clone, Debug, Serialize)]
+pub struct Workspace {
+    /// Least and largest distance of the tip from the fulcrum (m).
+    pub tip_distance: [f64; 2],
+    /// Largest angle of the tip from F z (deg).
+    pub cone_half_angle_deg: f64,
+    /// Forbidden spheres: name, centre (m), radius (m).
+    pub forbidden: Vec<(String, [f64; 3], f64)>,
+}
+
+/// The tissue in F.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Tissue {
+    /// A point of its surface (m).
+    pub surface_point: [f64; 3],
+    /// Its outward normal.
+    pub surface_normal: [f64; 3],
+    /// The inclusion's centre (m).
+    pub inclusion_centre: [f64; 3],
+    /// The inclusion's radius (m).
+    pub inclusion_radius: f64,
+}
+
+/// The page's first message.
+#[derive(Clone, Debug, Serialize)]
+pub struct Hello {
+    /// `hello`.
+    #[serde(rename = "type")]
+    pub kind: &'static str,
+    /// `operator` (may command) or `observer` (sees only).
+    pub role: &'static str,
+    /// The robot's name.
+    pub robot: String,
+    /// Servo period (s).
+    pub period_s: f64,
+    /// The joints' names, in the order of every joint array.
+    pub joints: [&'static str; 7],
+    /// The monitor's joint ranges.
+    pub joint_limits: [[f64; 2]; 7],
+    /// The monitor's workspace.
+    pub workspace: Workspace,
+    /// The tissue, if one is placed.
+    pub tissue: Option<Tissue>,
+    /// The master's base frame in F (`R_FM`, row-major).
+    pub r_fm: [f64; 9],
+    /// The handle's home pose in the master's base frame.
+    pub handle_home: Pose,
+    /// [`HAND_REACH`] (m).
+    pub hand_reach: f64,
+    /// [`SCALE_RANGE`].
+    pub scale_range: [f64; 2],
+}
+
+/// The slave's bodies in F, as segments (m).
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Bodies {
+    /// The instrument's shaft.
+    pub shaft: [[f64; 3]; 2],
+    /// The jaws.
+    pub jaws: [[f64; 3]; 2],
+    /// The five-DOF arm.
+    pub arm: [[f64; 3]; 2],
+    /// The two six-DOF legs.
+    pub legs: [[[f64; 3]; 2]; 2],
+}
+
+/// What the console's server counted of the pages' messages.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct Stats {
+    /// Requests applied.
+    pub accepted: u64,
+    /// Messages that were not a valid request (not text, not JSON, an unknown op, a bad value).
+    pub malformed: u64,
+    /// Messages over the size bound.
+    pub oversized: u64,
+    /// Commands from an observer, or without a session's token.
+    pub refused: u64,
+}
+
+/// The state the page draws, about 30 times a second.
+#[derive(Clone, Debug, Serialize)]
+pub struct StateFrame {
+    /// `state`.
+    #[serde(rename = "type")]
+    pub kind: &'static str,
+    /// Simulated time of the session (s).
+    pub t: f64,
+    /// Servo cycles done.
+    pub cycle: u64,
+    /// The session's number (a restart begins the next).
+    pub session: u64,
+    /// The CRTK operating state.
+    pub state: &'static str,
+    /// Homed.
+    pub homed: bool,
+    /// Homing.
+    pub busy: bool,
+    /// Teleoperation engaged.
+    pub engaged: bool,
+    /// The power stage passes the commands.
+    pub powered: bool,
+    /// The clutch is held.
+    pub clutch: bool,
+    /// The operator asks for teleoperation.
+    pub engage: bool,
+    /// The grip asked for.
+    pub grip: f64,
+    /// The motion scale.
+    pub scale: f64,
+    /// The servos' setpoint `l0 l1 l2 theta0 theta1 theta2 gripper`.
+    pub setpoint: [f64; 7],
+    /// The joints as the robot's sensors measure them.
+    pub measured: [f64; 7],
+    /// The tip by the measured joints (F, m).
+    pub tip: [f64; 3],
+    /// The tip of the setpoint's pose (F, m).
+    pub setpoint_tip: [f64; 3],
+    /// The slave's bodies by the measured pose.
+    pub bodies: Bodies,
+    /// The tool's measured pose in F.
+    pub tool: Pose,
+    /// The master's handle by its encoders, in the master's base frame.
+    pub handle: Pose,
+    /// Where the operator's hand asks the handle to be.
+    pub hand: Pose,
+    /// The force the master's motors put on the hand (master base frame, N).
+    pub hand_force: [f64; 3],
+    /// The tissue's force on the tool (F, N).
+    pub contact_force: [f64; 3],
+    /// The link's round trip between the console side and the slave side (ms), as the last
+    /// feedback measures it.
+    pub link_rtt_ms: Option<f64>,
+    /// The workstation's events since the last frame.
+    pub events: Vec<TimedEvent>,
+    /// The safety system's events since the last frame.
+    pub safety: Vec<SafetyEvent>,
+    /// The console's own notes since the last frame.
+    pub notes: Vec<String>,
+    /// The last emergency stop.
+    pub stop: Option<StopRecord>,
+    /// The server's counts.
+    pub stats: Stats,
+    /// Pages connected.
+    pub clients: usize,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_request_out_of_range_is_refused_by_its_key_and_value() {
+        assert_eq!(Request::parse(r#"{"op":"enable"}"#), Ok(Request::Enable));
+        assert_eq!(Request::parse(r#"{"op":"clutch","pressed":true}"#), Ok(Request::Clutch { pressed: true }));
+        let e = Request::parse(r#"{"op":"move","v":[0.3,0,0]}"#).unwrap_err();
+        assert!(e.contains("move.v") && e.contains("0.3"), "{e}");
+        let e = Request::parse(r#"{"op":"grip","value":1.5}"#).unwrap_err();
+        assert!(e.contains("grip.value = 1.5"), "{e}");
+        let e = Request::parse(r#"{"op":"scale","value":0}"#).unwrap_err();
+        assert!(e.contains("scale.value = 0"), "{e}");
+        for bad in ["", "{", "[]", r#"{"op":"launch"}"#, r#"{"op":"move"}"#, r#"{"op":"move","v":[1e400,0,0]}"#] {
+            assert!(Request::parse(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn the_hand_moves_under_a_held_velocity_and_stops_at_the_deadman() {
+        let sw = SafeWorkstation::new(fulcrum_kinematics::Robot::berkeley_ucsf_1999(), None).unwrap();
+        let mut live = Live::new(sw, 1);
+        let home = live.hand.p;
+        live.apply(Request::Move { v: [0.1, 0.0, 0.0], w: [0.0; 3] }, (Instant::now(), 0));
+        let cycles = (2.0 * DEADMAN_S / live.sw.ws.dt) as usize;
+        for _ in 0..cycles {
+            live.step();
+        }
+        // It moved for the deadman's time, then held.
+        let moved = live.hand.p.x - home.x;
+        assert!((moved - 0.1 * DEADMAN_S).abs() < 0.1 * 2.0 * live.sw.ws.dt, "moved {moved} m");
+        assert_eq!(live.v, Vector3::zeros());
+        let f = live.frame(Stats::default(), 1);
+        assert_eq!(f.state, "DISABLED");
+        assert!((f.hand.p[0] - live.hand.p.x).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,203 @@
+//! `fulcrum console`: the operator console in the browser. The workstation runs live on the wall
+//! clock in this process; the page (`console/`, built by npm) is served over HTTP and talks to it
+//! over one WebSocket: the state about 30 times a second out, the operator's presses and hand in.
+//! `docs/console.md` gives the protocol and the decisions.
+
+pub mod live;
+mod server;
+
+use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use fulcrum_kinematics::Robot;
+use fulcrum_sim::safety::SafeWorkstation;
+use serde::Serialize;
+
+use crate::rt::Runner;
+use live::{Live, Stats};
+use server::{App, ToLive};
+
+/// `fulcrum console`.
+#[derive(clap::Args)]
+pub struct ConsoleArgs {
+    /// Port to serve on (0: any free port, printed).
+    #[arg(long, default_value_t = 8080)]
+    port: u16,
+    /// Address to serve on. Beyond loopback, every request needs the access token the command
+    /// prints.
+    #[arg(long, default_value_t = IpAddr::V4(Ipv4Addr::LOCALHOST))]
+    bind: IpAddr,
+    /// The built page's folder (default: `console/dist` of the source tree the binary was built
+    /// from, or `FULCRUM_CONSOLE_DIR`).
+    #[arg(long, value_name = "DIR")]
+    web: Option<PathBuf>,
+    /// A scenario whose tissue the workstation works on (default: palpation's tissue block and
+    /// inclusion); `none` for free space.
+    #[arg(long, default_value = "palpation", value_name = "NAME|FILE|none")]
+    tissue: String,
+    /// Seed of the sensors' noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Stop after this many seconds (default: run until Ctrl-C).
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// The address line and the closing summary as JSON lines on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+/// How often the state goes to the pages (servo cycles between frames at 1 kHz: about 30 Hz).
+const FRAME_EVERY: u64 = 33;
+
+/// The page's folder: `--web`, `FULCRUM_CONSOLE_DIR`, or the source tree's `console/dist`.
+fn web_dir(a: &ConsoleArgs) -> Result<PathBuf, String> {
+    let dir = a
+        .web
+        .clone()
+        .or_else(|| std::env::var_os("FULCRUM_CONSOLE_DIR").map(PathBuf::from))
+        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../console/dist")));
+    if !dir.join("index.html").is_file() || !dir.join("app.js").is_file() {
+        return Err(format!(
+            "{}: the console's page is not built there (no index.html and app.js): run `npm --prefix console ci && npm --prefix console run build` in the repository, or give --web DIR",
+            dir.display()
+        ));
+    }
+    Ok(dir)
+}
+
+/// The closing summary.
+#[derive(Serialize)]
+struct ConsoleSummary {
+    cycles: u64,
+    wall_s: f64,
+    overruns: u64,
+    rebased: u64,
+    stats: Stats,
+    state: &'static str,
+    safety_events: usize,
+}
+
+/// Runs the console until Ctrl-C or `--duration`.
+pub fn run(robot: &Robot, a: &ConsoleArgs) -> Result<(), String> {
+    if let Some(d) = a.duration
+        && !(d > 0.0 && d <= 86_400.0)
+    {
+        return Err(format!("--duration {d}: must be longer than 0 and at most 86400 s (a day)"));
+    }
+    let web = web_dir(a)?;
+    let mut sw = SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?;
+    if a.tissue != "none" {
+        let sc = fulcrum_sim::Scenario::resolve(&a.tissue, fulcrum_sim::jigsaws::Hand::Right, None, &robot.master)
+            .map_err(|e| format!("--tissue {}: {e}", a.tissue))?;
+        let t = sc
+            .tissue()
+            .ok_or_else(|| format!("--tissue {}: the scenario places no tissue (`none` for free space)", a.tissue))?;
+        sw.tissue = Some(fulcrum_sim::campaign::scenario_tissue(&sw.ws, &t));
+    }
+    let live = Live::new(sw, a.seed);
+    let token = (!a.bind.is_loopback()).then(server::new_token);
+    let hello = serde_json::to_value(live.hello("operator")).map_err(|e| e.to_string())?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| format!("the console's runtime: {e}"))?;
+    let listener = runtime
+        .block_on(tokio::net::TcpListener::bind(SocketAddr::new(a.bind, a.port)))
+        .map_err(|e| format!("--bind {} --port {}: {e}", a.bind, a.port))?;
+    let addr = listener.local_addr().map_err(|e| e.to_string())?;
+    let (to_live, from_pages) = std::sync::mpsc::channel();
+    let app = Arc::new(App::new(token.clone(), hello, to_live));
+    let url = match &token {
+        Some(t) => format!("http://{addr}/?token={t}"),
+        None => format!("http://{addr}/"),
+    };
+    if a.json {
+        println!("{}", serde_json::json!({ "url": url, "port": addr.port(), "token": token, "web": web }));
+    } else {
+        println!("console: {url}");
+        if token.is_some() {
+            println!(
+                "bound beyond loopback: the page asks for the token in that address; nothing is served without it"
+            );
+        }
+        println!("Ctrl-C stops it");
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)).map_err(|e| e.to_string())?;
+    }
+    let server = {
+        let (app, stop) = (app.clone(), stop.clone());
+        runtime.spawn(server::serve(listener, app, web, stop))
+    };
+    let summary = run_live(live, &app, &from_pages, &stop, a.duration);
+    stop.store(true, Ordering::SeqCst);
+    runtime.block_on(async {
+        let _ = tokio::time::timeout(Duration::from_secs(2), server).await;
+    });
+    runtime.shutdown_timeout(Duration::from_millis(200));
+    if a.json {
+        println!("{}", serde_json::to_string(&summary).map_err(|e| e.to_string())?);
+    } else {
+        println!(
+            "console stopped after {} servo cycles ({:.1} s), {} overran; {} requests applied, {} malformed, {} oversized, {} refused; the slave {} with {} safety events",
+            summary.cycles,
+            summary.wall_s,
+            summary.overruns,
+            summary.stats.accepted,
+            summary.stats.malformed,
+            summary.stats.oversized,
+            summary.stats.refused,
+            summary.state,
+            summary.safety_events
+        );
+    }
+    Ok(())
+}
+
+/// The servo loop on the wall clock: the pages' requests applied between cycles, a frame to the
+/// pages every [`FRAME_EVERY`] cycles.
+fn run_live(
+    mut live: Live,
+    app: &App,
+    from_pages: &std::sync::mpsc::Receiver<ToLive>,
+    stop: &AtomicBool,
+    duration: Option<f64>,
+) -> ConsoleSummary {
+    let dt = live.sw.ws.dt;
+    let mut runner = Runner::new(Duration::from_secs_f64(dt));
+    let start = Instant::now();
+    let mut cycles = 0u64;
+    while !stop.load(Ordering::SeqCst) && duration.is_none_or(|d| start.elapsed().as_secs_f64() < d) {
+        while let Ok(m) = from_pages.try_recv() {
+            match m {
+                ToLive::Request(r, at, cycle) => live.apply(r, (at, cycle)),
+                ToLive::OperatorLost => live.operator_lost(),
+            }
+        }
+        live.step();
+        cycles += 1;
+        app.cycle.store(live.s.ws.cycle, Ordering::Release);
+        if cycles.is_multiple_of(FRAME_EVERY) {
+            let frame = live.frame(app.stats(), app.clients());
+            if let Ok(text) = serde_json::to_string(&frame) {
+                app.publish(text);
+            }
+        }
+        runner.wait();
+    }
+    ConsoleSummary {
+        cycles,
+        wall_s: start.elapsed().as_secs_f64(),
+        overruns: runner.overruns,
+        rebased: runner.rebased,
+        stats: app.stats(),
+        state: live.s.ws.slave.machine.state.crtk(),
+        safety_events: live.s.events.len(),
+    }
+}
