@@ -3,7 +3,7 @@
 
 import { Scene } from "./scene";
 import { Strip } from "./plots";
-import type { Hello, Request, ServerMessage, StateFrame, Vec3 } from "./protocol";
+import type { Hello, History, Request, ServerMessage, StateFrame, Vec3 } from "./protocol";
 
 /** Hand speed of a held key (m/s) and turn rate (rad/s). */
 const KEY_SPEED = 0.04;
@@ -90,6 +90,21 @@ function onHello(h: Hello) {
   setupJoints(h);
   const observer = h.role !== "operator";
   for (const b of document.querySelectorAll<HTMLButtonElement>("aside button")) b.disabled = observer;
+  const replay = h.replay;
+  $("replay").hidden = !replay;
+  $("controls").hidden = !!replay;
+  $("hand").hidden = !!replay;
+  if (replay) {
+    const tl = $<HTMLInputElement>("timeline");
+    tl.min = String(replay.start_s);
+    tl.max = String(replay.end_s);
+    $("replay-file").textContent = `${replay.file}${replay.scenario ? ` (${replay.scenario})` : ""}: ${(replay.end_s - replay.start_s).toFixed(1)} s`;
+  }
+}
+
+function onHistory(h: History) {
+  for (const s of jointStrips) s.clear();
+  h.t.forEach((t, i) => jointStrips.forEach((s, k) => s.push(t, [h.setpoint[i][k], h.measured[i][k]])));
 }
 
 function onState(s: StateFrame) {
@@ -106,6 +121,13 @@ function onState(s: StateFrame) {
   if (document.activeElement !== scale) scale.value = String(s.scale);
   $("clutch").classList.toggle("held", s.clutch);
   scene.update(s);
+  if (s.playing !== null) {
+    const tl = $<HTMLInputElement>("timeline");
+    if (!scrubbing) tl.value = String(s.t);
+    $("replay-time").textContent = `${s.t.toFixed(2)} s`;
+    $("play").textContent = s.playing ? "Pause" : "Play";
+    playing = s.playing;
+  }
   s.setpoint.forEach((sp, k) => jointStrips[k]?.push(s.t, [sp, s.measured[k]]));
   const norm = (v: Vec3) => Math.hypot(v[0], v[1], v[2]);
   forceStrip.push(s.t, [norm(s.contact_force), norm(s.hand_force)]);
@@ -147,6 +169,7 @@ function connect() {
     switch (m.type) {
       case "hello": onHello(m); break;
       case "state": onState(m); break;
+      case "history": onHistory(m); break;
       case "pong": {
         const at = pingSent.get(m.id);
         if (at !== undefined) exposed.wsRttMs = performance.now() - at;
@@ -169,6 +192,15 @@ function connect() {
     setTimeout(connect, RECONNECT_MS);
   };
 }
+
+// Replay: the timeline scrubs, the button plays and holds.
+let scrubbing = false;
+let playing = true;
+const timeline = $<HTMLInputElement>("timeline");
+timeline.addEventListener("pointerdown", () => (scrubbing = true));
+timeline.addEventListener("pointerup", () => (scrubbing = false));
+timeline.addEventListener("input", () => send({ op: "seek", t: Number(timeline.value) }));
+$("play").addEventListener("click", () => send({ op: "play", playing: !playing }));
 
 // Buttons.
 const press = (id: string, op: Request["op"]) => $(id).addEventListener("click", () => send({ op } as Request));

@@ -31,6 +31,7 @@ export interface Hello {
   handle_home: Pose;
   hand_reach: number;
   scale_range: [number, number];
+  replay: { file: string; scenario: string | null; start_s: number; end_s: number } | null;
 }
 
 export interface SafetyEvent {
@@ -80,11 +81,21 @@ export interface StateFrame {
   stop: { cycle: number; cycles_after_arrival: number; latency_ms: number } | null;
   stats: { accepted: number; malformed: number; oversized: number; refused: number };
   clients: number;
+  /** A replay: whether it plays; null when live. */
+  playing: boolean | null;
+}
+
+export interface History {
+  type: "history";
+  t: number[];
+  setpoint: number[][];
+  measured: number[][];
 }
 
 export type ServerMessage =
   | Hello
   | StateFrame
+  | History
   | { type: "pong"; id: number }
   | { type: "error" | "refused"; message: string };
 
@@ -94,4 +105,6 @@ export type Request =
   | { op: "move"; v: Vec3; w: Vec3 }
   | { op: "grip"; value: number }
   | { op: "scale"; value: number }
+  | { op: "seek"; t: number }
+  | { op: "play"; playing: boolean }
   | { op: "ping"; id: number };

@@ -4,7 +4,8 @@
 
 import { test, before, after } from "node:test";
 import assert from "node:assert/strict";
-import { spawn } from "node:child_process";
+import { spawn, execFileSync } from "node:child_process";
+import os from "node:os";
 import { createInterface } from "node:readline";
 import { fileURLToPath } from "node:url";
 import path from "node:path";
@@ -197,5 +198,43 @@ test("bound beyond loopback, the page asks for the token and nothing is served w
   } finally {
     await context.close();
     await stop(c);
+  }
+});
+
+test("a run's log plays back, and the timeline scrubs it with the 3D view and plots following", async () => {
+  const dir = fs.mkdtempSync(path.join(os.tmpdir(), "fulcrum-replay-"));
+  execFileSync(bin, ["sim", "--duration", "6", "--out", dir], { stdio: "ignore" });
+  const c = await startConsole(["--port", "0", "--replay", path.join(dir, "run.mcap")]);
+  const page = await browser.newPage();
+  try {
+    await page.goto(c.url);
+    await until(page, () => window.fulcrum.hello && window.fulcrum.last && window.fulcrum.last.playing !== null, "the replay's first frame");
+    const replay = await page.evaluate(() => window.fulcrum.hello.replay);
+    assert.equal(replay.file, "run.mcap");
+    assert.ok(replay.end_s > 5, JSON.stringify(replay));
+    assert.ok(await page.isVisible("#timeline"));
+    assert.ok(await page.isHidden("#controls"), "a replay has no workstation buttons");
+    const seek = (t) =>
+      page.locator("#timeline").evaluate((el, t) => {
+        el.value = String(t);
+        el.dispatchEvent(new Event("input"));
+      }, t);
+    // Hold it (it may have played to its end already), then scrub to the start and to the end:
+    // the slave is where the log had it.
+    if (await page.evaluate(() => window.fulcrum.last.playing)) await page.click("#play");
+    await until(page, () => window.fulcrum.last.playing === false, "held");
+    await seek(replay.start_s);
+    await until(page, () => Math.abs(window.fulcrum.last.t - window.fulcrum.hello.replay.start_s) < 0.05, "scrubbed to the start");
+    const first = await tip(page);
+    await seek(replay.end_s);
+    await until(page, () => Math.abs(window.fulcrum.last.t - window.fulcrum.hello.replay.end_s) < 0.05, "scrubbed to the end");
+    const last = await tip(page);
+    assert.ok(distance(first, last) > 1e-3, `the tip moved ${distance(first, last)} m between the log's ends`);
+    assert.match(await page.textContent("#replay-time"), /s$/);
+    await page.screenshot({ path: path.join(shots, "replay.png") });
+  } finally {
+    await page.close();
+    await stop(c);
+    fs.rmSync(dir, { recursive: true, force: true });
   }
 });

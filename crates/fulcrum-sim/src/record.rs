@@ -581,6 +581,19 @@ pub fn sim_metadata(
     meta
 }
 
+/// The run's metadata a log carries (the `fulcrum.run` record: robot, scenario, seed and the
+/// geometry [`sim_metadata`] writes); empty when the log has none.
+pub fn read_metadata(bytes: &[u8]) -> Result<BTreeMap<String, String>, RecordError> {
+    for r in mcap::read::LinearReader::new(bytes)? {
+        if let mcap::records::Record::Metadata(m) = r?
+            && m.name == "fulcrum.run"
+        {
+            return Ok(m.metadata);
+        }
+    }
+    Ok(BTreeMap::new())
+}
+
 /// One field of a topic read back from a log, over its messages.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Column {
@@ -765,9 +778,11 @@ mod columns {
         let robot = fulcrum_kinematics::Robot::berkeley_ucsf_1999();
         let ws = Workstation::new(robot).unwrap();
         let s = crate::experiments::enabled_and_homed(&ws, 1);
-        let mut rec = McapRecorder::new(std::io::Cursor::new(Vec::new()), &BTreeMap::new()).unwrap();
+        let meta = BTreeMap::from([("scenario".to_string(), "palpation".to_string())]);
+        let mut rec = McapRecorder::new(std::io::Cursor::new(Vec::new()), &meta).unwrap();
         rec.record(&ws, &s, &[]).unwrap();
         let bytes = rec.finish().unwrap().into_inner();
+        assert_eq!(read_metadata(&bytes).unwrap(), meta);
         let topics = read_topics(&bytes).unwrap();
         let js = &topics["/slave/measured_js"];
         assert_eq!(js.log_time.len(), 1);

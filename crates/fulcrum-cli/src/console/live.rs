@@ -28,6 +28,8 @@ pub const HAND_REACH: f64 = 0.08;
 /// A hand velocity holds this long after the message that set it (s): a page that stops sending
 /// (a lost connection, a key held as the tab lost focus) stops the hand.
 pub const DEADMAN_S: f64 = 0.25;
+/// Seconds of history the page's strip charts show (its `WINDOW_S`).
+pub const PLOT_WINDOW_S: f64 = 10.0;
 /// Least and largest motion scale the console sets (slave motion over master motion).
 pub const SCALE_RANGE: [f64; 2] = [0.05, 1.0];
 
@@ -77,6 +79,16 @@ pub enum Request {
         /// The scale.
         value: f64,
     },
+    /// Replay: go to a time of the log (s).
+    Seek {
+        /// The time.
+        t: f64,
+    },
+    /// Replay: play or hold.
+    Play {
+        /// Whether it plays.
+        playing: bool,
+    },
     /// The page measures its round trip to the console: answered at once with `pong`.
     Ping {
         /// The page's number for it.
@@ -107,6 +119,7 @@ impl Request {
             Self::Scale { value } if !(SCALE_RANGE[0]..=SCALE_RANGE[1]).contains(&value) => {
                 return Err(format!("scale.value = {value}: must be in [{}, {}]", SCALE_RANGE[0], SCALE_RANGE[1]));
             }
+            Self::Seek { t } if !t.is_finite() => return Err(format!("seek.t = {t}: must be finite")),
             _ => {}
         }
         Ok(r)
@@ -218,6 +231,9 @@ impl Live {
                     self.notes.push(format!("motion scale {value}"));
                 }
             }
+            Request::Seek { .. } | Request::Play { .. } => {
+                self.notes.push("seek and play are for a log played back (`fulcrum console --replay LOG`)".into());
+            }
             Request::Ping { .. } => {}
         }
     }
@@ -255,35 +271,6 @@ impl Live {
             engage: self.engage && !self.clutch,
         };
         self.sw.cycle(&mut self.s, &input, &mut self.events);
-    }
-
-    /// What the page is told once, on connecting: the robot, its limits and the scene.
-    pub fn hello(&self, role: &'static str) -> Hello {
-        let ws = &self.sw.ws;
-        let d = &self.sw.monitor.d;
-        Hello {
-            kind: "hello",
-            role,
-            robot: ws.robot.description.robot.name.clone(),
-            period_s: ws.dt,
-            joints: ["l0", "l1", "l2", "theta0", "theta1", "theta2", "gripper"],
-            joint_limits: d.joint_limits,
-            workspace: Workspace {
-                tip_distance: d.tip_distance,
-                cone_half_angle_deg: d.cone_half_angle_deg,
-                forbidden: d.forbidden.iter().map(|f| (f.name.clone(), f.centre, f.radius)).collect(),
-            },
-            tissue: self.sw.tissue.as_ref().map(|t| Tissue {
-                surface_point: t.surface_point,
-                surface_normal: t.surface_normal,
-                inclusion_centre: t.inclusion_centre,
-                inclusion_radius: t.inclusion_radius,
-            }),
-            r_fm: matrix(&ws.teleop.r_fm),
-            handle_home: pose(&ws.handle_home),
-            hand_reach: HAND_REACH,
-            scale_range: SCALE_RANGE,
-        }
     }
 
     /// The state now, with what happened since the last call (events, notes).
@@ -334,7 +321,38 @@ impl Live {
             stop: self.stop,
             stats,
             clients: ws_clients,
+            playing: None,
         }
+    }
+}
+
+/// What the page is told once, on connecting: the robot, its limits and the scene.
+pub fn hello(sw: &SafeWorkstation, role: &'static str) -> Hello {
+    let ws = &sw.ws;
+    let d = &sw.monitor.d;
+    Hello {
+        kind: "hello",
+        role,
+        robot: ws.robot.description.robot.name.clone(),
+        period_s: ws.dt,
+        joints: ["l0", "l1", "l2", "theta0", "theta1", "theta2", "gripper"],
+        joint_limits: d.joint_limits,
+        workspace: Workspace {
+            tip_distance: d.tip_distance,
+            cone_half_angle_deg: d.cone_half_angle_deg,
+            forbidden: d.forbidden.iter().map(|f| (f.name.clone(), f.centre, f.radius)).collect(),
+        },
+        tissue: sw.tissue.as_ref().map(|t| Tissue {
+            surface_point: t.surface_point,
+            surface_normal: t.surface_normal,
+            inclusion_centre: t.inclusion_centre,
+            inclusion_radius: t.inclusion_radius,
+        }),
+        r_fm: matrix(&ws.teleop.r_fm),
+        handle_home: pose(&ws.handle_home),
+        hand_reach: HAND_REACH,
+        scale_range: SCALE_RANGE,
+        replay: None,
     }
 }
 
@@ -351,7 +369,8 @@ fn matrix(r: &nalgebra::Matrix3<f64>) -> [f64; 9] {
     std::array::from_fn(|k| r[(k / 3, k % 3)])
 }
 
-fn pose(g: &Se3) -> Pose {
+/// A pose for the page.
+pub fn pose(g: &Se3) -> Pose {
     Pose { p: [g.p.x, g.p.y, g.p.z], r: matrix(&g.r) }
 }
 
@@ -408,6 +427,8 @@ pub struct Hello {
     pub hand_reach: f64,
     /// [`SCALE_RANGE`].
     pub scale_range: [f64; 2],
+    /// The log played back, in a replay.
+    pub replay: Option<super::replay::ReplayInfo>,
 }
 
 /// The slave's bodies in F, as segments (m).
@@ -501,6 +522,8 @@ pub struct StateFrame {
     pub stats: Stats,
     /// Pages connected.
     pub clients: usize,
+    /// A replay: whether it plays (none: live).
+    pub playing: Option<bool>,
 }
 
 #[cfg(test)]

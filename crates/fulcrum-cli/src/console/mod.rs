@@ -4,6 +4,7 @@
 //! `docs/console.md` gives the protocol and the decisions.
 
 pub mod live;
+mod replay;
 mod server;
 
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
@@ -18,6 +19,7 @@ use serde::Serialize;
 
 use crate::rt::Runner;
 use live::{Live, Stats};
+use replay::Replay;
 use server::{App, ToLive};
 
 /// `fulcrum console`.
@@ -38,6 +40,10 @@ pub struct ConsoleArgs {
     /// inclusion); `none` for free space.
     #[arg(long, default_value = "palpation", value_name = "NAME|FILE|none")]
     tissue: String,
+    /// Play a run's MCAP log back instead (`fulcrum sim`'s run.mcap): the page scrubs its timeline,
+    /// its 3D view and plots following; the workstation is not run.
+    #[arg(long, value_name = "LOG")]
+    replay: Option<PathBuf>,
     /// Seed of the sensors' noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -51,6 +57,8 @@ pub struct ConsoleArgs {
 
 /// How often the state goes to the pages (servo cycles between frames at 1 kHz: about 30 Hz).
 const FRAME_EVERY: u64 = 33;
+/// A replay's frame period.
+const REPLAY_FRAME: Duration = Duration::from_millis(33);
 
 /// The page's folder: `--web`, `FULCRUM_CONSOLE_DIR`, or the source tree's `console/dist`.
 fn web_dir(a: &ConsoleArgs) -> Result<PathBuf, String> {
@@ -89,7 +97,12 @@ pub fn run(robot: &Robot, a: &ConsoleArgs) -> Result<(), String> {
     }
     let web = web_dir(a)?;
     let mut sw = SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?;
-    if a.tissue != "none" {
+    let replay = a.replay.as_deref().map(Replay::open).transpose()?;
+    if let Some(r) = &replay {
+        // The tissue of the log's scenario, where it is a built-in one that places tissue.
+        let t = r.scenario.as_deref().and_then(fulcrum_sim::Scenario::built_in).and_then(|sc| sc.tissue());
+        sw.tissue = t.map(|t| fulcrum_sim::campaign::scenario_tissue(&sw.ws, &t));
+    } else if a.tissue != "none" {
         let sc = fulcrum_sim::Scenario::resolve(&a.tissue, fulcrum_sim::jigsaws::Hand::Right, None, &robot.master)
             .map_err(|e| format!("--tissue {}: {e}", a.tissue))?;
         let t = sc
@@ -97,9 +110,10 @@ pub fn run(robot: &Robot, a: &ConsoleArgs) -> Result<(), String> {
             .ok_or_else(|| format!("--tissue {}: the scenario places no tissue (`none` for free space)", a.tissue))?;
         sw.tissue = Some(fulcrum_sim::campaign::scenario_tissue(&sw.ws, &t));
     }
-    let live = Live::new(sw, a.seed);
     let token = (!a.bind.is_loopback()).then(server::new_token);
-    let hello = serde_json::to_value(live.hello("operator")).map_err(|e| e.to_string())?;
+    let mut hello = live::hello(&sw, "operator");
+    hello.replay = replay.as_ref().map(Replay::info);
+    let hello = serde_json::to_value(hello).map_err(|e| e.to_string())?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -135,7 +149,10 @@ pub fn run(robot: &Robot, a: &ConsoleArgs) -> Result<(), String> {
         let (app, stop) = (app.clone(), stop.clone());
         runtime.spawn(server::serve(listener, app, web, stop))
     };
-    let summary = run_live(live, &app, &from_pages, &stop, a.duration);
+    let summary = match replay {
+        Some(r) => run_replay(&r, &sw, &app, &from_pages, &stop, a.duration),
+        None => run_live(Live::new(sw, a.seed), &app, &from_pages, &stop, a.duration),
+    };
     stop.store(true, Ordering::SeqCst);
     runtime.block_on(async {
         let _ = tokio::time::timeout(Duration::from_secs(2), server).await;
@@ -199,5 +216,78 @@ fn run_live(
         stats: app.stats(),
         state: live.s.ws.slave.machine.state.crtk(),
         safety_events: live.s.events.len(),
+    }
+}
+
+/// A log played back: a frame of the log's time every [`REPLAY_FRAME`], the time advancing with
+/// the wall clock while it plays; a seek sends the plots' window before the new time.
+fn run_replay(
+    r: &Replay,
+    sw: &SafeWorkstation,
+    app: &App,
+    from_pages: &std::sync::mpsc::Receiver<ToLive>,
+    stop: &AtomicBool,
+    duration: Option<f64>,
+) -> ConsoleSummary {
+    let mut runner = Runner::new(REPLAY_FRAME);
+    let start = Instant::now();
+    let [t0, t1] = r.span();
+    let (mut t, mut since, mut playing) = (t0, f64::NEG_INFINITY, true);
+    let mut last = Instant::now();
+    let mut frames = 0u64;
+    let mut state = "DISABLED";
+    let mut notes = Vec::new();
+    while !stop.load(Ordering::SeqCst) && duration.is_none_or(|d| start.elapsed().as_secs_f64() < d) {
+        let mut seeked = false;
+        while let Ok(m) = from_pages.try_recv() {
+            match m {
+                ToLive::Request(live::Request::Seek { t: to }, ..) => {
+                    t = to.clamp(t0, t1);
+                    seeked = true;
+                }
+                ToLive::Request(live::Request::Play { playing: p }, ..) => {
+                    playing = p;
+                    if p && t >= t1 {
+                        t = t0;
+                        seeked = true;
+                    }
+                }
+                ToLive::Request(other, ..) => {
+                    notes.push(format!("{other:?}: a log played back takes only seek and play"));
+                }
+                ToLive::OperatorLost => {}
+            }
+        }
+        let now = Instant::now();
+        if playing && !seeked {
+            t = (t + (now - last).as_secs_f64()).min(t1);
+            playing = t < t1;
+        }
+        last = now;
+        if seeked {
+            if let Ok(text) = serde_json::to_string(&r.history(t, REPLAY_FRAME.as_secs_f64())) {
+                app.publish(text);
+            }
+            since = t;
+        }
+        let mut f = r.frame(sw, t, since, app.stats(), app.clients());
+        f.playing = Some(playing);
+        f.notes.append(&mut notes);
+        since = t;
+        state = f.state;
+        if let Ok(text) = serde_json::to_string(&f) {
+            app.publish(text);
+        }
+        frames += 1;
+        runner.wait();
+    }
+    ConsoleSummary {
+        cycles: frames,
+        wall_s: start.elapsed().as_secs_f64(),
+        overruns: runner.overruns,
+        rebased: runner.rebased,
+        stats: app.stats(),
+        state,
+        safety_events: 0,
     }
 }

@@ -1,0 +1,251 @@
+//! A run's MCAP log played back through the console: the page's 3D view and plots follow the
+//! log's time, which the page scrubs. The slave's bodies come from the forward kinematics of the
+//! log's measured joints, the handle from `/master/measured_cp`, the state from
+//! `/slave/operating_state`, the events from `/events` and `/safety/events`.
+
+use std::path::Path;
+
+use fulcrum_kinematics::SlaveJoints;
+use fulcrum_kinematics::se3::Se3;
+use fulcrum_sim::metrics::Trace;
+use fulcrum_sim::record::{Column, Topic, read_metadata, read_topics, read_tracking};
+use fulcrum_sim::safety::SafeWorkstation;
+use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
+use serde::Serialize;
+
+use super::live::{Bodies, PLOT_WINDOW_S, StateFrame, Stats, pose};
+
+/// A log opened for playback.
+pub struct Replay {
+    /// The log's file name.
+    pub file: String,
+    /// The scenario the log's metadata names, if any.
+    pub scenario: Option<String>,
+    trace: Trace,
+    handle: Option<(Vec<f64>, Vec<Se3>)>,
+    state_times: Vec<f64>,
+    states: Vec<(String, bool, bool, bool)>,
+    logs: Vec<(f64, String, bool)>,
+    contact: Option<(Vec<f64>, Vec<[f64; 3]>)>,
+    hand_force: Option<(Vec<f64>, Vec<[f64; 3]>)>,
+}
+
+/// The joint window the page's plots show after a seek, sampled at the frame rate.
+#[derive(Serialize)]
+pub struct History {
+    /// `history`.
+    #[serde(rename = "type")]
+    kind: &'static str,
+    /// Times (s).
+    t: Vec<f64>,
+    /// Setpoints.
+    setpoint: Vec<[f64; 7]>,
+    /// Measured joints.
+    measured: Vec<[f64; 7]>,
+}
+
+fn numbers<'a>(topic: &'a Topic, field: &str) -> Option<&'a [f64]> {
+    match topic.fields.get(field) {
+        Some(Column::Numbers { values, .. }) => Some(values),
+        _ => None,
+    }
+}
+
+fn texts<'a>(topic: &'a Topic, field: &str) -> Option<&'a [Option<String>]> {
+    match topic.fields.get(field) {
+        Some(Column::Text(v)) => Some(v),
+        _ => None,
+    }
+}
+
+fn bools<'a>(topic: &'a Topic, field: &str) -> Option<&'a [bool]> {
+    match topic.fields.get(field) {
+        Some(Column::Bools(v)) => Some(v),
+        _ => None,
+    }
+}
+
+/// A topic's three-vector field (`prefix.x`, `.y`, `.z`) over its messages.
+fn vectors(topic: &Topic, prefix: &str) -> Option<(Vec<f64>, Vec<[f64; 3]>)> {
+    let [x, y, z] = ["x", "y", "z"].map(|c| numbers(topic, &format!("{prefix}.{c}")));
+    let (x, y, z) = (x?, y?, z?);
+    Some((topic.log_time.clone(), (0..x.len()).map(|k| [x[k], y[k], z[k]]).collect()))
+}
+
+/// The index of the last sample at or before `t` (the first when `t` is before all).
+fn at(times: &[f64], t: f64) -> usize {
+    times.partition_point(|&x| x <= t).saturating_sub(1)
+}
+
+impl Replay {
+    /// Reads a log; an error names the file and what is missing.
+    pub fn open(path: &Path) -> Result<Self, String> {
+        let name = path.display();
+        let bytes = std::fs::read(path).map_err(|e| format!("--replay {name}: {e}"))?;
+        let trace = read_tracking(&bytes).map_err(|e| format!("--replay {name}: {e}"))?;
+        if trace.time.is_empty() {
+            return Err(format!("--replay {name}: the log has no cycle with setpoint, measured and true joints"));
+        }
+        let topics = read_topics(&bytes).map_err(|e| format!("--replay {name}: {e}"))?;
+        let handle = topics.get("/master/measured_cp").and_then(|t| {
+            let (times, p) = vectors(t, "pose.position")?;
+            let q = ["w", "x", "y", "z"].map(|c| numbers(t, &format!("pose.orientation.{c}")));
+            let (w, x, y, z) = (q[0]?, q[1]?, q[2]?, q[3]?);
+            let poses = (0..times.len())
+                .map(|k| {
+                    let r: Matrix3<f64> = UnitQuaternion::from_quaternion(Quaternion::new(w[k], x[k], y[k], z[k]))
+                        .to_rotation_matrix()
+                        .into();
+                    Se3::new(r, Vector3::from(p[k]))
+                })
+                .collect();
+            Some((times, poses))
+        });
+        let states: Vec<(f64, String, bool, bool, bool)> = topics
+            .get("/slave/operating_state")
+            .and_then(|t| {
+                let s = texts(t, "state")?;
+                let (homed, busy, engaged) = (bools(t, "is_homed")?, bools(t, "is_busy")?, bools(t, "teleop_engaged")?);
+                Some(
+                    (0..s.len())
+                        .map(|k| (t.log_time[k], s[k].clone().unwrap_or_default(), homed[k], busy[k], engaged[k]))
+                        .collect(),
+                )
+            })
+            .unwrap_or_default();
+        let mut logs: Vec<(f64, String, bool)> = Vec::new();
+        for (topic, safety) in [("/events", false), ("/safety/events", true)] {
+            if let Some(t) = topics.get(topic)
+                && let Some(m) = texts(t, "message")
+            {
+                logs.extend(m.iter().enumerate().map(|(k, m)| (t.log_time[k], m.clone().unwrap_or_default(), safety)));
+            }
+        }
+        logs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let contact = topics.get("/slave/measured_cf").and_then(|t| vectors(t, "wrench.force"));
+        let hand_force = topics.get("/master/servo_cf").and_then(|t| vectors(t, "wrench.force"));
+        Ok(Self {
+            file: path.file_name().map_or_else(|| name.to_string(), |f| f.to_string_lossy().into_owned()),
+            scenario: read_metadata(&bytes).map_err(|e| format!("--replay {name}: {e}"))?.remove("scenario"),
+            trace,
+            handle,
+            state_times: states.iter().map(|s| s.0).collect(),
+            states: states.into_iter().map(|s| (s.1, s.2, s.3, s.4)).collect(),
+            logs,
+            contact,
+            hand_force,
+        })
+    }
+
+    /// The log's first and last cycle times (s).
+    pub fn span(&self) -> [f64; 2] {
+        [self.trace.time[0], self.trace.time[self.trace.time.len() - 1]]
+    }
+
+    /// The frame at time `t`; the events after `since` up to `t` go with it.
+    pub fn frame(&self, sw: &SafeWorkstation, t: f64, since: f64, stats: Stats, clients: usize) -> StateFrame {
+        let k = at(&self.trace.time, t);
+        let (sp, m) = (self.trace.setpoint[k], self.trace.measured[k]);
+        let slave = &sw.ws.robot.slave;
+        let fk = |q: &[f64; 7]| {
+            slave
+                .fk(&SlaveJoints::from_array(std::array::from_fn(|j| q[j])), None, &sw.ws.newton)
+                .map(|f| f.g_ft)
+                .unwrap_or(sw.ws.home_pose)
+        };
+        let (tool, target) = (fk(&m), fk(&sp));
+        let b = slave.bodies(&tool);
+        let v3 = |x: &Vector3<f64>| [x.x, x.y, x.z];
+        let handle = self.handle.as_ref().map_or(sw.ws.handle_home, |(ts, ps)| ps[at(ts, t)]);
+        let sample = |s: &Option<(Vec<f64>, Vec<[f64; 3]>)>| s.as_ref().map_or([0.0; 3], |(ts, v)| v[at(ts, t)]);
+        let state = self.states.get(at(&self.state_times, t));
+        let crtk = match state.map(|s| s.0.as_str()) {
+            Some("ENABLED") => "ENABLED",
+            Some("PAUSED") => "PAUSED",
+            Some("FAULT") => "FAULT",
+            _ => "DISABLED",
+        };
+        let (homed, busy, engaged) = state.map_or((false, false, self.trace.engaged[k]), |s| (s.1, s.2, s.3));
+        let lo = self.logs.partition_point(|l| l.0 <= since);
+        let hi = self.logs.partition_point(|l| l.0 <= t);
+        let notes = if t >= since {
+            self.logs[lo..hi.max(lo)]
+                .iter()
+                .map(|(time, m, safety)| format!("{time:.3} s  {}{m}", if *safety { "SAFETY " } else { "" }))
+                .collect()
+        } else {
+            Vec::new()
+        };
+        StateFrame {
+            kind: "state",
+            t,
+            cycle: k as u64,
+            session: 1,
+            state: crtk,
+            homed,
+            busy,
+            engaged,
+            powered: crtk == "ENABLED" || crtk == "PAUSED",
+            clutch: false,
+            engage: engaged,
+            grip: 0.0,
+            scale: sw.ws.teleop.position_scale,
+            setpoint: sp,
+            measured: m,
+            tip: v3(&slave.tip(&tool)),
+            setpoint_tip: v3(&slave.tip(&target)),
+            bodies: Bodies {
+                shaft: b.shaft.map(|x| v3(&x)),
+                jaws: b.jaws.map(|x| v3(&x)),
+                arm: b.arm.map(|x| v3(&x)),
+                legs: b.legs.map(|l| l.map(|x| v3(&x))),
+            },
+            tool: pose(&tool),
+            handle: pose(&handle),
+            hand: pose(&handle),
+            hand_force: sample(&self.hand_force),
+            contact_force: sample(&self.contact),
+            link_rtt_ms: None,
+            events: Vec::new(),
+            safety: Vec::new(),
+            notes,
+            stop: None,
+            stats,
+            clients,
+            playing: None,
+        }
+    }
+
+    /// The plots' window ending at `t`, sampled every `dt`.
+    pub fn history(&self, t: f64, dt: f64) -> History {
+        let t0 = (t - PLOT_WINDOW_S).max(self.span()[0]);
+        let n = ((t - t0) / dt).floor().max(0.0) as usize;
+        let times: Vec<f64> = (0..=n).map(|i| t0 + i as f64 * dt).collect();
+        let ks: Vec<usize> = times.iter().map(|&x| at(&self.trace.time, x)).collect();
+        History {
+            kind: "history",
+            setpoint: ks.iter().map(|&k| self.trace.setpoint[k]).collect(),
+            measured: ks.iter().map(|&k| self.trace.measured[k]).collect(),
+            t: times,
+        }
+    }
+
+    /// The page's first message's replay part.
+    pub fn info(&self) -> ReplayInfo {
+        let [start_s, end_s] = self.span();
+        ReplayInfo { file: self.file.clone(), scenario: self.scenario.clone(), start_s, end_s }
+    }
+}
+
+/// What the page is told of a replay.
+#[derive(Clone, Debug, Serialize)]
+pub struct ReplayInfo {
+    /// The log's file name.
+    pub file: String,
+    /// The scenario its metadata names.
+    pub scenario: Option<String>,
+    /// First cycle time (s).
+    pub start_s: f64,
+    /// Last cycle time (s).
+    pub end_s: f64,
+}
