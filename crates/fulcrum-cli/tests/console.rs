@@ -264,3 +264,95 @@ fn the_console_refuses_a_missing_page_and_a_bad_duration_by_name() {
         .unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("--duration -1"), "{}", String::from_utf8_lossy(&out.stderr));
 }
+
+/// The first state frame that satisfies `ok`.
+async fn state_until(s: &mut Socket, what: &str, ok: impl Fn(&Value) -> bool) -> Value {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        let f = next_of(s, "state").await;
+        if ok(&f) {
+            return f;
+        }
+        assert!(Instant::now() < deadline, "{what}: not within 30 s; last {f}");
+    }
+}
+
+#[test]
+fn the_console_drives_a_slave_process_over_zenoh_and_its_stop_crosses_the_link() {
+    let dir = std::env::temp_dir().join(format!("fulcrum-console-remote-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let secret = dir.join("secret");
+    let out =
+        Command::new(env!("CARGO_BIN_EXE_fulcrum")).args(["link", "pair", "--out"]).arg(&secret).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let mut slave = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args(["slave", "--listen", &endpoint, "--duration", "90", "--secret"])
+        .arg(&secret)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = BufReader::new(slave.stderr.take().unwrap());
+    let mut line = String::new();
+    while !line.contains("waiting for the master") {
+        line.clear();
+        assert!(err.read_line(&mut line).unwrap() > 0, "the slave ended before it listened");
+    }
+    std::thread::spawn(move || std::io::copy(&mut err, &mut std::io::sink()));
+    let web = web("remote");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args(["console", "--port", "0", "--json", "--duration", "90", "--slave", &endpoint, "--secret"])
+        .arg(&secret)
+        .arg("--web")
+        .arg(&web)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    BufReader::new(child.stdout.take().unwrap()).read_line(&mut first).unwrap();
+    let v: Value = serde_json::from_str(&first).unwrap_or_else(|e| panic!("{e}: {first}"));
+    let c = Console {
+        child,
+        url: v["url"].as_str().unwrap().into(),
+        port: v["port"].as_u64().unwrap() as u16,
+        token: None,
+    };
+    runtime().block_on(async {
+        let mut s = open(c.port, "").await.unwrap();
+        assert_eq!(next_of(&mut s, "hello").await["role"], "operator");
+        // The slave's own feedback: its state, homed, engaged, as it reports them.
+        send(&mut s, r#"{"op":"enable"}"#).await;
+        send(&mut s, r#"{"op":"home"}"#).await;
+        state_until(&mut s, "enabled and homed", |f| {
+            f["state"] == "ENABLED" && f["homed"] == true && f["busy"] == false
+        })
+        .await;
+        send(&mut s, r#"{"op":"engage"}"#).await;
+        let engaged = state_until(&mut s, "engaged", |f| f["engaged"] == true).await;
+        let tip = |f: &Value| [0, 1, 2].map(|k| f["tip"][k].as_f64().unwrap());
+        let before = tip(&engaged);
+        let end = Instant::now() + Duration::from_millis(1500);
+        while Instant::now() < end {
+            send(&mut s, r#"{"op":"move","v":[0,0.03,0],"w":[0,0,0]}"#).await;
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        let moved = state_until(&mut s, "moved", |f| {
+            let t = tip(f);
+            (0..3).map(|k| (t[k] - before[k]).powi(2)).sum::<f64>().sqrt() > 5e-3
+        })
+        .await;
+        assert!(moved["link_rtt_ms"].as_f64().is_some(), "{moved}");
+        // The stop crosses the link as a request and faults the slave; its power is cut.
+        send(&mut s, r#"{"op":"stop"}"#).await;
+        let stopped = state_until(&mut s, "stopped", |f| f["state"] == "FAULT").await;
+        assert_eq!(stopped["powered"], false);
+        assert_eq!(stopped["engaged"], false);
+    });
+    drop(c);
+    let _ = slave.kill();
+    let _ = slave.wait();
+    let _ = std::fs::remove_dir_all(&dir);
+}

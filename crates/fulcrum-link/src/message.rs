@@ -9,12 +9,12 @@
 //! repeats until the feedback says it was applied: a lost message delays a press, never loses it
 //! or applies it twice.
 //!
-//! Encoding, version 5, little-endian, fixed layout (`docs/link.md`):
+//! Encoding, version 6, little-endian, fixed layout (`docs/link.md`):
 //!
 //! | bytes | command (`servo_cp`, 176 bytes) | feedback (320 bytes) |
 //! |---|---|---|
 //! | 0 | magic `0xF1` | magic |
-//! | 1 | version `5` | version |
+//! | 1 | version `6` | version |
 //! | 2 | kind `1` | kind `2` |
 //! | 3 | flags: bit 0 clutch engaged, 1 wave variables | flags: bit 0 homed, 1 busy, 2 teleoperation engaged |
 //! | 4..12 | sequence number (u64) | sequence number |
@@ -22,7 +22,7 @@
 //! | 20..116 | handle pose: `p` (3 f64, m), then `R` row by row (9 f64) | 20..28: last command sequence received (u64) |
 //! | 116..124 | grip (f64, 0 open to 1 closed) | 28: operating state (0 DISABLED, 1 ENABLED, 2 PAUSED, 3 FAULT); 29: engagements refused (u8, wrapping); 30..32: zero |
 //! | 124..132 | session (u64, drawn when the master side starts) | 32..128: `measured_cp`, 128..224: `setpoint_cp` (as the handle pose) |
-//! | 132..144 | 132: operator's request (0 none, 1 enable, 2 disable, 3 pause, 4 resume, 5 home, 6 unhome); 133..136 zero; 136..144: its number (u64) | 224..232: the last request number applied (u64) |
+//! | 132..144 | 132: operator's request (0 none, 1 enable, 2 disable, 3 pause, 4 resume, 5 home, 6 unhome, 7 emergency stop); 133..136 zero; 136..144: its number (u64) | 224..232: the last request number applied (u64) |
 //! | 144.. | 144..152: the master's estimate of the slave's clock less its own (f64, s; [`crate::clock`]) | 232..240: the send time of the last authentic command, accepted or not, as it carried it; 240..248: when the slave took it, on its clock (f64, s; both 0 before any) |
 //! | 152.. | 152..176: the wave `u` (3 f64, sqrt(W); zero unless flag 1) | 248..296: `measured_cf` (6 f64: N, N m); 296..320: the wave `v` (3 f64) |
 //!
@@ -46,7 +46,7 @@ use nalgebra::{Matrix3, Vector3};
 /// The first byte of every frame.
 pub const MAGIC: u8 = 0xF1;
 /// The encoding's version.
-pub const VERSION: u8 = 5;
+pub const VERSION: u8 = 6;
 /// The kind byte of a `servo_cp` command.
 pub const KIND_SERVO_CP: u8 = 1;
 /// The kind byte of the slave's feedback.
@@ -116,20 +116,24 @@ pub enum StateCommand {
     Home,
     /// `unhome`.
     Unhome,
+    /// The operator's emergency stop: FAULT, the power stage cut and latched, on arrival. It is
+    /// not a state machine's command; the master side sends it ahead of any press waiting.
+    EmergencyStop,
 }
 
 impl StateCommand {
-    /// The state machine's command.
-    pub fn command(self) -> fulcrum_control::Command {
+    /// The state machine's command (none for the emergency stop, which faults the slave).
+    pub fn command(self) -> Option<fulcrum_control::Command> {
         use fulcrum_control::Command as C;
-        match self {
+        Some(match self {
             Self::Enable => C::Enable,
             Self::Disable => C::Disable,
             Self::Pause => C::Pause,
             Self::Resume => C::Resume,
             Self::Home => C::Home,
             Self::Unhome => C::Unhome,
-        }
+            Self::EmergencyStop => return None,
+        })
     }
 
     fn code(self) -> u8 {
@@ -137,7 +141,7 @@ impl StateCommand {
     }
 
     fn from_code(c: u8) -> Option<Self> {
-        [Self::Enable, Self::Disable, Self::Pause, Self::Resume, Self::Home, Self::Unhome]
+        [Self::Enable, Self::Disable, Self::Pause, Self::Resume, Self::Home, Self::Unhome, Self::EmergencyStop]
             .get(usize::from(c).checked_sub(1)?)
             .copied()
     }
@@ -266,7 +270,7 @@ pub enum DecodeError {
     #[error("byte 0 is {0:#04x}, not the magic 0xf1")]
     Magic(u8),
     /// Another version of the encoding.
-    #[error("encoding version {0}; this end speaks version 1")]
+    #[error("encoding version {0}; this end speaks version {VERSION}")]
     Version(u8),
     /// An unknown kind.
     #[error("unknown message kind {0}")]

@@ -53,7 +53,7 @@ fn messages_round_trip_bit_for_bit_in_their_documented_sizes() {
     let c = MasterCommand { clock_offset: -0.25, ..command(42, 0.123) };
     let b = c.encode();
     assert_eq!(b.len(), COMMAND_LEN);
-    assert_eq!(&b[..4], &[0xF1, 5, 1, 1]);
+    assert_eq!(&b[..4], &[0xF1, 6, 1, 1]);
     assert_eq!(f64::from_le_bytes(b[144..152].try_into().unwrap()), -0.25);
     assert_eq!(&b[152..176], &[0; 24], "no wave but under wave variables");
     assert_eq!(u64::from_le_bytes(b[4..12].try_into().unwrap()), 42);

@@ -21,7 +21,9 @@ use rand::SeedableRng;
 use rand_pcg::Pcg64;
 use serde::Serialize;
 
-use crate::workstation::{OperatorInput, SlaveStage, TimedEvent, Workstation, WorkstationError, WorkstationState};
+use crate::workstation::{
+    Event, OperatorInput, SlaveStage, TimedEvent, Workstation, WorkstationError, WorkstationState,
+};
 
 /// A fault a campaign injects.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, serde::Deserialize)]
@@ -706,6 +708,18 @@ impl SafeWorkstation {
         if s.ws.slave.machine.state == OperatingState::Fault && s.monitor.latched != Response::Stop {
             s.monitor.latched = Response::Stop;
             s.power_cut_at.get_or_insert(t);
+            // The operator's stop that came over the link this cycle is the safety system's event.
+            let cycle = s.ws.cycle;
+            if events.iter().rev().take_while(|e| e.cycle == cycle).any(|e| e.event == Event::EmergencyStop) {
+                s.events.push(SafetyEvent {
+                    time_s: t,
+                    check: Check::EmergencyStop,
+                    what: "link".into(),
+                    value: 1.0,
+                    limit: 0.0,
+                    response: Response::Stop,
+                });
+            }
         }
         // A stage between the control program and the monitor (the guard between two arms)
         // changes the setpoint here, where the monitor judges what it passed on.

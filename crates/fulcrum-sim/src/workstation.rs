@@ -127,6 +127,9 @@ pub enum Event {
     },
     /// Homing started.
     HomingStarted,
+    /// The operator's emergency stop arrived over the link (the slave faults; its safety system
+    /// cuts the power).
+    EmergencyStop,
     /// Homing finished: `is_homed`.
     Homed,
     /// Teleoperation engaged.
@@ -713,9 +716,17 @@ impl Workstation {
     }
 
     /// The operator presses a button of the console: the master side sends it to the slave, after
-    /// the presses before it have been applied.
+    /// the presses before it have been applied. The emergency stop goes at once, in place of the
+    /// press in flight and of every press waiting.
     pub fn request(&self, s: &mut WorkstationState, c: StateCommand) {
-        s.master.requests.push_back(c);
+        let m = &mut s.master;
+        if c == StateCommand::EmergencyStop {
+            m.requests.clear();
+            m.requests_sent += 1;
+            m.request = Some(StateRequest { command: c, number: m.requests_sent });
+        } else {
+            m.requests.push_back(c);
+        }
     }
 
     /// The true joint positions of the plant, `l0 l1 l2 theta0 theta1 theta2 gripper`: what the
@@ -1230,8 +1241,18 @@ impl Workstation {
                 && r.number > s.slave.request_applied
             {
                 s.slave.request_applied = r.number;
-                // A refusal is an event; the feedback's state tells the console.
-                let _ = self.command(s, r.command.command(), events);
+                match r.command.command() {
+                    // A refusal is an event; the feedback's state tells the console.
+                    Some(c) => {
+                        let _ = self.command(s, c, events);
+                    }
+                    None => {
+                        self.event(s, events, Event::EmergencyStop);
+                        if s.slave.machine.state != OperatingState::Fault {
+                            self.fault(s, events);
+                        }
+                    }
+                }
             }
             if c.engage != s.slave.engage_level {
                 s.slave.engage_level = c.engage;

@@ -376,3 +376,34 @@ fn a_lost_console_pauses_the_slave_where_it_is() {
     let moved = held.iter().zip(&s.ws.slave.setpoint).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
     assert!(moved < 1e-3, "the setpoint moved {moved} while paused");
 }
+
+#[test]
+fn the_emergency_stop_over_the_link_goes_ahead_of_waiting_presses_and_cuts_the_power_on_arrival() {
+    use fulcrum_control::OperatingState;
+    use fulcrum_link::StateCommand;
+    let sw = sw();
+    let (mut s, mut events) = engaged(&sw);
+    // Presses queued behind one another, then the stop: it replaces them all.
+    for c in [StateCommand::Pause, StateCommand::Resume, StateCommand::Home] {
+        sw.ws.request(&mut s.ws, c);
+    }
+    sw.ws.request(&mut s.ws, StateCommand::EmergencyStop);
+    assert!(s.ws.master.requests.is_empty());
+    let sent = s.ws.cycle;
+    let mut arrived = None;
+    for _ in 0..20 {
+        sw.cycle(&mut s, &resting(&sw, true), &mut events);
+        if s.ws.slave.machine.state == OperatingState::Fault {
+            arrived = Some(s.ws.cycle - sent);
+            break;
+        }
+    }
+    // In process the link delivers a command in the cycle it is sent.
+    assert_eq!(arrived, Some(1), "{events:?}");
+    assert!(events.iter().any(|e| e.event == fulcrum_sim::workstation::Event::EmergencyStop));
+    let e = s.events.iter().find(|e| e.check == Check::EmergencyStop).expect("a safety event");
+    assert_eq!((e.what.as_str(), e.response), ("link", Response::Stop));
+    sw.cycle(&mut s, &resting(&sw, true), &mut events);
+    assert!(!s.powered);
+    assert_eq!(s.ws.slave.machine.state, OperatingState::Fault);
+}

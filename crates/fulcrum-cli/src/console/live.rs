@@ -138,6 +138,99 @@ pub struct StopRecord {
     pub latency_ms: f64,
 }
 
+/// The operator's hand and controls at the console, as the page sets them: what the embedded
+/// workstation and the master side of a remote slave both take each cycle.
+#[derive(Clone, Debug)]
+pub struct Hand {
+    /// Where the hand asks the handle to be.
+    pub pose: Se3,
+    /// Its velocity (m/s, rad/s), held until [`DEADMAN_S`] after the request that set it.
+    pub v: Vector3<f64>,
+    /// Angular velocity.
+    pub w: Vector3<f64>,
+    moved_at: u64,
+    /// The grip.
+    pub grip: f64,
+    /// The operator asks for teleoperation.
+    pub engage: bool,
+    /// The clutch is held.
+    pub clutch: bool,
+}
+
+impl Hand {
+    /// The hand resting on the handle at `home`, open, disengaged.
+    pub fn new(home: Se3) -> Self {
+        Self {
+            pose: home,
+            v: Vector3::zeros(),
+            w: Vector3::zeros(),
+            moved_at: 0,
+            grip: 0.0,
+            engage: false,
+            clutch: false,
+        }
+    }
+
+    /// Takes the requests that are the hand's (engage, clutch, move, grip) at servo cycle
+    /// `cycle`; false for the others.
+    pub fn apply(&mut self, r: &Request, cycle: u64) -> bool {
+        match *r {
+            Request::Engage => self.engage = true,
+            Request::Disengage => self.engage = false,
+            Request::Clutch { pressed } => self.clutch = pressed,
+            Request::Move { v, w } => {
+                self.v = Vector3::from(v);
+                self.w = Vector3::from(w);
+                self.moved_at = cycle;
+            }
+            Request::Grip { value } => self.grip = value,
+            _ => return false,
+        }
+        true
+    }
+
+    /// The hand stops and lets go of teleoperation.
+    pub fn release(&mut self) {
+        (self.v, self.w, self.engage) = (Vector3::zeros(), Vector3::zeros(), false);
+    }
+
+    /// The operator's input for servo cycle `cycle` of period `dt`: the hand moved by its
+    /// velocity (stopped at the dead-man time, kept within [`HAND_REACH`] of `home`).
+    pub fn input(&mut self, home: &Se3, cycle: u64, dt: f64) -> OperatorInput {
+        if cycle.saturating_sub(self.moved_at) as f64 * dt > DEADMAN_S {
+            (self.v, self.w) = (Vector3::zeros(), Vector3::zeros());
+        }
+        let mut v = self.v;
+        for k in 0..3 {
+            let next = self.pose.p[k] + v[k] * dt;
+            let clamped = next.clamp(home.p[k] - HAND_REACH, home.p[k] + HAND_REACH);
+            if clamped != next {
+                v[k] = 0.0;
+            }
+            self.pose.p[k] = clamped;
+        }
+        let angle = self.w.norm() * dt;
+        if angle > 0.0 {
+            self.pose.r = exp3(&self.w.normalize(), angle) * self.pose.r;
+        }
+        OperatorInput {
+            hand: HandIntent { pose: self.pose, velocity: v, angular_velocity: self.w },
+            grip: self.grip,
+            engage: self.engage && !self.clutch,
+        }
+    }
+}
+
+/// The stop's record for a press that arrived at `arrived` (when, at which cycle), applied at
+/// `cycle`.
+pub fn stop_record(cycle: u64, arrived: (Instant, u64)) -> StopRecord {
+    StopRecord {
+        cycle,
+        cycles_after_arrival: cycle.saturating_sub(arrived.1),
+        latency_ms: arrived.0.elapsed().as_secs_f64() * 1e3,
+    }
+}
+
 /// The live session: the workstation, its state and the operator's hand.
 pub struct Live {
     /// The workstation with its safety system.
@@ -146,13 +239,8 @@ pub struct Live {
     pub s: SafeState,
     seed: u64,
     sessions: u64,
-    hand: Se3,
-    v: Vector3<f64>,
-    w: Vector3<f64>,
-    moved_at: u64,
-    grip: f64,
-    engage: bool,
-    clutch: bool,
+    /// The operator's hand.
+    pub hand: Hand,
     events: Vec<TimedEvent>,
     safety_sent: usize,
     notes: Vec<String>,
@@ -164,28 +252,34 @@ impl Live {
     /// A session on `sw`, its noise drawn from `seed`.
     pub fn new(sw: SafeWorkstation, seed: u64) -> Self {
         let s = sw.initial_state(seed, None);
-        let hand = sw.ws.handle_home;
+        let hand = Hand::new(sw.ws.handle_home);
         Self {
             sw,
             s,
             seed,
             sessions: 1,
             hand,
-            v: Vector3::zeros(),
-            w: Vector3::zeros(),
-            moved_at: 0,
-            grip: 0.0,
-            engage: false,
-            clutch: false,
             events: Vec::with_capacity(64),
             safety_sent: 0,
             notes: Vec::new(),
             stop: None,
         }
     }
+}
 
-    /// Applies one request between servo cycles; `arrived` is when and at which cycle it came.
-    pub fn apply(&mut self, r: Request, arrived: (Instant, u64)) {
+impl super::Session for Live {
+    fn dt(&self) -> f64 {
+        self.sw.ws.dt
+    }
+
+    fn cycle(&self) -> u64 {
+        self.s.ws.cycle
+    }
+
+    fn apply(&mut self, r: Request, arrived: (Instant, u64)) {
+        if self.hand.apply(&r, self.s.ws.cycle) {
+            return;
+        }
         let press = |l: &mut Self, c| l.sw.ws.request(&mut l.s.ws, c);
         match r {
             Request::Enable => press(self, StateCommand::Enable),
@@ -193,36 +287,21 @@ impl Live {
             Request::Home => press(self, StateCommand::Home),
             Request::Pause => press(self, StateCommand::Pause),
             Request::Resume => press(self, StateCommand::Resume),
-            Request::Engage => self.engage = true,
-            Request::Disengage => self.engage = false,
-            Request::Clutch { pressed } => self.clutch = pressed,
             Request::Stop => {
+                // Wired to the power stage: not a command over the link.
                 self.sw.emergency_stop(&mut self.s, "console", &mut self.events);
-                self.engage = false;
-                let cycle = self.s.ws.cycle;
-                self.stop = Some(StopRecord {
-                    cycle,
-                    cycles_after_arrival: cycle.saturating_sub(arrived.1),
-                    latency_ms: arrived.0.elapsed().as_secs_f64() * 1e3,
-                });
+                self.hand.release();
+                self.stop = Some(stop_record(self.s.ws.cycle, arrived));
             }
             Request::Restart => {
                 self.s = self.sw.initial_state(self.seed.wrapping_add(self.sessions), None);
                 self.sessions += 1;
-                self.hand = self.sw.ws.handle_home;
-                (self.v, self.w) = (Vector3::zeros(), Vector3::zeros());
-                (self.engage, self.clutch, self.grip) = (false, false, 0.0);
+                self.hand = Hand::new(self.sw.ws.handle_home);
                 self.safety_sent = 0;
                 self.notes.push(format!("session {} started: the slave is powered down", self.sessions));
             }
-            Request::Move { v, w } => {
-                self.v = Vector3::from(v);
-                self.w = Vector3::from(w);
-                self.moved_at = self.s.ws.cycle;
-            }
-            Request::Grip { value } => self.grip = value,
             Request::Scale { value } => {
-                if self.s.ws.slave.machine.teleop_engaged && !self.clutch {
+                if self.s.ws.slave.machine.teleop_engaged && !self.hand.clutch {
                     self.notes.push(format!(
                         "scale {value} refused: the motion scale changes only while teleoperation is disengaged or the clutch is held"
                     ));
@@ -234,52 +313,48 @@ impl Live {
             Request::Seek { .. } | Request::Play { .. } => {
                 self.notes.push("seek and play are for a log played back (`fulcrum console --replay LOG`)".into());
             }
-            Request::Ping { .. } => {}
+            Request::Ping { .. }
+            | Request::Engage
+            | Request::Disengage
+            | Request::Clutch { .. }
+            | Request::Move { .. }
+            | Request::Grip { .. } => {}
         }
     }
 
     /// The console went away: the slave pauses, the hand stops and lets go of the clutch.
-    pub fn operator_lost(&mut self) {
+    fn operator_lost(&mut self) {
         self.sw.operator_lost(&mut self.s, "console", &mut self.events);
-        (self.v, self.w, self.engage) = (Vector3::zeros(), Vector3::zeros(), false);
+        self.hand.release();
         self.notes.push("the operator's page disconnected: the slave paused".into());
     }
 
     /// One servo cycle: the hand moves, the workstation cycles.
-    pub fn step(&mut self) {
-        let dt = self.sw.ws.dt;
-        if (self.s.ws.cycle - self.moved_at) as f64 * dt > DEADMAN_S {
-            (self.v, self.w) = (Vector3::zeros(), Vector3::zeros());
-        }
-        let home = self.sw.ws.handle_home.p;
-        let mut v = self.v;
-        for k in 0..3 {
-            let next = self.hand.p[k] + v[k] * dt;
-            let clamped = next.clamp(home[k] - HAND_REACH, home[k] + HAND_REACH);
-            if clamped != next {
-                v[k] = 0.0;
-            }
-            self.hand.p[k] = clamped;
-        }
-        let angle = self.w.norm() * dt;
-        if angle > 0.0 {
-            self.hand.r = exp3(&self.w.normalize(), angle) * self.hand.r;
-        }
-        let input = OperatorInput {
-            hand: HandIntent { pose: self.hand, velocity: v, angular_velocity: self.w },
-            grip: self.grip,
-            engage: self.engage && !self.clutch,
-        };
+    fn step(&mut self) {
+        let input = self.hand.input(&self.sw.ws.handle_home, self.s.ws.cycle, self.sw.ws.dt);
         self.sw.cycle(&mut self.s, &input, &mut self.events);
     }
 
+    fn frame(&mut self, stats: Stats, clients: usize) -> StateFrame {
+        self.frame_now(stats, clients)
+    }
+
+    fn state(&self) -> &'static str {
+        self.s.ws.slave.machine.state.crtk()
+    }
+
+    fn safety_events(&self) -> usize {
+        self.s.events.len()
+    }
+}
+
+impl Live {
     /// The state now, with what happened since the last call (events, notes).
-    pub fn frame(&mut self, stats: Stats, ws_clients: usize) -> StateFrame {
+    pub fn frame_now(&mut self, stats: Stats, ws_clients: usize) -> StateFrame {
         let ws = &self.sw.ws;
         let s = &self.s;
         let m = &s.ws.slave.machine;
         let slave = &ws.robot.slave;
-        let b = slave.bodies(&s.ws.slave.measured_cp);
         let v3 = |x: &Vector3<f64>| [x.x, x.y, x.z];
         let t_link = ws.link_time(&s.ws);
         let events = std::mem::take(&mut self.events);
@@ -295,23 +370,18 @@ impl Live {
             busy: m.is_busy,
             engaged: m.teleop_engaged,
             powered: s.powered,
-            clutch: self.clutch,
-            engage: self.engage,
-            grip: self.grip,
+            clutch: self.hand.clutch,
+            engage: self.hand.engage,
+            grip: self.hand.grip,
             scale: ws.teleop.position_scale,
             setpoint: s.ws.slave.setpoint,
             measured: s.ws.slave.measured,
             tip: v3(&slave.tip(&s.ws.slave.measured_cp)),
             setpoint_tip: v3(&slave.tip(&s.ws.slave.setpoint_cp)),
-            bodies: Bodies {
-                shaft: b.shaft.map(|x| v3(&x)),
-                jaws: b.jaws.map(|x| v3(&x)),
-                arm: b.arm.map(|x| v3(&x)),
-                legs: b.legs.map(|l| l.map(|x| v3(&x))),
-            },
+            bodies: Bodies::of(slave, &s.ws.slave.measured_cp),
             tool: pose(&s.ws.slave.measured_cp),
             handle: pose(&s.ws.master.master_cp),
-            hand: pose(&self.hand),
+            hand: pose(&self.hand.pose),
             hand_force: [s.ws.master.servo_cf[0], s.ws.master.servo_cf[1], s.ws.master.servo_cf[2]],
             contact_force: v3(&s.contact_vector),
             link_rtt_ms: s.ws.master.feedback.as_ref().map(|fb| (t_link - fb.acknowledged_sent) * 1e3),
@@ -444,6 +514,20 @@ pub struct Bodies {
     pub legs: [[[f64; 3]; 2]; 2],
 }
 
+impl Bodies {
+    /// The bodies of the slave at tool pose `g_ft` ([`fulcrum_kinematics::SlaveModel::bodies`]).
+    pub fn of(slave: &fulcrum_kinematics::SlaveModel, g_ft: &Se3) -> Self {
+        let b = slave.bodies(g_ft);
+        let v3 = |x: &Vector3<f64>| [x.x, x.y, x.z];
+        Self {
+            shaft: b.shaft.map(|x| v3(&x)),
+            jaws: b.jaws.map(|x| v3(&x)),
+            arm: b.arm.map(|x| v3(&x)),
+            legs: b.legs.map(|l| l.map(|x| v3(&x))),
+        }
+    }
+}
+
 /// What the console's server counted of the pages' messages.
 #[derive(Clone, Copy, Debug, Default, Serialize)]
 pub struct Stats {
@@ -529,6 +613,7 @@ pub struct StateFrame {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::console::Session;
 
     #[test]
     fn a_request_out_of_range_is_refused_by_its_key_and_value() {
@@ -549,18 +634,18 @@ mod tests {
     fn the_hand_moves_under_a_held_velocity_and_stops_at_the_deadman() {
         let sw = SafeWorkstation::new(fulcrum_kinematics::Robot::berkeley_ucsf_1999(), None).unwrap();
         let mut live = Live::new(sw, 1);
-        let home = live.hand.p;
+        let home = live.hand.pose.p;
         live.apply(Request::Move { v: [0.1, 0.0, 0.0], w: [0.0; 3] }, (Instant::now(), 0));
         let cycles = (2.0 * DEADMAN_S / live.sw.ws.dt) as usize;
         for _ in 0..cycles {
             live.step();
         }
         // It moved for the deadman's time, then held.
-        let moved = live.hand.p.x - home.x;
+        let moved = live.hand.pose.p.x - home.x;
         assert!((moved - 0.1 * DEADMAN_S).abs() < 0.1 * 2.0 * live.sw.ws.dt, "moved {moved} m");
-        assert_eq!(live.v, Vector3::zeros());
+        assert_eq!(live.hand.v, Vector3::zeros());
         let f = live.frame(Stats::default(), 1);
         assert_eq!(f.state, "DISABLED");
-        assert!((f.hand.p[0] - live.hand.p.x).abs() < 1e-12);
+        assert!((f.hand.p[0] - live.hand.pose.p.x).abs() < 1e-12);
     }
 }

@@ -4,6 +4,7 @@
 //! `docs/console.md` gives the protocol and the decisions.
 
 pub mod live;
+mod remote;
 mod replay;
 mod server;
 
@@ -44,6 +45,17 @@ pub struct ConsoleArgs {
     /// its 3D view and plots following; the workstation is not run.
     #[arg(long, value_name = "LOG")]
     replay: Option<PathBuf>,
+    /// Be the master side of a `fulcrum slave` at this Zenoh endpoint (e.g. `tcp/127.0.0.1:7447`)
+    /// instead of running the workstation here: the page drives the master, the slave's feedback
+    /// is what it shows.
+    #[arg(long, value_name = "ENDPOINT", conflicts_with = "replay")]
+    slave: Option<String>,
+    /// With `--slave`: the pairing secret both sides share (`fulcrum link pair`).
+    #[arg(long, value_name = "FILE", requires = "slave")]
+    secret: Option<PathBuf>,
+    /// With `--slave`: the arm (key expressions `fulcrum/<ARM>/...`).
+    #[arg(long, default_value = "arm1", value_name = "NAME")]
+    arm: String,
     /// Seed of the sensors' noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -76,6 +88,27 @@ fn web_dir(a: &ConsoleArgs) -> Result<PathBuf, String> {
     Ok(dir)
 }
 
+/// What the console drives: the workstation in this process ([`Live`]) or the master side of a
+/// `fulcrum slave` over the network ([`remote::Remote`]).
+pub trait Session {
+    /// Servo period (s).
+    fn dt(&self) -> f64;
+    /// Servo cycles done.
+    fn cycle(&self) -> u64;
+    /// Applies one request between servo cycles; `arrived` is when and at which cycle it came.
+    fn apply(&mut self, r: live::Request, arrived: (Instant, u64));
+    /// The operator's page went away.
+    fn operator_lost(&mut self);
+    /// One servo cycle.
+    fn step(&mut self);
+    /// The state for the pages, with what happened since the last frame.
+    fn frame(&mut self, stats: Stats, clients: usize) -> live::StateFrame;
+    /// The slave's CRTK state.
+    fn state(&self) -> &'static str;
+    /// Safety events so far.
+    fn safety_events(&self) -> usize;
+}
+
 /// The closing summary.
 #[derive(Serialize)]
 struct ConsoleSummary {
@@ -102,7 +135,7 @@ pub fn run(robot: &Robot, a: &ConsoleArgs) -> Result<(), String> {
         // The tissue of the log's scenario, where it is a built-in one that places tissue.
         let t = r.scenario.as_deref().and_then(fulcrum_sim::Scenario::built_in).and_then(|sc| sc.tissue());
         sw.tissue = t.map(|t| fulcrum_sim::campaign::scenario_tissue(&sw.ws, &t));
-    } else if a.tissue != "none" {
+    } else if a.tissue != "none" && a.slave.is_none() {
         let sc = fulcrum_sim::Scenario::resolve(&a.tissue, fulcrum_sim::jigsaws::Hand::Right, None, &robot.master)
             .map_err(|e| format!("--tissue {}: {e}", a.tissue))?;
         let t = sc
@@ -110,6 +143,15 @@ pub fn run(robot: &Robot, a: &ConsoleArgs) -> Result<(), String> {
             .ok_or_else(|| format!("--tissue {}: the scenario places no tissue (`none` for free space)", a.tissue))?;
         sw.tissue = Some(fulcrum_sim::campaign::scenario_tissue(&sw.ws, &t));
     }
+    let remote = match &a.slave {
+        Some(endpoint) => {
+            let secret = a.secret.as_deref().ok_or_else(|| {
+                format!("--slave {endpoint}: give --secret FILE, the pairing secret the slave was given")
+            })?;
+            Some(remote::Remote::open(robot, endpoint, &a.arm, secret, a.seed)?)
+        }
+        None => None,
+    };
     let token = (!a.bind.is_loopback()).then(server::new_token);
     let mut hello = live::hello(&sw, "operator");
     hello.replay = replay.as_ref().map(Replay::info);
@@ -149,9 +191,10 @@ pub fn run(robot: &Robot, a: &ConsoleArgs) -> Result<(), String> {
         let (app, stop) = (app.clone(), stop.clone());
         runtime.spawn(server::serve(listener, app, web, stop))
     };
-    let summary = match replay {
-        Some(r) => run_replay(&r, &sw, &app, &from_pages, &stop, a.duration),
-        None => run_live(Live::new(sw, a.seed), &app, &from_pages, &stop, a.duration),
+    let summary = match (replay, remote) {
+        (Some(r), _) => run_replay(&r, &sw, &app, &from_pages, &stop, a.duration),
+        (None, Some(m)) => run_live(m, &app, &from_pages, &stop, a.duration),
+        (None, None) => run_live(Live::new(sw, a.seed), &app, &from_pages, &stop, a.duration),
     };
     stop.store(true, Ordering::SeqCst);
     runtime.block_on(async {
@@ -180,13 +223,13 @@ pub fn run(robot: &Robot, a: &ConsoleArgs) -> Result<(), String> {
 /// The servo loop on the wall clock: the pages' requests applied between cycles, a frame to the
 /// pages every [`FRAME_EVERY`] cycles.
 fn run_live(
-    mut live: Live,
+    mut live: impl Session,
     app: &App,
     from_pages: &std::sync::mpsc::Receiver<ToLive>,
     stop: &AtomicBool,
     duration: Option<f64>,
 ) -> ConsoleSummary {
-    let dt = live.sw.ws.dt;
+    let dt = live.dt();
     let mut runner = Runner::new(Duration::from_secs_f64(dt));
     let start = Instant::now();
     let mut cycles = 0u64;
@@ -199,7 +242,7 @@ fn run_live(
         }
         live.step();
         cycles += 1;
-        app.cycle.store(live.s.ws.cycle, Ordering::Release);
+        app.cycle.store(live.cycle(), Ordering::Release);
         if cycles.is_multiple_of(FRAME_EVERY) {
             let frame = live.frame(app.stats(), app.clients());
             if let Ok(text) = serde_json::to_string(&frame) {
@@ -214,8 +257,8 @@ fn run_live(
         overruns: runner.overruns,
         rebased: runner.rebased,
         stats: app.stats(),
-        state: live.s.ws.slave.machine.state.crtk(),
-        safety_events: live.s.events.len(),
+        state: live.state(),
+        safety_events: live.safety_events(),
     }
 }
 

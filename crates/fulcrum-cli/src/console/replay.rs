@@ -154,7 +154,6 @@ impl Replay {
                 .unwrap_or(sw.ws.home_pose)
         };
         let (tool, target) = (fk(&m), fk(&sp));
-        let b = slave.bodies(&tool);
         let v3 = |x: &Vector3<f64>| [x.x, x.y, x.z];
         let handle = self.handle.as_ref().map_or(sw.ws.handle_home, |(ts, ps)| ps[at(ts, t)]);
         let sample = |s: &Option<(Vec<f64>, Vec<[f64; 3]>)>| s.as_ref().map_or([0.0; 3], |(ts, v)| v[at(ts, t)]);
@@ -194,12 +193,7 @@ impl Replay {
             measured: m,
             tip: v3(&slave.tip(&tool)),
             setpoint_tip: v3(&slave.tip(&target)),
-            bodies: Bodies {
-                shaft: b.shaft.map(|x| v3(&x)),
-                jaws: b.jaws.map(|x| v3(&x)),
-                arm: b.arm.map(|x| v3(&x)),
-                legs: b.legs.map(|l| l.map(|x| v3(&x))),
-            },
+            bodies: Bodies::of(slave, &tool),
             tool: pose(&tool),
             handle: pose(&handle),
             hand: pose(&handle),
