@@ -84,6 +84,11 @@ const distance = (a, b) => Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]);
 test("the page loads, renders the slave, and drives it through its own buttons and keys", async () => {
   const c = await startConsole(["--port", "0"]);
   const page = await browser.newPage({ viewport: { width: 1280, height: 800 } });
+  // A gamepad for the Gamepad API, its sticks set by the test (headless Chromium has none).
+  await page.addInitScript(() => {
+    window.testPad = { id: "test pad (standard mapping)", axes: [0, 0, 0, 0], buttons: Array.from({ length: 17 }, () => ({ value: 0, pressed: false })) };
+    navigator.getGamepads = () => [window.testPad];
+  });
   try {
     await page.goto(c.url);
     await until(page, () => window.fulcrum.hello && window.fulcrum.last, "the first state");
@@ -118,6 +123,14 @@ test("the page loads, renders the slave, and drives it through its own buttons a
     await page.waitForTimeout(500);
     const dragged = await tip(page);
     assert.ok(distance(after, dragged) > 2e-3, `the tip moved ${distance(after, dragged)} m under the drag`);
+    // The gamepad's left stick moves it too, and the page names the pad.
+    assert.match(await page.textContent("#gamepad"), /test pad/);
+    await page.evaluate(() => (window.testPad.axes[0] = 0.8));
+    await page.waitForTimeout(1000);
+    await page.evaluate(() => (window.testPad.axes[0] = 0));
+    await page.waitForTimeout(500);
+    const padded = await tip(page);
+    assert.ok(distance(dragged, padded) > 2e-3, `the tip moved ${distance(dragged, padded)} m under the gamepad`);
     await page.screenshot({ path: path.join(shots, "console.png") });
     // The emergency stop (Space): the slave is stopped and unpowered, and the page says so.
     await page.keyboard.press("Space");
