@@ -772,21 +772,37 @@ pub struct PlotArgs {
 }
 
 pub fn plot_log(a: &PlotArgs) -> Result<(), String> {
-    let bytes = std::fs::read(&a.log).map_err(|e| format!("{}: {e}", a.log.display()))?;
-    let trace = record::read_tracking(&bytes).map_err(|e| format!("{}: {e}", a.log.display()))?;
+    let shown = a.log.display();
+    let bytes = std::fs::read(&a.log).map_err(|e| format!("{shown}: {e}"))?;
+    // A setup's log holds each arm under its name: a plot per arm, named as `sim --setup` names it.
+    let arms = record::log_arms(&bytes).map_err(|e| format!("{shown}: {e}"))?;
+    let arms = if arms.is_empty() { vec![String::new()] } else { arms };
     let dir = a.out.clone().unwrap_or_else(|| a.log.parent().map(Path::to_path_buf).unwrap_or_default());
     std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let name = a.log.file_stem().map_or("log".into(), |s| s.to_string_lossy().into_owned());
-    let files =
-        plot::png_and_svg(&dir.join("tracking"), (1400, 1400), &TrackingFigure { trace: &trace, title: &name })?;
-    println!("{} cycles read; wrote {} and {}", trace.len(), files[0].display(), files[1].display());
-    let bad =
-        trace.setpoint.iter().chain(&trace.measured).chain(&trace.actual).flatten().filter(|x| !x.is_finite()).count();
-    if bad > 0 {
-        eprintln!(
-            "{}: {bad} joint values are not finite (logged as null: a failed sensor or an injected fault); drawn as gaps",
-            a.log.display()
-        );
+    for arm in &arms {
+        let trace = record::read_arm_tracking(&bytes, arm).map_err(|e| format!("{shown}: {e}"))?;
+        let (file, title) = if arm.is_empty() {
+            ("tracking".to_string(), name.clone())
+        } else {
+            (format!("tracking-{arm}"), format!("{name}: {arm}"))
+        };
+        let files = plot::png_and_svg(&dir.join(file), (1400, 1400), &TrackingFigure { trace: &trace, title: &title })?;
+        let of = if arm.is_empty() { String::new() } else { format!(" of {arm}") };
+        println!("{} cycles{of} read; wrote {} and {}", trace.len(), files[0].display(), files[1].display());
+        let bad = trace
+            .setpoint
+            .iter()
+            .chain(&trace.measured)
+            .chain(&trace.actual)
+            .flatten()
+            .filter(|x| !x.is_finite())
+            .count();
+        if bad > 0 {
+            eprintln!(
+                "{shown}{of}: {bad} joint values are not finite (logged as null: a failed sensor or an injected fault); drawn as gaps"
+            );
+        }
     }
     Ok(())
 }

@@ -848,6 +848,15 @@ fn sim_runs_a_setup_of_two_arms_and_refuses_what_does_not_fit_it() {
         assert!(topics.contains_key(t), "{t}: {:?}", topics.keys().collect::<Vec<_>>());
     }
     assert!(!topics.contains_key("/slave/measured_js"));
+    // `fulcrum plot` redraws each arm's page from the setup's log.
+    let replot = dir.join("replot");
+    let out = fulcrum(&["plot", dir.join("run.mcap").to_str().unwrap(), "--out", replot.to_str().unwrap()], "");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(said.contains("of arm1 read") && said.contains("of arm2 read"), "{said}");
+    for f in ["tracking-arm1.png", "tracking-arm2.svg"] {
+        assert!(replot.join(f).exists(), "{f}");
+    }
     std::fs::remove_dir_all(&dir).ok();
     // Refusals name what is wrong.
     for (args, says) in [

@@ -356,3 +356,33 @@ fn the_console_drives_a_slave_process_over_zenoh_and_its_stop_crosses_the_link()
     let _ = slave.wait();
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_setup_s_log_is_played_back_by_arm_and_an_unknown_arm_is_refused_naming_the_arms() {
+    let dir = std::env::temp_dir().join(format!("fulcrum-console-setup-log-{}", std::process::id()));
+    let out = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args(["sim", "--setup", "bimanual", "--scenario", "bimanual-suturing", "--duration", "0.5", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let log = dir.join("run.mcap");
+    let run = |arm: &str| {
+        Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+            .args(["console", "--port", "0", "--json", "--duration", "0.3", "--arm", arm, "--replay"])
+            .arg(&log)
+            .arg("--web")
+            .arg(web("setup-log"))
+            .output()
+            .unwrap()
+    };
+    let bad = run("arm9");
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("the log holds the arms arm1, arm2") && err.contains("--arm"), "{err}");
+    let good = run("arm2");
+    assert!(good.status.success(), "{}", String::from_utf8_lossy(&good.stderr));
+    let summary: Value = serde_json::from_str(String::from_utf8_lossy(&good.stdout).lines().last().unwrap()).unwrap();
+    assert!(summary["cycles"].as_u64().unwrap() > 0, "{summary}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -724,32 +724,64 @@ fn json_column(values: &[Option<serde_json::Value>]) -> Column {
 /// The tracking trace read back from a log: time, setpoint, measured and actual joints of every
 /// cycle, and whether teleoperation was engaged.
 pub fn read_tracking(bytes: &[u8]) -> Result<crate::metrics::Trace, RecordError> {
+    read_arm_tracking(bytes, "")
+}
+
+/// The arms a log holds, by the prefix of their topics: `[""]` for a one-arm log, the arms'
+/// names (`arm1`, `arm2`) for a setup's ([`McapRecorder::with_arms`]).
+pub fn log_arms(bytes: &[u8]) -> Result<Vec<String>, RecordError> {
+    let summary = mcap::Summary::read(bytes)?;
+    let mut arms: Vec<String> = match &summary {
+        Some(s) => s
+            .channels
+            .values()
+            .filter_map(|c| c.topic.strip_suffix("/slave/setpoint_js"))
+            .map(|p| p.trim_start_matches('/').to_string())
+            .collect(),
+        None => {
+            let mut seen = std::collections::BTreeSet::new();
+            for m in mcap::MessageStream::new(bytes)? {
+                if let Some(p) = m?.channel.topic.strip_suffix("/slave/setpoint_js") {
+                    seen.insert(p.trim_start_matches('/').to_string());
+                }
+            }
+            seen.into_iter().collect()
+        }
+    };
+    arms.sort();
+    arms.dedup();
+    Ok(arms)
+}
+
+/// [`read_tracking`] of one arm of a setup's log, its topics under `/arm` (`""`: a one-arm log).
+pub fn read_arm_tracking(bytes: &[u8], arm: &str) -> Result<crate::metrics::Trace, RecordError> {
+    let prefix = if arm.is_empty() { String::new() } else { format!("/{arm}") };
+    let topic = |name: &str| format!("{prefix}/slave/{name}");
+    let names = [topic("setpoint_js"), topic("measured_js"), topic("actual_js"), topic("operating_state")];
     let mut setpoints: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
     let mut measured: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
     let mut actual: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
     let mut engaged: BTreeMap<u64, bool> = BTreeMap::new();
     for m in mcap::MessageStream::new(bytes)? {
         let m = m?;
-        match m.channel.topic.as_str() {
-            "/slave/setpoint_js" => {
-                setpoints.insert(m.log_time, serde_json::from_slice::<JointStateRead>(&m.data)?.position);
-            }
-            "/slave/measured_js" => {
-                measured.insert(m.log_time, serde_json::from_slice::<JointStateRead>(&m.data)?.position);
-            }
-            "/slave/actual_js" => {
-                actual.insert(m.log_time, serde_json::from_slice::<JointStateRead>(&m.data)?.position);
-            }
-            "/slave/operating_state" => {
+        let Some(k) = names.iter().position(|n| *n == m.channel.topic) else { continue };
+        let joints = |into: &mut BTreeMap<u64, Vec<f64>>| -> Result<(), RecordError> {
+            into.insert(m.log_time, serde_json::from_slice::<JointStateRead>(&m.data)?.position);
+            Ok(())
+        };
+        match k {
+            0 => joints(&mut setpoints)?,
+            1 => joints(&mut measured)?,
+            2 => joints(&mut actual)?,
+            _ => {
                 let v: serde_json::Value = serde_json::from_slice(&m.data)?;
                 engaged.insert(m.log_time, v["teleop_engaged"].as_bool().unwrap_or(false));
             }
-            _ => {}
         }
     }
-    for (topic, messages) in [("setpoint_js", &setpoints), ("measured_js", &measured), ("actual_js", &actual)] {
+    for (name, messages) in names.iter().zip([&setpoints, &measured, &actual]) {
         if messages.is_empty() {
-            return Err(RecordError::Content(format!("the log has no /slave/{topic} messages")));
+            return Err(RecordError::Content(format!("the log has no {name} messages")));
         }
     }
     let mut trace = crate::metrics::Trace::default();

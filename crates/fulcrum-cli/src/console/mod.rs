@@ -53,7 +53,8 @@ pub struct ConsoleArgs {
     /// With `--slave`: the pairing secret both sides share (`fulcrum link pair`).
     #[arg(long, value_name = "FILE", requires = "slave")]
     secret: Option<PathBuf>,
-    /// With `--slave`: the arm (key expressions `fulcrum/<ARM>/...`).
+    /// With `--slave`: the arm (key expressions `fulcrum/<ARM>/...`); with `--replay` of a setup's
+    /// log, the arm played back.
     #[arg(long, default_value = "arm1", value_name = "NAME")]
     arm: String,
     /// Seed of the sensors' noise.
@@ -130,7 +131,7 @@ pub fn run(robot: &Robot, a: &ConsoleArgs) -> Result<(), String> {
     }
     let web = web_dir(a)?;
     let mut sw = SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?;
-    let replay = a.replay.as_deref().map(Replay::open).transpose()?;
+    let replay = a.replay.as_deref().map(|log| Replay::open(log, &a.arm)).transpose()?;
     if let Some(r) = &replay {
         // The tissue of the log's scenario, where it is a built-in one that places tissue.
         let t = r.scenario.as_deref().and_then(fulcrum_sim::Scenario::built_in).and_then(|sc| sc.tissue());

@@ -8,7 +8,7 @@ use std::path::Path;
 use fulcrum_kinematics::SlaveJoints;
 use fulcrum_kinematics::se3::Se3;
 use fulcrum_sim::metrics::Trace;
-use fulcrum_sim::record::{Column, Topic, read_metadata, read_topics, read_tracking};
+use fulcrum_sim::record::{Column, Topic, log_arms, read_arm_tracking, read_metadata, read_topics};
 use fulcrum_sim::safety::SafeWorkstation;
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use serde::Serialize;
@@ -78,16 +78,30 @@ fn at(times: &[f64], t: f64) -> usize {
 }
 
 impl Replay {
-    /// Reads a log; an error names the file and what is missing.
-    pub fn open(path: &Path) -> Result<Self, String> {
+    /// Reads a log, of arm `arm` where it is a setup's (a one-arm log has one); an error names the
+    /// file and what is missing.
+    pub fn open(path: &Path, arm: &str) -> Result<Self, String> {
         let name = path.display();
         let bytes = std::fs::read(path).map_err(|e| format!("--replay {name}: {e}"))?;
-        let trace = read_tracking(&bytes).map_err(|e| format!("--replay {name}: {e}"))?;
+        let arms = log_arms(&bytes).map_err(|e| format!("--replay {name}: {e}"))?;
+        let arm = match arms.as_slice() {
+            [one] if one.is_empty() => "",
+            _ if arms.iter().any(|a| a == arm) => arm,
+            _ => {
+                return Err(format!(
+                    "--replay {name}: the log holds the arms {}: choose one with --arm",
+                    arms.join(", ")
+                ));
+            }
+        };
+        let prefix = if arm.is_empty() { String::new() } else { format!("/{arm}") };
+        let topic = |t: &str| format!("{prefix}{t}");
+        let trace = read_arm_tracking(&bytes, arm).map_err(|e| format!("--replay {name}: {e}"))?;
         if trace.time.is_empty() {
             return Err(format!("--replay {name}: the log has no cycle with setpoint, measured and true joints"));
         }
         let topics = read_topics(&bytes).map_err(|e| format!("--replay {name}: {e}"))?;
-        let handle = topics.get("/master/measured_cp").and_then(|t| {
+        let handle = topics.get(&topic("/master/measured_cp")).and_then(|t| {
             let (times, p) = vectors(t, "pose.position")?;
             let q = ["w", "x", "y", "z"].map(|c| numbers(t, &format!("pose.orientation.{c}")));
             let (w, x, y, z) = (q[0]?, q[1]?, q[2]?, q[3]?);
@@ -102,7 +116,7 @@ impl Replay {
             Some((times, poses))
         });
         let states: Vec<(f64, String, bool, bool, bool)> = topics
-            .get("/slave/operating_state")
+            .get(&topic("/slave/operating_state"))
             .and_then(|t| {
                 let s = texts(t, "state")?;
                 let (homed, busy, engaged) = (bools(t, "is_homed")?, bools(t, "is_busy")?, bools(t, "teleop_engaged")?);
@@ -114,18 +128,19 @@ impl Replay {
             })
             .unwrap_or_default();
         let mut logs: Vec<(f64, String, bool)> = Vec::new();
-        for (topic, safety) in [("/events", false), ("/safety/events", true)] {
-            if let Some(t) = topics.get(topic)
+        for (t, safety) in [("/events", false), ("/safety/events", true)] {
+            if let Some(t) = topics.get(&topic(t))
                 && let Some(m) = texts(t, "message")
             {
                 logs.extend(m.iter().enumerate().map(|(k, m)| (t.log_time[k], m.clone().unwrap_or_default(), safety)));
             }
         }
         logs.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let contact = topics.get("/slave/measured_cf").and_then(|t| vectors(t, "wrench.force"));
-        let hand_force = topics.get("/master/servo_cf").and_then(|t| vectors(t, "wrench.force"));
+        let contact = topics.get(&topic("/slave/measured_cf")).and_then(|t| vectors(t, "wrench.force"));
+        let hand_force = topics.get(&topic("/master/servo_cf")).and_then(|t| vectors(t, "wrench.force"));
         Ok(Self {
-            file: path.file_name().map_or_else(|| name.to_string(), |f| f.to_string_lossy().into_owned()),
+            file: path.file_name().map_or_else(|| name.to_string(), |f| f.to_string_lossy().into_owned())
+                + &if arm.is_empty() { String::new() } else { format!(" ({arm})") },
             scenario: read_metadata(&bytes).map_err(|e| format!("--replay {name}: {e}"))?.remove("scenario"),
             trace,
             handle,
