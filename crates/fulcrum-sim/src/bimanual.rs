@@ -445,23 +445,19 @@ impl Bimanual {
             .collect()
     }
 
-    /// One servo cycle of every arm, each judged against the others' bodies at the cycle's start.
-    /// Within the cycle an arm reads nothing of another's but that snapshot, so the arms step at
-    /// once on rayon's threads and the result is the same as one after the other.
+    /// One servo cycle of every arm, in the setup's order, each judged against the others'
+    /// bodies at the cycle's start.
     pub fn cycle(
         &self,
         states: &mut [ArmState],
         inputs: &[crate::workstation::OperatorInput],
         events: &mut [Vec<TimedEvent>],
     ) -> Vec<Snapshot> {
-        use rayon::prelude::*;
         let snapshot = self.snapshot(states);
-        let step = |(k, (s, ev)): (usize, (&mut ArmState, &mut Vec<TimedEvent>))| {
-            let sw = &self.arms[k];
+        for (k, sw) in self.arms.iter().enumerate() {
             let stage = Guarded { sw, me: k, snapshot: &snapshot, setup: &self.setup };
-            sw.ws.cycle_with(&stage, s, &inputs[k], ev);
-        };
-        states.par_iter_mut().zip(events.par_iter_mut()).enumerate().for_each(step);
+            sw.ws.cycle_with(&stage, &mut states[k], &inputs[k], &mut events[k]);
+        }
         snapshot
     }
 }
