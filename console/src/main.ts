@@ -24,8 +24,10 @@ interface Exposed {
   reconnects: number;
   wsRttMs: number | null;
   messages: string[];
+  /** Other arms the 3D view draws (a setup's replay). */
+  otherArms: number;
 }
-const exposed: Exposed = { hello: null, last: null, connected: false, connects: 0, reconnects: 0, wsRttMs: null, messages: [] };
+const exposed: Exposed = { hello: null, last: null, connected: false, connects: 0, reconnects: 0, wsRttMs: null, messages: [], otherArms: 0 };
 (window as unknown as { fulcrum: Exposed }).fulcrum = exposed;
 
 const $ = <T extends HTMLElement>(id: string) => document.getElementById(id) as T;
@@ -121,6 +123,7 @@ function onState(s: StateFrame) {
   if (document.activeElement !== scale) scale.value = String(s.scale);
   $("clutch").classList.toggle("held", s.clutch);
   scene.update(s);
+  exposed.otherArms = scene.otherArms;
   if (s.playing !== null) {
     const tl = $<HTMLInputElement>("timeline");
     if (!scrubbing) tl.value = String(s.t);

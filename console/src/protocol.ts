@@ -68,7 +68,7 @@ export interface StateFrame {
   measured: number[];
   tip: Vec3;
   setpoint_tip: Vec3;
-  bodies: { shaft: [Vec3, Vec3]; jaws: [Vec3, Vec3]; arm: [Vec3, Vec3]; legs: [[Vec3, Vec3], [Vec3, Vec3]] };
+  bodies: Bodies;
   tool: Pose;
   handle: Pose;
   hand: Pose;
@@ -83,6 +83,15 @@ export interface StateFrame {
   clients: number;
   /** A replay: whether it plays; null when live. */
   playing: boolean | null;
+  /** A setup's replay: the other arms, in this arm's fulcrum frame. */
+  others: { name: string; bodies: Bodies }[];
+}
+
+export interface Bodies {
+  shaft: [Vec3, Vec3];
+  jaws: [Vec3, Vec3];
+  arm: [Vec3, Vec3];
+  legs: [[Vec3, Vec3], [Vec3, Vec3]];
 }
 
 export interface History {

@@ -5,7 +5,7 @@
 
 import * as THREE from "three";
 import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
-import type { Hello, Pose, StateFrame, Vec3 } from "./protocol";
+import type { Bodies, Hello, Pose, StateFrame, Vec3 } from "./protocol";
 
 /** Where the master's handle is drawn, in F (m): beside the patient, outside the body. */
 const HANDLE_ORIGIN = new THREE.Vector3(0.18, 0, -0.12);
@@ -59,6 +59,8 @@ export class Scene {
   private inclusion: THREE.Mesh | null = null;
   private boundary: THREE.Group | null = null;
   private tissue: THREE.Group | null = null;
+  /** A setup's other arms: shaft, jaws, arm and the two legs each. */
+  private readonly others = new Map<string, Rod[]>();
   private rFm = new THREE.Matrix4();
   private handleHome = new THREE.Vector3();
 
@@ -195,8 +197,38 @@ export class Scene {
     mesh.quaternion.setFromRotationMatrix(this.rFm.clone().multiply(rotation(pose.r)));
   }
 
+  /** The rods of another arm, made the first time it is seen. */
+  private other(name: string): Rod[] {
+    let rods = this.others.get(name);
+    if (!rods) {
+      rods = [
+        new Rod(0.0025, 0x9aa5ce, this.f),
+        new Rod(0.0018, 0xe0af68, this.f),
+        new Rod(0.005, 0x565f89, this.f),
+        new Rod(0.004, 0x565f89, this.f),
+        new Rod(0.004, 0x565f89, this.f),
+      ];
+      this.others.set(name, rods);
+    }
+    return rods;
+  }
+
+  /** How many other arms are drawn. */
+  get otherArms(): number {
+    return this.others.size;
+  }
+
   /** Moves everything to a state frame. */
   update(s: StateFrame) {
+    for (const o of s.others ?? []) {
+      const [shaft, jaws, arm, leg0, leg1] = this.other(o.name);
+      const b: Bodies = o.bodies;
+      shaft.set(v3(b.shaft[0]), v3(b.shaft[1]));
+      jaws.set(v3(b.jaws[0]), v3(b.jaws[1]));
+      arm.set(v3(b.arm[0]), v3(b.arm[1]));
+      leg0.set(v3(b.legs[0][0]), v3(b.legs[0][1]));
+      leg1.set(v3(b.legs[1][0]), v3(b.legs[1][1]));
+    }
     const b = s.bodies;
     this.legs[0].set(v3(b.legs[0][0]), v3(b.legs[0][1]));
     this.legs[1].set(v3(b.legs[1][0]), v3(b.legs[1][1]));

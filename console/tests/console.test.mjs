@@ -251,3 +251,28 @@ test("a run's log plays back, and the timeline scrubs it with the 3D view and pl
     fs.rmSync(dir, { recursive: true, force: true });
   }
 });
+
+test("a setup's log plays back one arm with the other arm drawn beside it", async () => {
+  const dir = fs.mkdtempSync(path.join(os.tmpdir(), "fulcrum-replay-setup-"));
+  execFileSync(bin, ["sim", "--setup", "bimanual", "--scenario", "bimanual-suturing", "--duration", "3", "--out", dir], { stdio: "ignore" });
+  const c = await startConsole(["--port", "0", "--replay", path.join(dir, "run.mcap"), "--arm", "arm2"]);
+  const page = await browser.newPage({ viewport: { width: 1280, height: 800 } });
+  try {
+    await page.goto(c.url);
+    await until(page, () => window.fulcrum.last && window.fulcrum.otherArms === 1, "the other arm drawn");
+    assert.equal(await page.evaluate(() => window.fulcrum.hello.replay.file), "run.mcap (arm2)");
+    const other = await page.evaluate(() => window.fulcrum.last.others[0]);
+    assert.equal(other.name, "arm1");
+    // The other arm's instrument is in this arm's frame: its shaft passes its own port, 200 mm
+    // across the patient from this arm's fulcrum (the setup's ports at x = -100 and +100 mm).
+    const [a, b] = other.bodies.shaft;
+    assert.ok(a.concat(b).every(Number.isFinite), JSON.stringify(other));
+    const mine = await page.evaluate(() => window.fulcrum.last.bodies.shaft);
+    assert.ok(distance(a, mine[0]) > 0.05, `the two shafts' bases are ${distance(a, mine[0])} m apart`);
+    await page.screenshot({ path: path.join(shots, "replay-setup.png") });
+  } finally {
+    await page.close();
+    await stop(c);
+    fs.rmSync(dir, { recursive: true, force: true });
+  }
+});

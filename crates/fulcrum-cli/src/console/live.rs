@@ -392,6 +392,7 @@ impl Live {
             stats,
             clients: ws_clients,
             playing: None,
+            others: Vec::new(),
         }
     }
 }
@@ -517,8 +518,16 @@ pub struct Bodies {
 impl Bodies {
     /// The bodies of the slave at tool pose `g_ft` ([`fulcrum_kinematics::SlaveModel::bodies`]).
     pub fn of(slave: &fulcrum_kinematics::SlaveModel, g_ft: &Se3) -> Self {
+        Self::of_in(slave, g_ft, &Se3::identity())
+    }
+
+    /// [`Bodies::of`], moved by `g` (another frame's points in this one's).
+    pub fn of_in(slave: &fulcrum_kinematics::SlaveModel, g_ft: &Se3, g: &Se3) -> Self {
         let b = slave.bodies(g_ft);
-        let v3 = |x: &Vector3<f64>| [x.x, x.y, x.z];
+        let v3 = |x: &Vector3<f64>| {
+            let y = g.transform_point(x);
+            [y.x, y.y, y.z]
+        };
         Self {
             shaft: b.shaft.map(|x| v3(&x)),
             jaws: b.jaws.map(|x| v3(&x)),
@@ -608,6 +617,17 @@ pub struct StateFrame {
     pub clients: usize,
     /// A replay: whether it plays (none: live).
     pub playing: Option<bool>,
+    /// A setup's replay: the other arms' bodies, in this arm's fulcrum frame.
+    pub others: Vec<OtherArm>,
+}
+
+/// Another arm of a setup, as the page draws it beside the arm played back.
+#[derive(Clone, Debug, Serialize)]
+pub struct OtherArm {
+    /// Its name.
+    pub name: String,
+    /// Its bodies, in the played arm's fulcrum frame.
+    pub bodies: Bodies,
 }
 
 #[cfg(test)]

@@ -130,8 +130,10 @@ pub fn run(robot: &Robot, a: &ConsoleArgs) -> Result<(), String> {
         return Err(format!("--duration {d}: must be longer than 0 and at most 86400 s (a day)"));
     }
     let web = web_dir(a)?;
-    let mut sw = SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?;
     let replay = a.replay.as_deref().map(|log| Replay::open(log, &a.arm)).transpose()?;
+    // A setup's log is drawn with its arm's own robot.
+    let robot = replay.as_ref().and_then(|r| r.robot.as_ref()).unwrap_or(robot);
+    let mut sw = SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?;
     if let Some(r) = &replay {
         // The tissue of the log's scenario, where it is a built-in one that places tissue.
         let t = r.scenario.as_deref().and_then(fulcrum_sim::Scenario::built_in).and_then(|sc| sc.tissue());

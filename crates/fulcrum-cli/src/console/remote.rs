@@ -176,6 +176,7 @@ impl super::Session for Remote {
             stats,
             clients,
             playing: None,
+            others: Vec::new(),
         }
     }
 

@@ -13,10 +13,22 @@ use fulcrum_sim::safety::SafeWorkstation;
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use serde::Serialize;
 
-use super::live::{Bodies, PLOT_WINDOW_S, StateFrame, Stats, pose};
+use super::live::{Bodies, OtherArm, PLOT_WINDOW_S, StateFrame, Stats, pose};
+
+/// Another arm of a setup's log, played beside the chosen one.
+struct Other {
+    name: String,
+    robot: fulcrum_kinematics::Robot,
+    /// Its fulcrum frame in the played arm's: `g_PF(played)^-1 g_PF(other)`.
+    to_played: Se3,
+    trace: Trace,
+}
 
 /// A log opened for playback.
 pub struct Replay {
+    /// The robot of the arm played back, where the log is a setup's (its setup names it).
+    pub robot: Option<fulcrum_kinematics::Robot>,
+    others: Vec<Other>,
     /// The log's file name.
     pub file: String,
     /// The scenario the log's metadata names, if any.
@@ -97,6 +109,25 @@ impl Replay {
         let prefix = if arm.is_empty() { String::new() } else { format!("/{arm}") };
         let topic = |t: &str| format!("{prefix}{t}");
         let trace = read_arm_tracking(&bytes, arm).map_err(|e| format!("--replay {name}: {e}"))?;
+        let meta = read_metadata(&bytes).map_err(|e| format!("--replay {name}: {e}"))?;
+        // A setup's log: the setup its metadata names places the other arms (a setup that no
+        // longer resolves leaves them out).
+        let setup = meta.get("setup").and_then(|s| fulcrum_sim::setup::Setup::resolve(s).ok());
+        let played = setup.as_ref().and_then(|st| st.arms.iter().find(|a| a.name == arm));
+        let mut others = Vec::new();
+        if let (Some(st), Some(me)) = (&setup, played) {
+            for other in st.arms.iter().filter(|a| a.name != arm) {
+                let Ok(trace) = read_arm_tracking(&bytes, &other.name) else { continue };
+                others.push(Other {
+                    name: other.name.clone(),
+                    robot: other.robot.clone(),
+                    to_played: me.port.inverse().compose(&other.port),
+                    trace,
+                });
+            }
+        }
+        let robot = played.map(|a| a.robot.clone());
+        let scenario = meta.get(&format!("{arm}.scenario")).or_else(|| meta.get("scenario")).cloned();
         if trace.time.is_empty() {
             return Err(format!("--replay {name}: the log has no cycle with setpoint, measured and true joints"));
         }
@@ -141,7 +172,9 @@ impl Replay {
         Ok(Self {
             file: path.file_name().map_or_else(|| name.to_string(), |f| f.to_string_lossy().into_owned())
                 + &if arm.is_empty() { String::new() } else { format!(" ({arm})") },
-            scenario: read_metadata(&bytes).map_err(|e| format!("--replay {name}: {e}"))?.remove("scenario"),
+            scenario,
+            robot,
+            others,
             trace,
             handle,
             state_times: states.iter().map(|s| s.0).collect(),
@@ -222,6 +255,16 @@ impl Replay {
             stats,
             clients,
             playing: None,
+            others: self
+                .others
+                .iter()
+                .map(|o| {
+                    let q = o.trace.measured[at(&o.trace.time, t)];
+                    let j = SlaveJoints::from_array(std::array::from_fn(|k| q[k]));
+                    let g = o.robot.slave.fk(&j, None, &sw.ws.newton).map_or(sw.ws.home_pose, |f| f.g_ft);
+                    OtherArm { name: o.name.clone(), bodies: Bodies::of_in(&o.robot.slave, &g, &o.to_played) }
+                })
+                .collect(),
         }
     }
 
