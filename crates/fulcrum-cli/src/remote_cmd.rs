@@ -15,6 +15,7 @@ use fulcrum_link::auth::Key;
 use fulcrum_link::net::{NetLink, NetOptions, wall_clock};
 use fulcrum_link::sim::{Impairment, SimLink};
 use fulcrum_link::{Direction, Frame};
+use fulcrum_sim::metrics::max_nan;
 use fulcrum_sim::record::{McapRecorder, Recorder};
 use fulcrum_sim::remote::{
     MAX_FRAMES_PER_CYCLE, REPORTS, Reporter, ScriptedOperator, master_tick, quantile, slave_tick, take_arrived,
@@ -296,11 +297,11 @@ pub fn slave(robot: &Robot, robot_given: bool, a: &SlaveArgs) -> Result<(), Stri
             anchor = None;
         } else if was_engaged {
             let a = *anchor.get_or_insert(s.tip);
-            max_motion = max_motion.max((s.tip - a).norm());
+            max_motion = max_nan(max_motion, (s.tip - a).norm());
         }
-        max_step = max_step.max((s.ws.slave.setpoint_cp.p - last_setpoint).norm());
+        max_step = max_nan(max_step, (s.ws.slave.setpoint_cp.p - last_setpoint).norm());
         let f = &s.ws.slave.measured_cf;
-        max_force = max_force.max((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt());
+        max_force = max_nan(max_force, (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt());
         last_setpoint = s.ws.slave.setpoint_cp.p;
         let now = (s.ws.slave.machine.state, engaged);
         if now != shown {
@@ -461,7 +462,7 @@ impl MasterArm {
             return;
         }
         let f = &self.s.master.servo_cf;
-        self.max_hand = self.max_hand.max((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt());
+        self.max_hand = max_nan(self.max_hand, (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt());
         // The round trip of each exchange the master side measured the clocks on: a command of
         // its own that the slave's feedback echoed, once.
         if let Some((t1, t4)) = self.s.master.clock.last_exchange

@@ -27,6 +27,7 @@ use fulcrum_plant::PlantInput;
 use fulcrum_safety::{Check, Response, SafetyEvent};
 use serde::Serialize;
 
+use crate::metrics::min_nan;
 use crate::record::{ArmsRecorder, RecordError};
 use crate::run::{RunOptions, SessionOptions, Summary, operator_input, power_up, summarise, total_cycles};
 use crate::safety::{SafeState, SafeWorkstation};
@@ -611,11 +612,6 @@ pub fn run<R: ArmsRecorder>(
         collision_events,
     };
     Ok(BimanualOutput { summary, traces, states })
-}
-
-/// The lesser, NaN winning: a distance that failed is never taken for clear.
-fn min_nan(a: f64, b: f64) -> f64 {
-    if b < a || b.is_nan() { b } else { a }
 }
 
 #[cfg(test)]

@@ -117,6 +117,17 @@ impl Trace {
     }
 }
 
+/// The lesser, NaN winning: a distance that failed is never taken for clear.
+pub fn min_nan(a: f64, b: f64) -> f64 {
+    if b < a || b.is_nan() { b } else { a }
+}
+
+/// The greater, NaN winning: a worst case that could not be measured is not hidden by the others
+/// (`f64::max` takes the number over a NaN).
+pub fn max_nan(a: f64, b: f64) -> f64 {
+    if b > a || b.is_nan() { b } else { a }
+}
+
 /// The unit of servo joint `k` in eq. (44) and the factor from SI to it: mm for the linear joints
 /// and the gripper, deg for the angles.
 pub fn unit(k: usize) -> (&'static str, f64) {
@@ -191,4 +202,18 @@ pub fn joint_tracking(tr: &Trace, m: Measure, k: usize, dt: f64, max_lag: usize)
         }
     }
     Some(JointTracking { rms, max, latency: lag * dt, rms_aligned: best_rms, motion_rms })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_nan_winning_extremes_keep_a_nan() {
+        assert_eq!(max_nan(1.0, 2.0), 2.0);
+        assert!(max_nan(f64::NAN, 2.0).is_nan() && max_nan(2.0, f64::NAN).is_nan());
+        assert_eq!(min_nan(1.0, 2.0), 1.0);
+        assert!(min_nan(f64::NAN, 2.0).is_nan() && min_nan(2.0, f64::NAN).is_nan());
+        assert_eq!(f64::NAN.max(2.0), 2.0, "what f64::max does, and these do not");
+    }
 }
