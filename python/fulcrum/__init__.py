@@ -48,6 +48,7 @@ __all__ = [
     "master_jacobian",
     "read_log",
     "run",
+    "run_setup",
     "scenarios",
     "sweep",
     "sweep_file",
@@ -439,6 +440,29 @@ def run(
     """A scenario's summary, as ``fulcrum [--robot R] sim --scenario S --duration D --seed N
     [--architecture A] --json`` gives it (equal but for the wall-clock ``realtime_factor``)."""
     return Workstation(robot, seed=seed, safety=safety).run(scenario, duration, log, architecture)
+
+
+def run_setup(
+    setup: PathLike = "bimanual",
+    scenario: PathLike = "bimanual-suturing",
+    duration: Optional[float] = None,
+    seed: int = 1,
+    log: Optional[PathLike] = None,
+    architecture: Optional[str] = None,
+) -> dict:
+    """A setup of several arms (a built-in setup's name or a setup file, docs/bimanual.md) run on a
+    two-handed scenario, a one-handed one on both hands, or a JIGSAWS recording's two hands: the
+    summary as ``fulcrum sim --setup SETUP --scenario SCENARIO --duration D --seed N --json`` gives
+    it (equal but for the wall-clock ``realtime_factor``): ``arms`` (each arm's one-arm summary by
+    name), ``min_instrument_distance_mm``, ``min_stage_distance_mm``, ``collision_events``. ``log``
+    writes the run's MCAP log, each arm's topics under its name. A bad setup, scenario or duration
+    raises ``ValueError`` naming it. The GIL is released while it runs."""
+    if duration is not None:
+        duration = float(duration)
+    log = None if log is None else os.fspath(log)
+    return json.loads(
+        _fulcrum.run_setup_json(os.fspath(setup), os.fspath(scenario), duration, int(seed), log, architecture)
+    )
 
 
 _RUN_KEYS = ("scenario", "duration", "seed", "safety", "robot")

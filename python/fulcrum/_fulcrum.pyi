@@ -86,6 +86,14 @@ class Workstation:
 def read_log(path: str) -> dict[str, dict[str, object]]: ...
 def scenarios() -> list[str]: ...
 def sweep_file_json(path: str, robot: Optional[str] = None, jobs: Optional[int] = None) -> str: ...
+def run_setup_json(
+    setup: str = "bimanual",
+    scenario: str = "bimanual-suturing",
+    duration: Optional[float] = None,
+    seed: int = 1,
+    log: Optional[str] = None,
+    architecture: Optional[str] = None,
+) -> str: ...
 
 class Workstations:
     """Many workstations stepped together over every core (the vector environments' core)."""

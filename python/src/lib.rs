@@ -979,6 +979,49 @@ fn sweep_file_json(py: Python<'_>, path: PathBuf, robot: Option<PathBuf>, jobs: 
     })
 }
 
+/// A setup of several arms run as `fulcrum sim --setup SETUP --scenario SCENARIO --json` runs it
+/// (`fulcrum_sim::bimanual`), the GIL released: the document as JSON text. `setup` is a built-in
+/// setup's name or a setup file; `log` writes the run's MCAP log, each arm's topics under its name.
+#[pyfunction]
+#[pyo3(signature = (setup="bimanual", scenario="bimanual-suturing", duration=None, seed=1, log=None, architecture=None))]
+fn run_setup_json(
+    py: Python<'_>,
+    setup: &str,
+    scenario: &str,
+    duration: Option<f64>,
+    seed: u64,
+    log: Option<PathBuf>,
+    architecture: Option<&str>,
+) -> PyResult<String> {
+    use fulcrum_sim::bimanual;
+    let st = fulcrum_sim::setup::Setup::resolve(setup)
+        .map_err(|e| PyValueError::new_err(format!("setup `{setup}`: {e}")))?;
+    let architecture = architecture
+        .map(|a| {
+            fulcrum_control::force_feedback::Architecture::from_name(a).ok_or_else(|| {
+                PyValueError::new_err(format!("architecture `{a}`: not one of fulcrum sim --architecture's"))
+            })
+        })
+        .transpose()?;
+    let opts = RunOptions { duration, seed };
+    let session = SessionOptions { architecture, ..Default::default() };
+    let (b, scenarios) = bimanual::prepare(st, scenario, &opts, &session).map_err(PyValueError::new_err)?;
+    let out = py.detach(|| match &log {
+        None => bimanual::run(&b, &scenarios, &opts, &mut NoRecord, |_, _| {}).map_err(|e| e.to_string()),
+        Some(path) => {
+            let file = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
+            let names: Vec<&str> = b.setup.arms.iter().map(|a| a.name.as_str()).collect();
+            let meta = bimanual::metadata(&b, &scenarios, seed);
+            let mut rec =
+                McapRecorder::with_arms(std::io::BufWriter::new(file), &meta, &names).map_err(|e| e.to_string())?;
+            let out = bimanual::run(&b, &scenarios, &opts, &mut rec, |_, _| {}).map_err(|e| e.to_string())?;
+            rec.finish().map_err(|e| e.to_string())?;
+            Ok(out)
+        }
+    });
+    serde_json::to_string(&out.map_err(err)?.summary).map_err(err)
+}
+
 /// The names of the built-in scenarios.
 #[pyfunction]
 fn scenarios() -> Vec<&'static str> {
@@ -993,6 +1036,7 @@ fn _fulcrum(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(read_log, m)?)?;
     m.add_function(wrap_pyfunction!(scenarios, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_file_json, m)?)?;
+    m.add_function(wrap_pyfunction!(run_setup_json, m)?)?;
     m.add("FulcrumError", m.py().get_type::<FulcrumError>())?;
     m.add("SLAVE_JOINTS", SLAVE_JOINT_NAMES.to_vec())?;
     m.add("SERVO_JOINTS", fulcrum_control::SERVO_JOINTS.to_vec())?;

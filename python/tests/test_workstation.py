@@ -162,3 +162,22 @@ def test_force_feedback_run_matches_the_cli_and_its_log_gives_the_port_energy(cl
     assert energy[-1] == pytest.approx(got["port_energy_j"], abs=1e-9)
     with pytest.raises(ValueError, match="telepathy"):
         fulcrum.run(duration=0.1, architecture="telepathy")
+
+
+def test_a_setup_runs_as_fulcrum_sim_setup_runs_it(cli, tmp_path):
+    args = ["sim", "--setup", "bimanual", "--scenario", "bimanual-knot-tying", "--duration", "1", "--seed", "4"]
+    (expected,) = cli(*args, "--no-log", "--json", "--out", str(tmp_path / "cli"))
+    log = tmp_path / "setup.mcap"
+    got = fulcrum.run_setup("bimanual", "bimanual-knot-tying", duration=1.0, seed=4, log=log)
+    for summary in (got, expected):
+        summary.pop("realtime_factor", None)
+        for arm in summary["arms"].values():
+            arm.pop("realtime_factor", None)
+    assert got == expected
+    assert set(got["arms"]) == {"arm1", "arm2"} and got["min_instrument_distance_mm"] > 5
+    topics = fulcrum.read_log(log)
+    assert "/arm1/slave/measured_js" in topics and "/arm2/slave/measured_js" in topics
+    with pytest.raises(ValueError, match="setup `nowhere`"):
+        fulcrum.run_setup("nowhere")
+    with pytest.raises(ValueError, match="--scenario"):
+        fulcrum.run_setup(scenario="no-such-scenario")

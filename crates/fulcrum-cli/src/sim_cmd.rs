@@ -333,31 +333,14 @@ fn progress_bar(total: u64, message: String) -> Result<ProgressBar, String> {
 /// summary and the distances between the arms, a report and plots per arm, one log with each
 /// arm's topics under its name.
 fn run_setup(spec: &str, a: &SimArgs) -> Result<(), String> {
-    use fulcrum_sim::bimanual::{self, Bimanual};
+    use fulcrum_sim::bimanual;
     let setup = fulcrum_sim::setup::Setup::resolve(spec).map_err(|e| format!("--setup {spec}: {e}"))?;
-    let first = setup.arms[0].robot.clone();
     let robots: Vec<Robot> = setup.arms.iter().map(|arm| arm.robot.clone()).collect();
     let link = sim_link(&robots, a)?;
-    // Each arm plays its master's hand of the scenario.
-    let find = |hand| setup.arms.iter().find(|arm| arm.hand == hand).map(|arm| arm.master_base.r);
-    let identity = nalgebra::Matrix3::identity();
-    let bases = [
-        find(fulcrum_sim::setup::HandName::Left).unwrap_or(identity),
-        find(fulcrum_sim::setup::HandName::Right).unwrap_or(identity),
-    ];
-    let hands = Scenario::hands(&a.scenario, &first.master, bases).map_err(|e| format!("--scenario: {e}"))?;
-    let scenarios: Vec<Scenario> = setup
-        .arms
-        .iter()
-        .map(|arm| hands[(arm.hand == fulcrum_sim::setup::HandName::Right) as usize].clone())
-        .collect();
     let opts = RunOptions { duration: a.duration, seed: a.seed };
-    for sc in &scenarios {
-        fulcrum_sim::run::motion_duration(sc, &opts)?;
-    }
     let session = SessionOptions { safety: true, fault: None, link, architecture: a.architecture };
-    let mut b = Bimanual::new(setup, &session).map_err(|e| e.to_string())?;
-    b.place_tissue(&scenarios);
+    // Each arm plays its master's hand of the scenario.
+    let (b, scenarios) = bimanual::prepare(setup, &a.scenario, &opts, &session)?;
     let names: Vec<String> = b.setup.arms.iter().map(|arm| arm.name.clone()).collect();
     std::fs::create_dir_all(&a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     let total = b
@@ -375,13 +358,7 @@ fn run_setup(spec: &str, a: &SimArgs) -> Result<(), String> {
         bimanual::run(&b, &scenarios, &opts, &mut NoRecord, progress).map_err(|e| e.to_string())?
     } else {
         let file = File::create(&log_path).map_err(|e| format!("{}: {e}", log_path.display()))?;
-        let mut meta = record::sim_metadata(&b.setup.arms[0].robot, &scenarios[0], a.seed);
-        meta.insert("setup".into(), b.setup.name.clone());
-        for (arm, sc) in b.setup.arms.iter().zip(&scenarios) {
-            meta.insert(format!("{}.robot", arm.name), arm.robot.description.robot.name.clone());
-            meta.insert(format!("{}.scenario", arm.name), sc.name.clone());
-            meta.insert(format!("{}.master", arm.name), arm.master.clone());
-        }
+        let meta = bimanual::metadata(&b, &scenarios, a.seed);
         let refs: Vec<&str> = names.iter().map(String::as_str).collect();
         let mut rec = McapRecorder::with_arms(BufWriter::new(file), &meta, &refs).map_err(|e| e.to_string())?;
         let out = bimanual::run(&b, &scenarios, &opts, &mut rec, progress).map_err(|e| e.to_string())?;

@@ -514,6 +514,47 @@ pub struct BimanualOutput {
     pub states: Vec<ArmState>,
 }
 
+/// A session of a setup as `fulcrum sim --setup` runs it, ready to run: the setup's arms built
+/// (`session`'s link and force feedback applied), each playing its master's hand of the
+/// scenario `scenario` (a two-handed one, a one-handed one on both hands, or a recording's two
+/// hands), each scenario's tissue placed. Every front end (the command line, Python) prepares a
+/// setup's run here.
+pub fn prepare(
+    setup: Setup,
+    scenario: &str,
+    opts: &RunOptions,
+    session: &SessionOptions,
+) -> Result<(Bimanual, Vec<Scenario>), String> {
+    use crate::setup::HandName;
+    let find = |hand| setup.arms.iter().find(|arm| arm.hand == hand).map(|arm| arm.master_base.r);
+    let identity = nalgebra::Matrix3::identity();
+    let bases = [find(HandName::Left).unwrap_or(identity), find(HandName::Right).unwrap_or(identity)];
+    let hands =
+        Scenario::hands(scenario, &setup.arms[0].robot.master, bases).map_err(|e| format!("--scenario: {e}"))?;
+    let scenarios: Vec<Scenario> =
+        setup.arms.iter().map(|arm| hands[(arm.hand == HandName::Right) as usize].clone()).collect();
+    for sc in &scenarios {
+        crate::run::motion_duration(sc, opts)?;
+    }
+    let session = SessionOptions { safety: true, fault: None, ..*session };
+    let mut b = Bimanual::new(setup, &session).map_err(|e| e.to_string())?;
+    b.place_tissue(&scenarios);
+    Ok((b, scenarios))
+}
+
+/// The metadata of a setup's log: the first arm's run, the setup's name, and each arm's robot,
+/// scenario and master under its name.
+pub fn metadata(b: &Bimanual, scenarios: &[Scenario], seed: u64) -> BTreeMap<String, String> {
+    let mut meta = crate::record::sim_metadata(&b.setup.arms[0].robot, &scenarios[0], seed);
+    meta.insert("setup".into(), b.setup.name.clone());
+    for (arm, sc) in b.setup.arms.iter().zip(scenarios) {
+        meta.insert(format!("{}.robot", arm.name), arm.robot.description.robot.name.clone());
+        meta.insert(format!("{}.scenario", arm.name), sc.name.clone());
+        meta.insert(format!("{}.master", arm.name), arm.master.clone());
+    }
+    meta
+}
+
 /// Runs a setup, arm `k` on `scenarios[k]` (its master's hand), every cycle of every arm
 /// recorded; `progress(done, total)` every 1000 cycles. Arms whose motion ends earlier hold
 /// its last pose until the longest ends.
