@@ -714,15 +714,7 @@ impl PyWorkstation {
         let sc =
             Scenario::resolve(scenario, fulcrum_sim::jigsaws::Hand::Right, None, &self.robot.master).map_err(err)?;
         let opts = RunOptions { duration, seed: self.seed };
-        use fulcrum_control::force_feedback::Architecture;
-        let architecture = architecture
-            .map(|a| {
-                Architecture::from_name(a).ok_or_else(|| {
-                    let names: Vec<&str> = Architecture::ALL.iter().map(|(n, _)| *n).collect();
-                    PyValueError::new_err(format!("architecture `{a}`: the architectures are {}", names.join(", ")))
-                })
-            })
-            .transpose()?;
+        let architecture = architecture_named(architecture)?;
         let session = SessionOptions { safety: self.safety, architecture, ..Default::default() };
         let robot = &self.robot;
         let out = py.detach(|| match &log {
@@ -979,6 +971,19 @@ fn sweep_file_json(py: Python<'_>, path: PathBuf, robot: Option<PathBuf>, jobs: 
     })
 }
 
+/// Force feedback's architecture by its name (`fulcrum sim --architecture`'s), `ValueError`
+/// naming the architectures for another.
+fn architecture_named(name: Option<&str>) -> PyResult<Option<fulcrum_control::force_feedback::Architecture>> {
+    use fulcrum_control::force_feedback::Architecture;
+    name.map(|a| {
+        Architecture::from_name(a).ok_or_else(|| {
+            let names: Vec<&str> = Architecture::ALL.iter().map(|(n, _)| *n).collect();
+            PyValueError::new_err(format!("architecture `{a}`: the architectures are {}", names.join(", ")))
+        })
+    })
+    .transpose()
+}
+
 /// A setup of several arms run as `fulcrum sim --setup SETUP --scenario SCENARIO --json` runs it
 /// (`fulcrum_sim::bimanual`), the GIL released: the document as JSON text. `setup` is a built-in
 /// setup's name or a setup file; `log` writes the run's MCAP log, each arm's topics under its name.
@@ -996,13 +1001,7 @@ fn run_setup_json(
     use fulcrum_sim::bimanual;
     let st = fulcrum_sim::setup::Setup::resolve(setup)
         .map_err(|e| PyValueError::new_err(format!("setup `{setup}`: {e}")))?;
-    let architecture = architecture
-        .map(|a| {
-            fulcrum_control::force_feedback::Architecture::from_name(a).ok_or_else(|| {
-                PyValueError::new_err(format!("architecture `{a}`: not one of fulcrum sim --architecture's"))
-            })
-        })
-        .transpose()?;
+    let architecture = architecture_named(architecture)?;
     let opts = RunOptions { duration, seed };
     let session = SessionOptions { architecture, ..Default::default() };
     let (b, scenarios) = bimanual::prepare(st, scenario, &opts, &session).map_err(PyValueError::new_err)?;
@@ -1010,13 +1009,8 @@ fn run_setup_json(
         None => bimanual::run(&b, &scenarios, &opts, &mut NoRecord, |_, _| {}).map_err(|e| e.to_string()),
         Some(path) => {
             let file = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
-            let names: Vec<&str> = b.setup.arms.iter().map(|a| a.name.as_str()).collect();
-            let meta = bimanual::metadata(&b, &scenarios, seed);
-            let mut rec =
-                McapRecorder::with_arms(std::io::BufWriter::new(file), &meta, &names).map_err(|e| e.to_string())?;
-            let out = bimanual::run(&b, &scenarios, &opts, &mut rec, |_, _| {}).map_err(|e| e.to_string())?;
-            rec.finish().map_err(|e| e.to_string())?;
-            Ok(out)
+            bimanual::run_logged(&b, &scenarios, &opts, std::io::BufWriter::new(file), |_, _| {})
+                .map_err(|e| e.to_string())
         }
     });
     serde_json::to_string(&out.map_err(err)?.summary).map_err(err)

@@ -358,12 +358,7 @@ fn run_setup(spec: &str, a: &SimArgs) -> Result<(), String> {
         bimanual::run(&b, &scenarios, &opts, &mut NoRecord, progress).map_err(|e| e.to_string())?
     } else {
         let file = File::create(&log_path).map_err(|e| format!("{}: {e}", log_path.display()))?;
-        let meta = bimanual::metadata(&b, &scenarios, a.seed);
-        let refs: Vec<&str> = names.iter().map(String::as_str).collect();
-        let mut rec = McapRecorder::with_arms(BufWriter::new(file), &meta, &refs).map_err(|e| e.to_string())?;
-        let out = bimanual::run(&b, &scenarios, &opts, &mut rec, progress).map_err(|e| e.to_string())?;
-        rec.finish().map_err(|e| e.to_string())?;
-        out
+        bimanual::run_logged(&b, &scenarios, &opts, BufWriter::new(file), progress).map_err(|e| e.to_string())?
     };
     let wall = start.elapsed().as_secs_f64();
     bar.finish_and_clear();

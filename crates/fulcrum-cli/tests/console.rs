@@ -68,7 +68,7 @@ fn get(port: u16, path: &str, headers: &str) -> (u16, String) {
 
 type Socket = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
-async fn open(port: u16, query: &str) -> Result<Socket, tokio_tungstenite::tungstenite::Error> {
+async fn open(port: u16, query: &str) -> Result<Socket, tungstenite::Error> {
     let req = format!("ws://127.0.0.1:{port}/ws{query}").into_client_request().unwrap();
     tokio_tungstenite::connect_async(req).await.map(|(s, _)| s)
 }
@@ -194,11 +194,18 @@ fn the_first_page_commands_the_second_observes_and_any_page_may_stop_the_slave()
         assert_eq!(stopped["powered"], false, "{stopped}");
         assert!(stopped["stop"]["cycles_after_arrival"].as_u64().unwrap() <= 1, "{stopped}");
         assert!(stopped["safety"].as_array().unwrap().iter().any(|e| e["check"] == "emergency_stop"), "{stopped}");
-        // The operator leaves: the next page to connect commands.
+        // The operator leaves: the next page to connect commands (once the server has seen the
+        // first one go).
         drop(operator);
-        tokio::time::sleep(Duration::from_millis(300)).await;
-        let mut next = open(c.port, "").await.unwrap();
-        assert_eq!(next_of(&mut next, "hello").await["role"], "operator");
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let mut next = loop {
+            let mut page = open(c.port, "").await.unwrap();
+            if next_of(&mut page, "hello").await["role"] == "operator" {
+                break page;
+            }
+            assert!(Instant::now() < deadline, "no page became the operator after the first left");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        };
         send(&mut next, r#"{"op":"restart"}"#).await;
         let fresh = loop {
             let f = next_of(&mut next, "state").await;

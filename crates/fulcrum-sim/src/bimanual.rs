@@ -555,6 +555,22 @@ pub fn metadata(b: &Bimanual, scenarios: &[Scenario], seed: u64) -> BTreeMap<Str
     meta
 }
 
+/// [`run`] with the run's MCAP log written to `w`: each arm's topics under its name, the
+/// metadata of [`metadata`].
+pub fn run_logged<W: std::io::Write + std::io::Seek>(
+    b: &Bimanual,
+    scenarios: &[Scenario],
+    opts: &RunOptions,
+    w: W,
+    progress: impl FnMut(u64, u64),
+) -> Result<BimanualOutput, RecordError> {
+    let names: Vec<&str> = b.setup.arms.iter().map(|a| a.name.as_str()).collect();
+    let mut rec = crate::record::McapRecorder::with_arms(w, &metadata(b, scenarios, opts.seed), &names)?;
+    let out = run(b, scenarios, opts, &mut rec, progress)?;
+    rec.finish()?;
+    Ok(out)
+}
+
 /// Runs a setup, arm `k` on `scenarios[k]` (its master's hand), every cycle of every arm
 /// recorded; `progress(done, total)` every 1000 cycles. Arms whose motion ends earlier hold
 /// its last pose until the longest ends.

@@ -730,27 +730,18 @@ pub fn read_tracking(bytes: &[u8]) -> Result<crate::metrics::Trace, RecordError>
 /// The arms a log holds, by the prefix of their topics: `[""]` for a one-arm log, the arms'
 /// names (`arm1`, `arm2`) for a setup's ([`McapRecorder::with_arms`]).
 pub fn log_arms(bytes: &[u8]) -> Result<Vec<String>, RecordError> {
-    let summary = mcap::Summary::read(bytes)?;
-    let mut arms: Vec<String> = match &summary {
-        Some(s) => s
-            .channels
-            .values()
-            .filter_map(|c| c.topic.strip_suffix("/slave/setpoint_js"))
-            .map(|p| p.trim_start_matches('/').to_string())
-            .collect(),
+    let arm = |topic: &str| topic.strip_suffix("/slave/setpoint_js").map(|p| p.trim_start_matches('/').to_string());
+    let mut arms = std::collections::BTreeSet::new();
+    // The summary's channels where the log has one, else every message's.
+    match mcap::Summary::read(bytes)? {
+        Some(s) => arms.extend(s.channels.values().filter_map(|c| arm(&c.topic))),
         None => {
-            let mut seen = std::collections::BTreeSet::new();
             for m in mcap::MessageStream::new(bytes)? {
-                if let Some(p) = m?.channel.topic.strip_suffix("/slave/setpoint_js") {
-                    seen.insert(p.trim_start_matches('/').to_string());
-                }
+                arms.extend(arm(&m?.channel.topic));
             }
-            seen.into_iter().collect()
         }
-    };
-    arms.sort();
-    arms.dedup();
-    Ok(arms)
+    }
+    Ok(arms.into_iter().collect())
 }
 
 /// [`read_tracking`] of one arm of a setup's log, its topics under `/arm` (`""`: a one-arm log).

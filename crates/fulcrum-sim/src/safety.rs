@@ -316,6 +316,19 @@ impl ContactFrame {
     }
 }
 
+/// The safety event of the operator's emergency stop, pressed at `t` through `what` (`console`:
+/// wired to the power stage; `link`: the link's request).
+fn stop_pressed(t: f64, what: &str) -> SafetyEvent {
+    SafetyEvent {
+        time_s: t,
+        check: Check::EmergencyStop,
+        what: what.into(),
+        value: 1.0,
+        limit: 0.0,
+        response: Response::Stop,
+    }
+}
+
 /// The plant's true joint rates `l0 l1 l2 theta0 theta1 theta2`.
 fn true_rates(p: &fulcrum_plant::PlantState) -> Vector6<f64> {
     Vector6::new(
@@ -711,14 +724,7 @@ impl SafeWorkstation {
             // The operator's stop that came over the link this cycle is the safety system's event.
             let cycle = s.ws.cycle;
             if events.iter().rev().take_while(|e| e.cycle == cycle).any(|e| e.event == Event::EmergencyStop) {
-                s.events.push(SafetyEvent {
-                    time_s: t,
-                    check: Check::EmergencyStop,
-                    what: "link".into(),
-                    value: 1.0,
-                    limit: 0.0,
-                    response: Response::Stop,
-                });
+                s.events.push(stop_pressed(t, "link"));
             }
         }
         // A stage between the control program and the monitor (the guard between two arms)
@@ -781,14 +787,7 @@ impl SafeWorkstation {
     /// powers the slave again.
     pub fn emergency_stop(&self, s: &mut SafeState, what: &str, events: &mut Vec<TimedEvent>) {
         let t = self.ws.time(&s.ws);
-        s.events.push(SafetyEvent {
-            time_s: t,
-            check: Check::EmergencyStop,
-            what: what.into(),
-            value: 1.0,
-            limit: 0.0,
-            response: Response::Stop,
-        });
+        s.events.push(stop_pressed(t, what));
         s.monitor.latched = Response::Stop;
         s.power_cut_at.get_or_insert(t);
         if s.ws.slave.machine.state != OperatingState::Fault {

@@ -221,6 +221,12 @@ impl Hand {
     }
 }
 
+/// The link's round trip (ms) as the master side last measured it: from sending a command to
+/// receiving the feedback that echoed it ([`fulcrum_link::clock::ClockSync::last_exchange`]).
+pub fn round_trip_ms(m: &fulcrum_sim::workstation::MasterSideState) -> Option<f64> {
+    m.clock.last_exchange.map(|(sent, back)| (back - sent) * 1e3)
+}
+
 /// The stop's record for a press that arrived at `arrived` (when, at which cycle), applied at
 /// `cycle`.
 pub fn stop_record(cycle: u64, arrived: (Instant, u64)) -> StopRecord {
@@ -356,7 +362,6 @@ impl Live {
         let m = &s.ws.slave.machine;
         let slave = &ws.robot.slave;
         let v3 = |x: &Vector3<f64>| [x.x, x.y, x.z];
-        let t_link = ws.link_time(&s.ws);
         let events = std::mem::take(&mut self.events);
         let safety = s.events.get(self.safety_sent..).unwrap_or_default().to_vec();
         self.safety_sent = s.events.len();
@@ -384,7 +389,7 @@ impl Live {
             hand: pose(&self.hand.pose),
             hand_force: [s.ws.master.servo_cf[0], s.ws.master.servo_cf[1], s.ws.master.servo_cf[2]],
             contact_force: v3(&s.contact_vector),
-            link_rtt_ms: s.ws.master.feedback.as_ref().map(|fb| (t_link - fb.acknowledged_sent) * 1e3),
+            link_rtt_ms: round_trip_ms(&s.ws.master),
             events,
             safety,
             notes: std::mem::take(&mut self.notes),
@@ -406,7 +411,7 @@ pub fn hello(sw: &SafeWorkstation, role: &'static str) -> Hello {
         role,
         robot: ws.robot.description.robot.name.clone(),
         period_s: ws.dt,
-        joints: ["l0", "l1", "l2", "theta0", "theta1", "theta2", "gripper"],
+        joints: fulcrum_control::SERVO_JOINTS,
         joint_limits: d.joint_limits,
         workspace: Workspace {
             tip_distance: d.tip_distance,
@@ -600,8 +605,8 @@ pub struct StateFrame {
     pub hand_force: [f64; 3],
     /// The tissue's force on the tool (F, N).
     pub contact_force: [f64; 3],
-    /// The link's round trip between the console side and the slave side (ms), as the last
-    /// feedback measures it.
+    /// The link's round trip between the console side and the slave side (ms): the last exchange
+    /// the master side measured the clocks on ([`round_trip_ms`]).
     pub link_rtt_ms: Option<f64>,
     /// The workstation's events since the last frame.
     pub events: Vec<TimedEvent>,

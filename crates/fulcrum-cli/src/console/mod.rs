@@ -110,6 +110,51 @@ pub trait Session {
     fn safety_events(&self) -> usize;
 }
 
+/// What the loop sends the pages.
+#[derive(Serialize)]
+#[serde(untagged)]
+enum Outgoing {
+    State(Box<live::StateFrame>),
+    History(replay::History),
+}
+
+/// The pages' outbox: the loop hands its frames over and goes on; a thread of its own writes them
+/// as JSON and gives them to every page, so that no encoding runs in the servo loop. A frame the
+/// writer has not taken yet when the next comes is dropped, never waited for.
+struct Outbox {
+    tx: Option<std::sync::mpsc::SyncSender<Outgoing>>,
+    writer: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Outbox {
+    fn start(app: Arc<App>) -> Self {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Outgoing>(4);
+        let writer = std::thread::spawn(move || {
+            for m in rx {
+                if let Ok(text) = serde_json::to_string(&m) {
+                    app.publish(text);
+                }
+            }
+        });
+        Self { tx: Some(tx), writer: Some(writer) }
+    }
+
+    fn send(&self, m: Outgoing) {
+        if let Some(tx) = &self.tx {
+            let _ = tx.try_send(m);
+        }
+    }
+}
+
+impl Drop for Outbox {
+    fn drop(&mut self) {
+        self.tx = None;
+        if let Some(w) = self.writer.take() {
+            let _ = w.join();
+        }
+    }
+}
+
 /// The closing summary.
 #[derive(Serialize)]
 struct ConsoleSummary {
@@ -185,20 +230,18 @@ pub fn run(robot: &Robot, a: &ConsoleArgs) -> Result<(), String> {
         }
         println!("Ctrl-C stops it");
     }
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)).map_err(|e| e.to_string())?;
-    }
+    let stop = crate::rt::stop_flag()?;
+    let out = Outbox::start(app.clone());
     let server = {
         let (app, stop) = (app.clone(), stop.clone());
         runtime.spawn(server::serve(listener, app, web, stop))
     };
     let summary = match (replay, remote) {
-        (Some(r), _) => run_replay(&r, &sw, &app, &from_pages, &stop, a.duration),
-        (None, Some(m)) => run_live(m, &app, &from_pages, &stop, a.duration),
-        (None, None) => run_live(Live::new(sw, a.seed), &app, &from_pages, &stop, a.duration),
+        (Some(r), _) => run_replay(&r, &sw, &app, &out, &from_pages, &stop, a.duration),
+        (None, Some(m)) => run_live(m, &app, &out, &from_pages, &stop, a.duration),
+        (None, None) => run_live(Live::new(sw, a.seed), &app, &out, &from_pages, &stop, a.duration),
     };
+    drop(out);
     stop.store(true, Ordering::SeqCst);
     runtime.block_on(async {
         let _ = tokio::time::timeout(Duration::from_secs(2), server).await;
@@ -228,6 +271,7 @@ pub fn run(robot: &Robot, a: &ConsoleArgs) -> Result<(), String> {
 fn run_live(
     mut live: impl Session,
     app: &App,
+    out: &Outbox,
     from_pages: &std::sync::mpsc::Receiver<ToLive>,
     stop: &AtomicBool,
     duration: Option<f64>,
@@ -247,10 +291,7 @@ fn run_live(
         cycles += 1;
         app.cycle.store(live.cycle(), Ordering::Release);
         if cycles.is_multiple_of(FRAME_EVERY) {
-            let frame = live.frame(app.stats(), app.clients());
-            if let Ok(text) = serde_json::to_string(&frame) {
-                app.publish(text);
-            }
+            out.send(Outgoing::State(Box::new(live.frame(app.stats(), app.clients()))));
         }
         runner.wait();
     }
@@ -271,6 +312,7 @@ fn run_replay(
     r: &Replay,
     sw: &SafeWorkstation,
     app: &App,
+    out: &Outbox,
     from_pages: &std::sync::mpsc::Receiver<ToLive>,
     stop: &AtomicBool,
     duration: Option<f64>,
@@ -311,9 +353,7 @@ fn run_replay(
         }
         last = now;
         if seeked {
-            if let Ok(text) = serde_json::to_string(&r.history(t, REPLAY_FRAME.as_secs_f64())) {
-                app.publish(text);
-            }
+            out.send(Outgoing::History(r.history(t, REPLAY_FRAME.as_secs_f64())));
             since = t;
         }
         let mut f = r.frame(sw, t, since, app.stats(), app.clients());
@@ -321,9 +361,7 @@ fn run_replay(
         f.notes.append(&mut notes);
         since = t;
         state = f.state;
-        if let Ok(text) = serde_json::to_string(&f) {
-            app.publish(text);
-        }
+        out.send(Outgoing::State(Box::new(f)));
         frames += 1;
         runner.wait();
     }

@@ -17,7 +17,7 @@ use fulcrum_sim::remote::{MAX_FRAMES_PER_CYCLE, master_tick, take_arrived};
 use fulcrum_sim::{Workstation, WorkstationState};
 use nalgebra::Vector3;
 
-use super::live::{Bodies, Hand, Request, StateFrame, Stats, StopRecord, pose, stop_record};
+use super::live::{Bodies, Hand, Request, StateFrame, Stats, StopRecord, pose, round_trip_ms, stop_record};
 
 /// The master side of a remote slave.
 pub struct Remote {
@@ -28,8 +28,6 @@ pub struct Remote {
     hand: Hand,
     notes: Vec<String>,
     stop: Option<StopRecord>,
-    last_echo: f64,
-    rtt_ms: Option<f64>,
     heard: bool,
 }
 
@@ -56,8 +54,6 @@ impl Remote {
             hand,
             notes: vec![format!("the master side of the slave at {endpoint} (arm {arm})")],
             stop: None,
-            last_echo: f64::NEG_INFINITY,
-            rtt_ms: None,
             heard: false,
         })
     }
@@ -125,12 +121,6 @@ impl super::Session for Remote {
         master_tick(&self.ws, &mut self.s, &input, wall_clock(), &self.arrived, &mut |f: &Frame| {
             link.send(f);
         });
-        if let Some((t1, t4)) = self.s.master.clock.last_exchange
-            && t1 > self.last_echo
-        {
-            self.rtt_ms = Some((t4 - t1) * 1e3);
-            self.last_echo = t1;
-        }
         if !self.heard && self.s.master.feedback.is_some() {
             self.heard = true;
             self.notes.push("the slave answers".into());
@@ -168,7 +158,7 @@ impl super::Session for Remote {
             hand: pose(&self.hand.pose),
             hand_force: [f[0], f[1], f[2]],
             contact_force: fb.map_or([0.0; 3], |f| [f.measured_cf[0], f.measured_cf[1], f.measured_cf[2]]),
-            link_rtt_ms: self.rtt_ms,
+            link_rtt_ms: round_trip_ms(&self.s.master),
             events: Vec::new(),
             safety: Vec::new(),
             notes: std::mem::take(&mut self.notes),

@@ -39,7 +39,7 @@ pub enum ToLive {
 pub struct App {
     token: Option<String>,
     hello: serde_json::Value,
-    to_live: Mutex<std::sync::mpsc::Sender<ToLive>>,
+    to_live: std::sync::mpsc::Sender<ToLive>,
     frames: broadcast::Sender<Arc<str>>,
     operator: Mutex<Option<u64>>,
     next_id: AtomicU64,
@@ -60,7 +60,8 @@ pub fn new_token() -> String {
 
 /// Compares in time independent of where the two differ.
 fn same(a: &str, b: &str) -> bool {
-    a.len() == b.len() && a.bytes().zip(b.bytes()).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+    use subtle::ConstantTimeEq;
+    a.as_bytes().ct_eq(b.as_bytes()).into()
 }
 
 const LOGIN_PAGE: &str = r#"<!doctype html><html><head><meta charset="utf-8"><title>fulcrum console: access token</title></head>
@@ -76,7 +77,7 @@ impl App {
         Self {
             token,
             hello,
-            to_live: Mutex::new(to_live),
+            to_live,
             frames,
             operator: Mutex::new(None),
             next_id: AtomicU64::new(1),
@@ -110,10 +111,9 @@ impl App {
         let _ = self.frames.send(Arc::from(frame));
     }
 
+    /// Passes a request on to the servo loop (it fails only once the loop has ended).
     fn to_live(&self, m: ToLive) {
-        if let Ok(tx) = self.to_live.lock() {
-            let _ = tx.send(m);
-        }
+        let _ = self.to_live.send(m);
     }
 
     fn count(&self, c: &AtomicU64) {
@@ -220,8 +220,9 @@ async fn page(socket: WebSocket, app: Arc<App>) {
                     None | Some(Ok(Message::Close(_))) => break,
                     Some(Err(e)) => {
                         // The connection's own limit (or a broken frame): it closes.
-                        let c = if e.to_string().contains("too long") { &app.oversized } else { &app.malformed };
-                        app.count(c);
+                        let inner = e.into_inner();
+                        let too_long = matches!(inner.downcast_ref::<tungstenite::Error>(), Some(tungstenite::Error::Capacity(_)));
+                        app.count(if too_long { &app.oversized } else { &app.malformed });
                         break;
                     }
                     Some(Ok(Message::Text(t))) => handle(&app, operator, t.as_str()),
