@@ -146,6 +146,23 @@ pub struct HydraulicDescription {
     pub viscosity: f64,
     /// The tube sections from the manifold to the bladders, in order.
     pub sections: Vec<TubeSectionDescription>,
+    /// How the lines are simulated (`docs/plant.md`): `tlm`, the transmission-line method with
+    /// frequency-dependent laminar friction (the default), or `segmented`, the reference ladder of
+    /// lumped segments with the steady (Poiseuille) resistance.
+    #[serde(default)]
+    pub line_model: LineModel,
+}
+
+/// The simulation method of the hydraulic lines.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LineModel {
+    /// Transmission-line elements (pure delays) joined through lumped frequency-dependent friction:
+    /// a cost per step that does not grow with the line's length.
+    #[default]
+    Tlm,
+    /// The reference: lumped segments of transit at least two steps, steady laminar resistance.
+    Segmented,
 }
 
 /// One tube section of eq. (43).
@@ -226,6 +243,15 @@ impl PlantDescription {
             within(&key("length"), s.length, 1e-3, 10.0)?;
             within(&key("inner_diameter"), s.inner_diameter, 1e-4, 0.05)?;
             within(&key("wall_retardation_time"), s.wall_retardation_time, 0.0, 1.0)?;
+            if h.line_model == LineModel::Tlm && s.wall_retardation_time != 0.0 {
+                return Err(PlantDescriptionError::Value {
+                    key: key("wall_retardation_time"),
+                    value: s.wall_retardation_time.to_string(),
+                    reason: "the transmission-line model (plant.hydraulic.line_model = \"tlm\") has no wall loss; \
+                             set it to 0 or choose line_model = \"segmented\""
+                        .into(),
+                });
+            }
         }
         within("plant.hydraulic.viscosity", h.viscosity, 1e-5, 1.0)?;
         for (name, b) in [("roll", &self.roll), ("gripper", &self.gripper)] {

@@ -366,7 +366,7 @@ fn table_i_ii(plant: &Plant, kin: &fulcrum_kinematics::RobotDescription, roll_ba
     d.inertia = 1e6;
     let blocked = BladderJointModel::new("roll (blocked)", h, d, dt).expect("an immovable load is stable");
     let s = hold_bladder(&blocked, 0.0, roll.d.supply_pressure, 1.0);
-    let roll_torque = roll.bladder_force(s.pressure[s.pressure.len() - 1]) - roll.d.stiffness * s.position;
+    let roll_torque = roll.bladder_force(s.bladder_pressure()) - roll.d.stiffness * s.position;
     // Roll range: full pressure each way.
     let up = hold_bladder(roll, 0.0, roll.d.supply_pressure, 1.0).position;
     let down = hold_bladder(roll, 0.0, -roll.d.supply_pressure, 1.0).position;
@@ -377,7 +377,7 @@ fn table_i_ii(plant: &Plant, kin: &fulcrum_kinematics::RobotDescription, roll_ba
     d.range = [grip.d.range[0], mid];
     let held = BladderJointModel::new("gripper (holding)", h, d, dt).expect("same stop as the robot's");
     let s = hold_bladder(&held, mid, grip.d.supply_pressure, 2.0);
-    let grip_force = grip.bladder_force(s.pressure[s.pressure.len() - 1]) - grip.d.stiffness * s.position;
+    let grip_force = grip.bladder_force(s.bladder_pressure()) - grip.d.stiffness * s.position;
     // Opening: the travel between the pressures that hold the jaws on each stop with 10 % over the
     // return spring (full supply would also measure how far the stops give; capped at the supply,
     // a weak supply shows as a short opening).

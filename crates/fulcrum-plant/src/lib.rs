@@ -4,7 +4,9 @@
 //! - [`axis`]: a DC servo motor through a transmission (lead screw, tendon reduction or direct
 //!   drive) with backlash and end stops; the gross stage's linear joints, the tool-arm roll and the
 //!   wrist yaw are instances of it.
-//! - [`hydraulic`]: the pressure-wave speed of eq. (43) and the transit of each tube section.
+//! - [`hydraulic`]: the pressure-wave speed of eq. (43), the transit of each tube section, and the
+//!   lines and bladders of the roll and the gripper.
+//! - [`line_theory`]: the exact laminar theory of the lines, and the fit of their friction.
 //! - [`sensors`]: encoders, the analog sensors of the hydraulic joints, their calibration.
 //! - [`master_device`]: the master's dynamics and the surgeon's hand.
 //! - [`tissue`]: contact laws, needle insertion, a tissue block with an inclusion, the trocar.
@@ -19,6 +21,7 @@ pub mod axis;
 pub mod description;
 pub mod experiments;
 pub mod hydraulic;
+pub mod line_theory;
 pub mod literature;
 pub mod master_device;
 pub mod sensors;

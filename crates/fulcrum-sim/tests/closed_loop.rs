@@ -376,3 +376,33 @@ fn the_recorded_suturing_trial_runs_in_closed_loop() {
     let starts = out.summary.events.iter().filter(|e| matches!(e.event, Event::ClampStarted { .. })).count();
     assert!(out.summary.clamped_setpoints == 0 || starts > 0);
 }
+
+/// The default suturing run on the 1999 robot with its hydraulic lines simulated by `line_model`.
+fn with_line_model(line_model: &str) -> fulcrum_sim::Summary {
+    let mut d = fulcrum_kinematics::description::RobotDescription::berkeley_ucsf_1999();
+    let plant = d.plant.as_mut().expect("the built-in robot has a plant");
+    let h = plant["hydraulic"].as_table_mut().expect("a hydraulic table");
+    h.insert("line_model".into(), toml::Value::String(line_model.into()));
+    let ws = Workstation::new(Robot::new(d)).expect("the robot assembles");
+    let sc = Scenario::built_in(fulcrum_sim::scenario::DEFAULT).unwrap();
+    fulcrum_sim::run(&ws, &sc, &RunOptions::default(), &mut NoRecord, |_, _| {}).unwrap().summary
+}
+
+#[test]
+fn the_transmission_line_model_gives_the_reference_ladder_s_eq_44_table_within_5_percent() {
+    let (tlm, ladder) = (with_line_model("tlm"), with_line_model("segmented"));
+    assert_eq!(tlm.joints.len(), ladder.joints.len());
+    let gripper = (tlm.gripper.expect("a gripper row"), ladder.gripper.expect("a gripper row"));
+    let rows = tlm.joints.iter().map(|(k, j)| (k.to_string(), *j, ladder.joints[k])).chain([(
+        "gripper".to_string(),
+        gripper.0,
+        gripper.1,
+    )]);
+    for (name, a, b) in rows {
+        for (what, x, y) in [("rms_error", a.rms_error, b.rms_error), ("latency_ms", a.latency_ms, b.latency_ms)] {
+            assert!((x / y - 1.0).abs() < 0.05, "{name}.{what}: TLM {x}, ladder {y}");
+        }
+    }
+    // The hydraulic joints do differ: the lines are not the same model.
+    assert_ne!(tlm.joints["theta1"].rms_error, ladder.joints["theta1"].rms_error);
+}
