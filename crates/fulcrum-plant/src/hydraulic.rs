@@ -208,6 +208,19 @@ impl BladderJointState {
         2.0 * self.bladder_pressure()
     }
 
+    /// Every number the line's state holds (waves, friction states, flows, volumes, pressures),
+    /// for checks on the state as a whole.
+    pub fn line_values(&self) -> Vec<f64> {
+        match &self.line {
+            LineState::Tlm { waves, friction, flow, volume, pressure, .. } => {
+                waves.iter().chain(friction).chain(flow).chain([volume, pressure]).copied().collect()
+            }
+            LineState::Segmented { flow, volume, pressure } => {
+                flow.iter().chain(volume).chain(pressure).copied().collect()
+            }
+        }
+    }
+
     /// The energy stored in the line's travelling waves, `sum w^2 dt / (4 Zc)` over every delay
     /// line (J), for the transmission-line model; `None` for the segmented one.
     pub fn wave_energy(&self, m: &BladderJointModel) -> Option<f64> {
@@ -240,6 +253,10 @@ pub struct LineStepTooLarge {
 /// characteristic impedance: friction lumped at the ends of longer elements misplaces the loss
 /// along the line (`docs/plant.md` gives the measured agreement with the exact theory).
 const TLM_ELEMENT_LOSS: f64 = 0.05;
+
+/// See [`Tlm::settle`]: the friction states are flows (m^3/s), and a flow under 1e-40 m^3/s moves
+/// nothing.
+const SUBNORMAL_GUARD: f64 = 1e-40;
 
 impl BladderJointModel {
     /// Builds the line and joint with the line model the description names, refusing a step that
@@ -614,7 +631,11 @@ impl Tlm {
         let (a, b) = self.nodes[k].terms;
         let dq = q - flow[k];
         for (t, y) in self.terms[a..b].iter().zip(&mut friction[a..b]) {
-            *y = t.a * *y + t.b * dq;
+            // A state that decays towards zero would become subnormal, and each operation on it
+            // a hundred times slower; adding and taking away `SUBNORMAL_GUARD` leaves any state
+            // above 1e-24 m^3/s exactly as it was, moves a smaller one by at most 1e-56 m^3/s, and
+            // rounds what would be subnormal to zero.
+            *y = (t.a * *y + t.b * dq + SUBNORMAL_GUARD) - SUBNORMAL_GUARD;
         }
         flow[k] = q;
     }

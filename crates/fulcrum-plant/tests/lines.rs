@@ -210,3 +210,22 @@ fn the_transmission_line_step_costs_the_same_for_any_line_length() {
             .unwrap();
     assert!(ladder.elements_per_section()[0] > 1000, "{:?}", ladder.elements_per_section());
 }
+
+#[test]
+fn a_line_held_at_rest_keeps_no_subnormal_state() {
+    // Held at a constant pressure, the friction's states decay geometrically; left alone they
+    // would sink into subnormal numbers (each operation on one a hundred times slower). The
+    // bladder's pressure settles exactly, and the state stays normal or zero.
+    let p = plant();
+    let m = model(&p, "gripper", LineModel::Tlm);
+    let mut s = m.rest(0.0);
+    for _ in 0..200_000 {
+        m.step(&mut s, 1e5, 0.0);
+    }
+    let settled = s.bladder_pressure();
+    for _ in 0..10 {
+        m.step(&mut s, 1e5, 0.0);
+    }
+    assert_eq!(s.bladder_pressure(), settled);
+    assert!(s.line_values().iter().all(|v| *v == 0.0 || v.is_normal()), "a subnormal state");
+}
