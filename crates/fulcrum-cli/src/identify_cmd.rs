@@ -57,6 +57,9 @@ fn fitted_text(text: &str, id: &Identification) -> Result<String, String> {
 
 pub fn run(robot: &RobotDescription, robot_file: Option<&Path>, a: &IdentifyArgs) -> Result<(), String> {
     let bytes = std::fs::read(&a.log).map_err(|e| format!("{}: {e}", a.log.display()))?;
+    if let Some(note) = fulcrum_sim::record::incomplete_note(&bytes) {
+        eprintln!("{}: {note}", a.log.display());
+    }
     let log = identify::read_log(&bytes).map_err(|e| format!("{}: {e}", a.log.display()))?;
     // The keys are checked before the first replay.
     identify::params(robot, &a.params).map_err(|e| e.to_string())?;

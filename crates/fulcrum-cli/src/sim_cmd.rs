@@ -746,6 +746,9 @@ pub struct PlotArgs {
 pub fn plot_log(a: &PlotArgs) -> Result<(), String> {
     let shown = a.log.display();
     let bytes = std::fs::read(&a.log).map_err(|e| format!("{shown}: {e}"))?;
+    if let Some(note) = record::incomplete_note(&bytes) {
+        eprintln!("{shown}: {note}");
+    }
     // A setup's log holds each arm under its name: a plot per arm, named as `sim --setup` names it.
     let arms = record::log_arms(&bytes).map_err(|e| format!("{shown}: {e}"))?;
     let arms = if arms.is_empty() { vec![String::new()] } else { arms };

@@ -882,3 +882,42 @@ fn sim_runs_a_setup_of_two_arms_and_refuses_what_does_not_fit_it() {
         assert!(!out.status.success() && e.contains(says), "{args:?}: {e}");
     }
 }
+
+#[test]
+fn a_killed_run_leaves_a_log_read_up_to_its_last_complete_chunk() {
+    use fulcrum_sim::record::{is_complete, read_tracking};
+    let dir = std::env::temp_dir().join(format!("fulcrum-kill-test-{}", std::process::id()));
+    let (killed, whole) = (dir.join("killed"), dir.join("whole"));
+    // A long run, killed (SIGKILL: no chance to finish its log) once a few chunks are on disk.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args(["sim", "--duration", "300", "--out", killed.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let log = killed.join("run.mcap");
+    let started = std::time::Instant::now();
+    while std::fs::metadata(&log).map_or(0, |m| m.len()) < 4_000_000 {
+        assert!(started.elapsed().as_secs() < 120, "the run wrote no log");
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before it was killed");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let bytes = std::fs::read(&log).unwrap();
+    assert!(!is_complete(&bytes), "a killed run's log has no summary");
+    // Read up to its last complete chunk: the same cycles as a finished run of the same seed.
+    let cut = read_tracking(&bytes).unwrap();
+    let out = fulcrum(&["sim", "--duration", "30", "--out", whole.to_str().unwrap()], "");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let full = read_tracking(&std::fs::read(whole.join("run.mcap")).unwrap()).unwrap();
+    assert!(cut.len() > 1000 && cut.len() < full.len(), "{} cycles of {}", cut.len(), full.len());
+    assert_eq!(cut.setpoint[..], full.setpoint[..cut.len()]);
+    assert_eq!(cut.actual[..], full.actual[..cut.len()]);
+    // The commands that read logs say so and go on.
+    let out = fulcrum(&["plot", log.to_str().unwrap(), "--out", dir.join("plot").to_str().unwrap()], "");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && err.contains("last complete chunk"), "{err}");
+    assert!(String::from_utf8_lossy(&out.stdout).contains(&format!("{} cycles read", cut.len())));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

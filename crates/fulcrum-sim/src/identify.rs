@@ -98,14 +98,17 @@ pub fn read_log(bytes: &[u8]) -> Result<Log, IdentifyError> {
     let mut ready: BTreeMap<u64, bool> = BTreeMap::new();
     let mut names_seen: Option<Vec<String>> = None;
     let mut metadata = BTreeMap::new();
-    let summary = mcap::Summary::read(bytes).map_err(|e| err(&e))?;
-    if let Some(s) = &summary {
-        for index in s.metadata_indexes.iter().filter(|m| m.name == "fulcrum.run") {
+    if crate::record::is_complete(bytes) {
+        let summary = mcap::Summary::read(bytes).map_err(|e| err(&e))?;
+        for index in summary.iter().flat_map(|s| &s.metadata_indexes).filter(|m| m.name == "fulcrum.run") {
             // An unreadable record is refused: it would silently skip the geometry check.
             metadata = mcap::read::metadata(bytes, index).map_err(|e| err(&e))?.metadata;
         }
+    } else {
+        // A log cut short has no summary to index its metadata; the record is near its start.
+        metadata = crate::record::read_metadata(bytes).map_err(|e| err(&e))?;
     }
-    for m in mcap::MessageStream::new(bytes).map_err(|e| err(&e))? {
+    for m in crate::record::messages(bytes).map_err(|e| err(&e))? {
         let m = m.map_err(|e| err(&e))?;
         let topic = m.channel.topic.as_str();
         match topic {

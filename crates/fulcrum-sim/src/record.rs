@@ -581,14 +581,55 @@ pub fn sim_metadata(
     meta
 }
 
+/// Whether a log was finished: it ends with its summary, footer and closing magic. A run that was
+/// killed leaves a log without them, whose messages [`messages`] still reads up to the last
+/// complete chunk.
+pub fn is_complete(bytes: &[u8]) -> bool {
+    bytes.len() >= 2 * mcap::MAGIC.len() && bytes.ends_with(mcap::MAGIC) && mcap::Summary::read(bytes).is_ok()
+}
+
+/// What to tell a reader of an unfinished log, or `None` for a finished one.
+pub fn incomplete_note(bytes: &[u8]) -> Option<&'static str> {
+    (!is_complete(bytes)).then_some(
+        "the log ends without its summary (its run was killed or is still writing): read up to its last complete chunk",
+    )
+}
+
+/// Every message of a log in file order. A log cut short (its writer killed in the middle of a
+/// chunk: it lacks the closing magic) ends at the last chunk that is whole; in a finished log,
+/// any damage is an error.
+pub fn messages(bytes: &[u8]) -> Result<impl Iterator<Item = Result<mcap::Message<'_>, RecordError>>, RecordError> {
+    let mut stream = mcap::MessageStream::new(bytes)?;
+    let cut_short = !is_complete(bytes);
+    let mut done = false;
+    Ok(std::iter::from_fn(move || {
+        if done {
+            return None;
+        }
+        match stream.next()? {
+            Ok(m) => Some(Ok(m)),
+            Err(_) if cut_short => {
+                done = true;
+                None
+            }
+            Err(e) => {
+                done = true;
+                Some(Err(e.into()))
+            }
+        }
+    }))
+}
+
 /// The run's metadata a log carries (the `fulcrum.run` record: robot, scenario, seed and the
 /// geometry [`sim_metadata`] writes); empty when the log has none.
 pub fn read_metadata(bytes: &[u8]) -> Result<BTreeMap<String, String>, RecordError> {
     for r in mcap::read::LinearReader::new(bytes)? {
-        if let mcap::records::Record::Metadata(m) = r?
-            && m.name == "fulcrum.run"
-        {
-            return Ok(m.metadata);
+        match r {
+            Ok(mcap::records::Record::Metadata(m)) if m.name == "fulcrum.run" => return Ok(m.metadata),
+            Ok(_) => {}
+            // The metadata is written before the first chunk; a log cut short has it or nothing.
+            Err(_) if !is_complete(bytes) => break,
+            Err(e) => return Err(e.into()),
         }
     }
     Ok(BTreeMap::new())
@@ -644,7 +685,7 @@ pub fn read_topics(bytes: &[u8]) -> Result<BTreeMap<String, Topic>, RecordError>
     // Each topic's messages: log time and flattened fields.
     type Message = (u64, Vec<(String, Value)>);
     let mut messages: BTreeMap<String, Vec<Message>> = BTreeMap::new();
-    for m in mcap::MessageStream::new(bytes)? {
+    for m in self::messages(bytes)? {
         let m = m?;
         if m.channel.message_encoding != "json" {
             return Err(RecordError::Content(format!(
@@ -733,10 +774,10 @@ pub fn log_arms(bytes: &[u8]) -> Result<Vec<String>, RecordError> {
     let arm = |topic: &str| topic.strip_suffix("/slave/setpoint_js").map(|p| p.trim_start_matches('/').to_string());
     let mut arms = std::collections::BTreeSet::new();
     // The summary's channels where the log has one, else every message's.
-    match mcap::Summary::read(bytes)? {
-        Some(s) => arms.extend(s.channels.values().filter_map(|c| arm(&c.topic))),
-        None => {
-            for m in mcap::MessageStream::new(bytes)? {
+    match mcap::Summary::read(bytes).ok().flatten() {
+        Some(s) if is_complete(bytes) => arms.extend(s.channels.values().filter_map(|c| arm(&c.topic))),
+        _ => {
+            for m in messages(bytes)? {
                 arms.extend(arm(&m?.channel.topic));
             }
         }
@@ -753,7 +794,7 @@ pub fn read_arm_tracking(bytes: &[u8], arm: &str) -> Result<crate::metrics::Trac
     let mut measured: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
     let mut actual: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
     let mut engaged: BTreeMap<u64, bool> = BTreeMap::new();
-    for m in mcap::MessageStream::new(bytes)? {
+    for m in messages(bytes)? {
         let m = m?;
         let Some(k) = names.iter().position(|n| *n == m.channel.topic) else { continue };
         let joints = |into: &mut BTreeMap<u64, Vec<f64>>| -> Result<(), RecordError> {

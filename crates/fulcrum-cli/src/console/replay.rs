@@ -95,6 +95,9 @@ impl Replay {
     pub fn open(path: &Path, arm: &str) -> Result<Self, String> {
         let name = path.display();
         let bytes = std::fs::read(path).map_err(|e| format!("--replay {name}: {e}"))?;
+        if let Some(note) = fulcrum_sim::record::incomplete_note(&bytes) {
+            eprintln!("--replay {name}: {note}");
+        }
         let arms = log_arms(&bytes).map_err(|e| format!("--replay {name}: {e}"))?;
         let arm = match arms.as_slice() {
             [one] if one.is_empty() => "",
