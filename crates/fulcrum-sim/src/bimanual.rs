@@ -566,6 +566,9 @@ pub fn run_logged<W: std::io::Write + std::io::Seek>(
 ) -> Result<BimanualOutput, RecordError> {
     let names: Vec<&str> = b.setup.arms.iter().map(|a| a.name.as_str()).collect();
     let mut rec = crate::record::McapRecorder::with_arms(w, &metadata(b, scenarios, opts.seed), &names)?;
+    for (k, arm) in b.setup.arms.iter().enumerate() {
+        rec.place_arm(k, arm.port, arm.master_base);
+    }
     let out = run(b, scenarios, opts, &mut rec, progress)?;
     rec.finish()?;
     Ok(out)

@@ -6,7 +6,10 @@
 //! `/slave/setpoint_cp`, `/slave/measured_js` (the compensated sensors), `/slave/measured_cp`,
 //! `/slave/servo_jf` (the actuator commands: V or Pa), `/slave/operating_state`, and
 //! `/slave/actual_js`, the simulation's true joints, which a real robot does not have, and
-//! `/safety/events` when the safety system runs. A run with force feedback adds, every cycle,
+//! `/safety/events` when the safety system runs. Every [`SCENE_EVERY`] cycles (30 Hz) the robot in
+//! 3D: `/tf` (`foxglove.FrameTransforms`: `tool` and `setpoint` in `fulcrum`, `handle` in
+//! `master_base`) and `/scene` (`foxglove.SceneUpdate`: the gross stage, shaft and jaws, the trocar
+//! and the setpoint's tip, in `fulcrum`), so that Foxglove's 3D panel shows the robot moving. A run with force feedback adds, every cycle,
 //! `/master/measured_cv` (the handle's twist, master base frame, about the handle point),
 //! `/master/servo_cf` (the wrench the master applies to the hand, same frame and point),
 //! `/slave/measured_cv` (the tool tip's twist, fulcrum frame) and `/slave/measured_cf` (the
@@ -115,6 +118,263 @@ fn log_schema() -> String {
     format!(
         r#"{{"title":"foxglove.Log","type":"object","properties":{{"timestamp":{TIME},"level":{{"type":"integer","description":"1 debug, 2 info, 3 warning, 4 error, 5 fatal"}},"message":{{"type":"string"}},"name":{{"type":"string"}},"file":{{"type":"string"}},"line":{{"type":"integer"}}}}}}"#
     )
+}
+
+fn frame_transforms_schema() -> String {
+    let vec = r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}}"#;
+    let quat = r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}"#;
+    format!(
+        r#"{{"title":"foxglove.FrameTransforms","type":"object","properties":{{"transforms":{{"type":"array","items":{{"type":"object","properties":{{"timestamp":{TIME},"parent_frame_id":{{"type":"string"}},"child_frame_id":{{"type":"string"}},"translation":{vec},"rotation":{quat}}}}}}}}}}}"#
+    )
+}
+
+fn scene_update_schema() -> String {
+    let vec = r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}}"#;
+    let pose = format!(r#"{{"type":"object","properties":{{"position":{vec},"orientation":{{"type":"object"}}}}}}"#);
+    let color = r#"{"type":"object","properties":{"r":{"type":"number"},"g":{"type":"number"},"b":{"type":"number"},"a":{"type":"number"}}}"#;
+    let line = format!(
+        r#"{{"type":"object","properties":{{"type":{{"type":"integer","description":"0 line strip, 1 line loop, 2 line list"}},"pose":{pose},"thickness":{{"type":"number"}},"scale_invariant":{{"type":"boolean"}},"points":{{"type":"array","items":{vec}}},"color":{color},"colors":{{"type":"array"}},"indices":{{"type":"array"}}}}}}"#
+    );
+    let sphere = format!(r#"{{"type":"object","properties":{{"pose":{pose},"size":{vec},"color":{color}}}}}"#);
+    let list = r#"{"type":"array"}"#;
+    format!(
+        r#"{{"title":"foxglove.SceneUpdate","type":"object","properties":{{"deletions":{list},"entities":{{"type":"array","items":{{"type":"object","properties":{{"timestamp":{TIME},"frame_id":{{"type":"string"}},"id":{{"type":"string"}},"lifetime":{TIME},"frame_locked":{{"type":"boolean"}},"metadata":{list},"arrows":{list},"cubes":{list},"spheres":{{"type":"array","items":{sphere}}},"cylinders":{list},"lines":{{"type":"array","items":{line}}},"triangles":{list},"texts":{list},"models":{list}}}}}}}}}}}"#
+    )
+}
+
+/// Servo cycles between two messages of the 3D scene (`/tf`, `/scene`): 30 Hz at the 1 ms servo
+/// period, a viewer's rate.
+pub const SCENE_EVERY: u64 = 33;
+
+/// One transform of `foxglove.FrameTransforms`: the child frame's pose in the parent's.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct FrameTransform {
+    /// When.
+    pub timestamp: Time,
+    /// The parent frame.
+    pub parent_frame_id: String,
+    /// The child frame.
+    pub child_frame_id: String,
+    /// The child's origin in the parent (m).
+    pub translation: Vector,
+    /// The child's orientation in the parent.
+    pub rotation: Quaternion,
+}
+
+/// `foxglove.FrameTransforms`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct FrameTransforms {
+    /// The transforms.
+    pub transforms: Vec<FrameTransform>,
+}
+
+/// `x y z` (m).
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Vector {
+    /// x.
+    pub x: f64,
+    /// y.
+    pub y: f64,
+    /// z.
+    pub z: f64,
+}
+
+/// A unit quaternion `x y z w`.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Quaternion {
+    /// x.
+    pub x: f64,
+    /// y.
+    pub y: f64,
+    /// z.
+    pub z: f64,
+    /// w.
+    pub w: f64,
+}
+
+/// A pose of the scene's primitives.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct ScenePose {
+    /// Position (m).
+    pub position: Vector,
+    /// Orientation.
+    pub orientation: Quaternion,
+}
+
+/// An RGBA colour, each in `[0, 1]`.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Color {
+    /// Red.
+    pub r: f64,
+    /// Green.
+    pub g: f64,
+    /// Blue.
+    pub b: f64,
+    /// Opacity.
+    pub a: f64,
+}
+
+/// `foxglove.LinePrimitive`, as a line list: each pair of points a segment.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct LinePrimitive {
+    /// 2: a line list.
+    #[serde(rename = "type")]
+    pub kind: u8,
+    /// Where the points are given.
+    pub pose: ScenePose,
+    /// Thickness (m).
+    pub thickness: f64,
+    /// Whether the thickness is in pixels.
+    pub scale_invariant: bool,
+    /// The points (m).
+    pub points: Vec<Vector>,
+    /// Colour.
+    pub color: Color,
+    /// Per-point colours (none).
+    pub colors: Vec<Color>,
+    /// Indices into the points (none: in order).
+    pub indices: Vec<u32>,
+}
+
+/// `foxglove.SpherePrimitive`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct SpherePrimitive {
+    /// Centre and orientation.
+    pub pose: ScenePose,
+    /// Diameters along x, y, z (m).
+    pub size: Vector,
+    /// Colour.
+    pub color: Color,
+}
+
+/// `foxglove.SceneEntity`, with the primitives this log draws.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct SceneEntity {
+    /// When.
+    pub timestamp: Time,
+    /// The frame its primitives are in.
+    pub frame_id: String,
+    /// Its id: a later entity of the same id replaces it.
+    pub id: String,
+    /// How long it lasts (zero: until replaced).
+    pub lifetime: Time,
+    /// Whether it moves with its frame after it is drawn.
+    pub frame_locked: bool,
+    /// Key-value metadata (none).
+    pub metadata: Vec<serde_json::Value>,
+    /// Arrows (none).
+    pub arrows: Vec<serde_json::Value>,
+    /// Cubes (none).
+    pub cubes: Vec<serde_json::Value>,
+    /// Spheres.
+    pub spheres: Vec<SpherePrimitive>,
+    /// Cylinders (none).
+    pub cylinders: Vec<serde_json::Value>,
+    /// Line lists.
+    pub lines: Vec<LinePrimitive>,
+    /// Triangles (none).
+    pub triangles: Vec<serde_json::Value>,
+    /// Texts (none).
+    pub texts: Vec<serde_json::Value>,
+    /// Models (none).
+    pub models: Vec<serde_json::Value>,
+}
+
+/// `foxglove.SceneUpdate`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct SceneUpdate {
+    /// Deletions (none).
+    pub deletions: Vec<serde_json::Value>,
+    /// The entities.
+    pub entities: Vec<SceneEntity>,
+}
+
+fn vector(v: &nalgebra::Vector3<f64>) -> Vector {
+    Vector { x: v.x, y: v.y, z: v.z }
+}
+
+fn quaternion(g: &Se3) -> Quaternion {
+    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(g.r));
+    Quaternion { x: q.i, y: q.j, z: q.k, w: q.w }
+}
+
+/// The frames of one arm's 3D scene, under `prefix` (`""` or `arm1/`): the fulcrum frame F
+/// (`fulcrum`) with the measured tool (`tool`, the slave's `measured_cp`) and its setpoint
+/// (`setpoint`) in it; the master's base (`master_base`) with its handle (`handle`).
+pub fn scene_transforms(prefix: &str, t: Time, s: &WorkstationState) -> FrameTransforms {
+    let tf = |parent: &str, child: &str, g: &Se3| FrameTransform {
+        timestamp: t,
+        parent_frame_id: format!("{prefix}{parent}"),
+        child_frame_id: format!("{prefix}{child}"),
+        translation: vector(&g.p),
+        rotation: quaternion(g),
+    };
+    FrameTransforms {
+        transforms: vec![
+            tf("fulcrum", "tool", &s.slave.measured_cp),
+            tf("fulcrum", "setpoint", &s.slave.setpoint_cp),
+            tf("master_base", "handle", &s.master.master_cp),
+        ],
+    }
+}
+
+/// One arm's 3D scene in its fulcrum frame: the gross stage's legs and arm, the instrument's
+/// shaft and jaws at the measured pose (`SlaveModel::bodies`), the trocar at the fulcrum, and the
+/// setpoint's gripper tip.
+pub fn scene_update(prefix: &str, t: Time, ws: &Workstation, s: &WorkstationState) -> SceneUpdate {
+    let slave = &ws.robot.slave;
+    let b = slave.bodies(&s.slave.measured_cp);
+    let here = ScenePose {
+        position: Vector { x: 0.0, y: 0.0, z: 0.0 },
+        orientation: Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 },
+    };
+    let line = |points: Vec<Vector>, thickness, color| LinePrimitive {
+        kind: 2,
+        pose: here,
+        thickness,
+        scale_invariant: false,
+        points,
+        color,
+        colors: vec![],
+        indices: vec![],
+    };
+    let sphere = |centre: &nalgebra::Vector3<f64>, diameter, color| SpherePrimitive {
+        pose: ScenePose { position: vector(centre), ..here },
+        size: Vector { x: diameter, y: diameter, z: diameter },
+        color,
+    };
+    let grey = Color { r: 0.55, g: 0.58, b: 0.62, a: 1.0 };
+    let steel = Color { r: 0.80, g: 0.82, b: 0.86, a: 1.0 };
+    let jaws = Color { r: 0.95, g: 0.65, b: 0.15, a: 1.0 };
+    let ghost = Color { r: 0.2, g: 0.8, b: 0.4, a: 0.6 };
+    let trocar = Color { r: 0.3, g: 0.5, b: 0.9, a: 0.8 };
+    let stage: Vec<Vector> = [b.arm, b.legs[0], b.legs[1]].iter().flat_map(|seg| seg.iter().map(vector)).collect();
+    SceneUpdate {
+        deletions: vec![],
+        entities: vec![SceneEntity {
+            timestamp: t,
+            frame_id: format!("{prefix}fulcrum"),
+            id: format!("{prefix}slave"),
+            lifetime: Time { sec: 0, nsec: 0 },
+            frame_locked: false,
+            metadata: vec![],
+            arrows: vec![],
+            cubes: vec![],
+            spheres: vec![
+                sphere(&nalgebra::Vector3::zeros(), 0.012, trocar),
+                sphere(&slave.tip(&s.slave.setpoint_cp), 0.004, ghost),
+            ],
+            cylinders: vec![],
+            lines: vec![
+                line(stage, 0.006, grey),
+                line(b.shaft.iter().map(vector).collect(), 0.010, steel),
+                line(b.jaws.iter().map(vector).collect(), 0.006, jaws),
+            ],
+            triangles: vec![],
+            texts: vec![],
+            models: vec![],
+        }],
+    }
 }
 
 /// A timestamp as `{sec, nsec}`.
@@ -300,6 +560,8 @@ struct Channels {
     state: u16,
     events: u16,
     safety: u16,
+    tf: u16,
+    scene: u16,
 }
 
 /// The previous cycle's positions, for the velocities: cycle, actual, measured, master joints.
@@ -314,6 +576,8 @@ struct ArmLog {
     /// The force feedback's channels (`/master/measured_cv`, `/master/servo_cf`,
     /// `/slave/measured_cv`, `/slave/measured_cf`), added at the first cycle of a run with it.
     ports: Option<[u16; 4]>,
+    /// Where the arm's frames sit in a setup's shared frames ([`McapRecorder::place_arm`]).
+    placement: Option<(Se3, Se3)>,
 }
 
 /// An MCAP recorder: one arm's topics (`/master/...`, `/slave/...`, `/events`,
@@ -354,6 +618,9 @@ impl<W: Write + Seek> McapRecorder<W> {
         let js_id = writer.add_schema("fulcrum.JointState", "jsonschema", joint_state_schema().as_bytes())?;
         let st_id = writer.add_schema("fulcrum.OperatingState", "jsonschema", state_schema().as_bytes())?;
         let log_id = writer.add_schema("foxglove.Log", "jsonschema", log_schema().as_bytes())?;
+        let tf_id =
+            writer.add_schema("foxglove.FrameTransforms", "jsonschema", frame_transforms_schema().as_bytes())?;
+        let scene_id = writer.add_schema("foxglove.SceneUpdate", "jsonschema", scene_update_schema().as_bytes())?;
         let mut arms = Vec::with_capacity(names.len());
         for name in names {
             let prefix = if name.is_empty() { String::new() } else { format!("/{name}") };
@@ -370,11 +637,19 @@ impl<W: Write + Seek> McapRecorder<W> {
                 state: add(st_id, "/slave/operating_state")?,
                 events: add(log_id, "/events")?,
                 safety: add(log_id, "/safety/events")?,
+                tf: add(tf_id, "/tf")?,
+                scene: add(scene_id, "/scene")?,
             };
-            arms.push(ArmLog { prefix, ch, previous: None, ports: None });
+            arms.push(ArmLog { prefix, ch, previous: None, ports: None, placement: None });
         }
         writer.write_metadata(&mcap::records::Metadata { name: "fulcrum.run".into(), metadata: metadata.clone() })?;
         Ok(Self { writer, arms, buf: Vec::with_capacity(1024), sequence: 0, port_schemas: None })
+    }
+
+    /// Places arm `k`'s 3D frames in a setup's shared ones: its fulcrum frame at `g_pf` in the
+    /// patient's (`patient`, the port), its master's base at `g_cb` in the console's (`console`).
+    pub fn place_arm(&mut self, k: usize, g_pf: Se3, g_cb: Se3) {
+        self.arms[k].placement = Some((g_pf, g_cb));
     }
 
     /// The recorder of arm `k` (in the order of [`McapRecorder::with_arms`]).
@@ -515,6 +790,26 @@ impl<W: Write + Seek> Recorder for ArmRecorder<'_, W> {
         log_.put(ch.measured_cp, ns, &PoseMsg { timestamp: t, frame_id: "fulcrum", pose: pose(&s.slave.measured_cp) })?;
         log_.put(ch.actual_js, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &actual, &va, &[]))?;
         log_.put(ch.servo_jf, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &[], &[], &s.slave.command))?;
+        if cycle.is_multiple_of(SCENE_EVERY) {
+            let frames = match log_.arms[arm].prefix.strip_prefix('/') {
+                Some(name) => format!("{name}/"),
+                None => String::new(),
+            };
+            let mut tf = scene_transforms(&frames, t, s);
+            if let Some((g_pf, g_cb)) = &log_.arms[arm].placement {
+                for (parent, child, g) in [("patient", "fulcrum", g_pf), ("console", "master_base", g_cb)] {
+                    tf.transforms.push(FrameTransform {
+                        timestamp: t,
+                        parent_frame_id: parent.into(),
+                        child_frame_id: format!("{frames}{child}"),
+                        translation: vector(&g.p),
+                        rotation: quaternion(g),
+                    });
+                }
+            }
+            log_.put(ch.tf, ns, &tf)?;
+            log_.put(ch.scene, ns, &scene_update(&frames, t, ws, s))?;
+        }
         let st = StateMsg {
             stamp: t,
             state: s.slave.machine.state,

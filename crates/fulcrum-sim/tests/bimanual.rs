@@ -283,3 +283,38 @@ fn the_recorded_trials_replay_with_both_hands() {
         }
     }
 }
+
+#[test]
+fn a_setup_s_log_draws_both_arms_in_the_patient_s_frame_through_their_ports() {
+    use fulcrum_sim::record::{FrameTransforms, messages};
+    let b = arms();
+    let sc = Scenario::built_in("suturing").unwrap();
+    let opts = RunOptions { duration: Some(0.5), seed: 1 };
+    let mut bytes = vec![];
+    let out = bimanual::run_logged(&b, &[sc.clone(), sc], &opts, std::io::Cursor::new(&mut bytes), |_, _| {}).unwrap();
+    assert!(out.summary.cycles > 400);
+    for (k, arm) in b.setup.arms.iter().enumerate() {
+        let topic = format!("/{}/tf", arm.name);
+        let first = messages(&bytes)
+            .unwrap()
+            .map(Result::unwrap)
+            .find(|m| m.channel.topic == topic)
+            .unwrap_or_else(|| panic!("no {topic}"));
+        let tf: FrameTransforms = serde_json::from_slice(&first.data).unwrap();
+        let fulcrum = format!("{}/fulcrum", arm.name);
+        let port =
+            tf.transforms.iter().find(|t| t.parent_frame_id == "patient" && t.child_frame_id == fulcrum).unwrap();
+        let p = arm.port.p;
+        assert!((port.translation.x - p.x).abs() < 1e-12 && (port.translation.z - p.z).abs() < 1e-12, "arm {k}");
+        assert!(
+            tf.transforms
+                .iter()
+                .any(|t| t.parent_frame_id == "console" && t.child_frame_id == format!("{}/master_base", arm.name))
+        );
+        assert!(
+            tf.transforms
+                .iter()
+                .any(|t| t.parent_frame_id == fulcrum && t.child_frame_id == format!("{}/tool", arm.name))
+        );
+    }
+}

@@ -406,3 +406,86 @@ fn the_transmission_line_model_gives_the_reference_ladder_s_eq_44_table_within_5
     // The hydraulic joints do differ: the lines are not the same model.
     assert_ne!(tlm.joints["theta1"].rms_error, ladder.joints["theta1"].rms_error);
 }
+
+#[test]
+fn the_log_carries_the_robot_in_3d_at_a_viewer_s_rate_in_frames_that_join_up() {
+    use fulcrum_sim::record::{FrameTransforms, SCENE_EVERY, SceneUpdate, messages};
+    let ws = ws();
+    let sc = Scenario::built_in("suturing").unwrap();
+    let opts = RunOptions { duration: Some(2.0), seed: 1 };
+    let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &Default::default()).unwrap();
+    let out = fulcrum_sim::run(&ws, &sc, &opts, &mut rec, |_, _| {}).unwrap();
+    let log = rec.finish().unwrap().into_inner();
+    let (mut tf, mut scene, mut poses) = (vec![], vec![], std::collections::BTreeMap::new());
+    for m in messages(&log).unwrap() {
+        let m = m.unwrap();
+        match m.channel.topic.as_str() {
+            "/tf" => tf.push((m.log_time, serde_json::from_slice::<FrameTransforms>(&m.data).unwrap())),
+            "/scene" => scene.push((m.log_time, serde_json::from_slice::<SceneUpdate>(&m.data).unwrap())),
+            "/slave/measured_cp" | "/master/measured_cp" => {
+                let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+                poses.insert((m.channel.topic.to_string(), m.log_time), v);
+            }
+            _ => {}
+        }
+        if m.channel.topic == "/tf" || m.channel.topic == "/scene" {
+            assert_eq!(m.channel.schema.as_ref().unwrap().encoding, "jsonschema");
+        }
+    }
+    let cycles = out.trace.len() as u64;
+    assert!(cycles > 1900, "{cycles}");
+    assert_eq!(tf.len() as u64, cycles.div_ceil(SCENE_EVERY), "one scene every {SCENE_EVERY} cycles");
+    assert_eq!(scene.len(), tf.len());
+    // Every frame a message names is joined to the tree /tf builds.
+    let mut frames = std::collections::BTreeSet::new();
+    for (_, f) in &tf {
+        for t in &f.transforms {
+            frames.insert(t.parent_frame_id.clone());
+            frames.insert(t.child_frame_id.clone());
+        }
+    }
+    let want: std::collections::BTreeSet<String> =
+        ["fulcrum", "tool", "setpoint", "master_base", "handle"].iter().map(|s| s.to_string()).collect();
+    assert_eq!(frames, want);
+    for ((_, _), v) in &poses {
+        assert!(frames.contains(v["frame_id"].as_str().unwrap()), "{v}");
+    }
+    for (t, s) in &scene {
+        assert_eq!(s.entities.len(), 1);
+        let e = &s.entities[0];
+        assert!(frames.contains(&e.frame_id), "{}", e.frame_id);
+        // The tool frame is the measured pose of that cycle, and the jaws end at its gripper tip.
+        let p = &poses[&("/slave/measured_cp".to_string(), *t)]["pose"];
+        let tool = tf
+            .iter()
+            .find(|(u, _)| u == t)
+            .unwrap()
+            .1
+            .transforms
+            .iter()
+            .find(|x| x.child_frame_id == "tool")
+            .unwrap()
+            .clone();
+        for (a, k) in [(tool.translation.x, "x"), (tool.translation.y, "y"), (tool.translation.z, "z")] {
+            assert!((a - p["position"][k].as_f64().unwrap()).abs() < 1e-12);
+        }
+        let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            tool.rotation.w,
+            tool.rotation.x,
+            tool.rotation.y,
+            tool.rotation.z,
+        ));
+        let g = Se3 {
+            r: *q.to_rotation_matrix().matrix(),
+            p: Vector3::new(tool.translation.x, tool.translation.y, tool.translation.z),
+        };
+        let tip = ws.robot.slave.tip(&g);
+        let jaws = &e.lines[2].points;
+        assert!((Vector3::new(jaws[1].x, jaws[1].y, jaws[1].z) - tip).norm() < 1e-9, "jaws end off the tool's tip");
+    }
+    // A setup's arms draw in frames under their names.
+    let f = fulcrum_sim::record::scene_transforms("arm2/", tf[0].1.transforms[0].timestamp, &out.state);
+    assert!(
+        f.transforms.iter().all(|t| t.parent_frame_id.starts_with("arm2/") && t.child_frame_id.starts_with("arm2/"))
+    );
+}
