@@ -136,7 +136,8 @@ pub fn run(robot: &Robot, cmd: ExperimentCommand) -> Result<(), String> {
             let resp = experiments::frequency_responses(&plant, c.quick);
             let joints: serde_json::Map<String, serde_json::Value> =
                 resp.iter().map(|(k, r)| (k.clone(), json!(r))).collect();
-            let doc = json!({ "robot": name, "joints": joints });
+            let line_model = plant.description.hydraulic.line_model;
+            let doc = json!({ "robot": name, "line_model": line_model, "joints": joints });
             let files = write(&c, "frequency-response", &doc, Some(&BodeFigure(&resp)))?;
             if c.json {
                 return print_json(&doc);
@@ -151,6 +152,18 @@ pub fn run(robot: &Robot, cmd: ExperimentCommand) -> Result<(), String> {
                     "  {:<8} {:<46} {:>14.2} {:>10.1} {:>10.1}",
                     k, r.input_output, r.bandwidth_hz, r.delay_ms, r.time_constant_ms
                 );
+            }
+            println!(
+                "\n  the hydraulic lines ({}) against their exact laminar theory, to 10 Hz:",
+                serde_json::to_string(&line_model).unwrap_or_default()
+            );
+            for (k, r) in &resp {
+                if let Some(t) = &r.theory {
+                    println!(
+                        "  {:<8} theory bandwidth {:>6.2} Hz; simulated within {:.2} dB, {:.3} rad",
+                        k, t.bandwidth_hz, t.worst_db_to_10_hz, t.worst_rad_to_10_hz
+                    );
+                }
             }
             println!("\n  paper: millirobot bandwidth ~6 Hz (Table II); roll line delay 32-38 ms (Sec. IV-A)");
             done(&files);
@@ -441,6 +454,12 @@ impl plot::Figure for BodeFigure<'_> {
             let g0 = r.points.first().map_or(1.0, |p| p.gain);
             let pts: Vec<(f64, f64)> = r.points.iter().map(|p| (p.hz, 20.0 * (p.gain / g0).log10())).collect();
             plot::labelled_line(&mut mag, pts, c.to_rgba(), 2, format!("{name} ({:.1} Hz)", r.bandwidth_hz))?;
+            if let Some(t) = &r.theory {
+                let g0 = t.points.first().map_or(1.0, |p| p.gain);
+                let pts: Vec<(f64, f64)> = t.points.iter().map(|p| (p.hz, 20.0 * (p.gain / g0).log10())).collect();
+                let label = format!("{name}, exact line theory ({:.1} Hz)", t.bandwidth_hz);
+                plot::labelled_line(&mut mag, pts, BLACK.mix(0.8), 1, label)?;
+            }
         }
         mag.draw_series(LineSeries::new([(fmin, -3.0), (fmax, -3.0)], BLACK.mix(0.4))).map_err(plot::err)?;
         plot::legend(&mut mag, SeriesLabelPosition::LowerLeft, 14)?;
@@ -454,6 +473,10 @@ impl plot::Figure for BodeFigure<'_> {
         for ((_, r), c) in self.0.iter().zip(colours) {
             ph.draw_series(LineSeries::new(r.points.iter().map(|p| (p.hz, p.phase.to_degrees())), c.stroke_width(2)))
                 .map_err(plot::err)?;
+            if let Some(t) = &r.theory {
+                ph.draw_series(LineSeries::new(t.points.iter().map(|p| (p.hz, p.phase.to_degrees())), BLACK.mix(0.8)))
+                    .map_err(plot::err)?;
+            }
         }
         Ok(())
     }

@@ -204,6 +204,17 @@ fn experiments_print_the_documented_json() {
         let (b, d) = (v["joints"][j]["bandwidth_hz"].as_f64().unwrap(), v["joints"][j]["delay_ms"].as_f64().unwrap());
         assert!(bw.contains(&b) && delay.contains(&d), "{j}: {b} Hz, {d} ms");
     }
+    // The hydraulic joints come with their lines' exact theory, which the default model follows.
+    assert_eq!(v["line_model"], "tlm");
+    for j in ["theta1", "gripper"] {
+        let t = &v["joints"][j]["theory"];
+        assert!(
+            t["worst_db_to_10_hz"].as_f64().unwrap() < 1.0 && t["worst_rad_to_10_hz"].as_f64().unwrap() < 0.2,
+            "{j}: {t}"
+        );
+        assert_eq!(t["points"].as_array().unwrap().len(), v["joints"][j]["points"].as_array().unwrap().len());
+    }
+    assert!(v["joints"]["l0"].get("theory").is_none());
 
     let out = fulcrum(&["experiment", "specs", "--json", "--out", d], "");
     assert!(out.status.success());

@@ -97,6 +97,23 @@ pub struct JointResponse {
     pub time_constant_ms: f64,
     /// The measured points.
     pub points: Vec<FrequencyPoint>,
+    /// For the hydraulic joints: the exact laminar theory of their lines at the same frequencies
+    /// ([`crate::line_theory`]), beside which the simulated line model is judged.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub theory: Option<LineTheoryResponse>,
+}
+
+/// The exact line theory's open-loop response of a hydraulic joint.
+#[derive(Clone, Debug, Serialize)]
+pub struct LineTheoryResponse {
+    /// -3 dB bandwidth (Hz).
+    pub bandwidth_hz: f64,
+    /// The largest gain difference of the simulated response from the theory up to 10 Hz (dB).
+    pub worst_db_to_10_hz: f64,
+    /// The largest phase difference up to 10 Hz (rad).
+    pub worst_rad_to_10_hz: f64,
+    /// The theory's points.
+    pub points: Vec<FrequencyPoint>,
 }
 
 /// The frequency responses of all slave joints, keyed `l0 l1 l2 theta0 theta1 theta2 gripper`.
@@ -143,7 +160,19 @@ pub fn frequency_responses(plant: &Plant, quick: bool) -> Vec<(String, JointResp
                 s.position
             },
         );
-        (name.to_string(), summarise("commanded bladder pressure -> joint position", pts))
+        let mut r = summarise("commanded bladder pressure -> joint position", pts);
+        let theory = crate::line_theory::bladder_joint_points(&plant.description.hydraulic, &m.d, &freqs);
+        let (db, rad) =
+            r.points.iter().zip(&theory).filter(|(p, _)| p.hz <= 10.0).fold((0.0, 0.0), |(db, ph), (p, q)| {
+                (f64::max(db, (20.0 * (p.gain / q.gain).log10()).abs()), f64::max(ph, (p.phase - q.phase).abs()))
+            });
+        r.theory = Some(LineTheoryResponse {
+            bandwidth_hz: analysis::bandwidth(&theory).unwrap_or(f64::NAN),
+            worst_db_to_10_hz: db,
+            worst_rad_to_10_hz: rad,
+            points: theory,
+        });
+        (name.to_string(), r)
     };
     out.push(bladder("theta1", &plant.roll));
     out.push(axis("theta2", &plant.axes.wrist_yaw, 0.0));
@@ -161,6 +190,7 @@ fn summarise(io: &str, points: Vec<FrequencyPoint>) -> JointResponse {
         delay_ms: fit.map_or(f64::NAN, |f| f.delay_s * 1e3),
         time_constant_ms: fit.map_or(f64::NAN, |f| f.time_constant_s * 1e3),
         points,
+        theory: None,
     }
 }
 

@@ -151,3 +151,28 @@ pub fn bladder_joint_response(h: &HydraulicDescription, d: &BladderJointDescript
     // The source drives the differential mode at half the commanded difference.
     0.5 * joint / denominator
 }
+
+/// [`bladder_joint_response`] at `freqs` as frequency-response points (gain in rad/Pa or m/Pa,
+/// phase unwrapped across the sweep as [`crate::analysis::frequency_response`] unwraps it).
+pub fn bladder_joint_points(
+    h: &HydraulicDescription,
+    d: &BladderJointDescription,
+    freqs: &[f64],
+) -> Vec<crate::analysis::FrequencyPoint> {
+    use std::f64::consts::{PI, TAU};
+    let mut out: Vec<crate::analysis::FrequencyPoint> = Vec::with_capacity(freqs.len());
+    for &hz in freqs {
+        let r = bladder_joint_response(h, d, hz);
+        let mut phase = r.arg();
+        if let Some(prev) = out.last() {
+            while phase > prev.phase + PI {
+                phase -= TAU;
+            }
+            while phase < prev.phase - PI {
+                phase += TAU;
+            }
+        }
+        out.push(crate::analysis::FrequencyPoint { hz, gain: r.norm(), phase });
+    }
+    out
+}

@@ -34,25 +34,6 @@ fn simulated(m: &BladderJointModel, freqs: &[f64]) -> Vec<analysis::FrequencyPoi
     )
 }
 
-/// The exact theory at `freqs`, with its phase unwrapped as the simulated sweep's is.
-fn theory(h: &HydraulicDescription, d: &BladderJointDescription, freqs: &[f64]) -> Vec<analysis::FrequencyPoint> {
-    let mut out: Vec<analysis::FrequencyPoint> = vec![];
-    for &hz in freqs {
-        let r = line_theory::bladder_joint_response(h, d, hz);
-        let mut phase = r.arg();
-        if let Some(prev) = out.last() {
-            while phase > prev.phase + PI {
-                phase -= TAU;
-            }
-            while phase < prev.phase - PI {
-                phase += TAU;
-            }
-        }
-        out.push(analysis::FrequencyPoint { hz, gain: r.norm(), phase });
-    }
-    out
-}
-
 /// The largest gain (dB) and phase (rad) differences of `a` from `b` up to `up_to_hz`.
 fn worst(a: &[analysis::FrequencyPoint], b: &[analysis::FrequencyPoint], up_to_hz: f64) -> (f64, f64) {
     a.iter().zip(b).filter(|(p, _)| p.hz <= up_to_hz + 1e-9).fold((0.0, 0.0), |(db, ph), (p, q)| {
@@ -120,7 +101,7 @@ fn the_transmission_line_model_follows_the_exact_theory_to_10_hz_and_the_ladder_
     let freqs = analysis::log_space(0.5, 20.0, 24);
     for name in ["roll", "gripper"] {
         let tlm = model(&p, name, LineModel::Tlm);
-        let exact = theory(h, &tlm.d, &freqs);
+        let exact = line_theory::bladder_joint_points(h, &tlm.d, &freqs);
         let sim = simulated(&tlm, &freqs);
         let (db, rad) = worst(&sim, &exact, 10.0);
         assert!(db < 1.0 && rad < 0.2, "{name}: TLM {db:.3} dB, {rad:.3} rad from the theory");
