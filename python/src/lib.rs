@@ -926,12 +926,18 @@ impl PyWorkstations {
 /// parses them).
 #[pyfunction]
 fn read_log<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
-    let topics = py
+    let (topics, note) = py
         .detach(|| {
             let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-            fulcrum_sim::record::read_topics(&bytes).map_err(|e| format!("{}: {e}", path.display()))
+            let topics = fulcrum_sim::record::read_topics(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+            Ok::<_, String>((topics, fulcrum_sim::record::incomplete_note(&bytes)))
         })
         .map_err(err)?;
+    if let Some(note) = note {
+        // A killed run's log: read up to its last complete chunk, and said so.
+        let message = std::ffi::CString::new(format!("{}: {note}", path.display())).map_err(err)?;
+        PyErr::warn(py, &py.get_type::<pyo3::exceptions::PyUserWarning>(), &message, 1)?;
+    }
     let out = PyDict::new(py);
     for (name, topic) in topics {
         let t = PyDict::new(py);

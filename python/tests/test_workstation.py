@@ -128,6 +128,21 @@ def test_read_log_gives_each_topic_as_arrays(tmp_path):
         fulcrum.read_log(tmp_path / "nothing.mcap")
 
 
+def test_a_log_cut_short_is_read_to_its_last_complete_chunk_with_a_warning(tmp_path):
+    # A run killed mid-write leaves a log without its summary: cut a finished one in half.
+    log = tmp_path / "run.mcap"
+    summary = fulcrum.run(duration=5.0, seed=2, log=log)
+    data = log.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    with pytest.warns(UserWarning, match="last complete chunk"):
+        topics = fulcrum.read_log(cut)
+    n = len(topics["/slave/measured_js"]["log_time"])
+    assert 0 < n < summary["cycles"]
+    whole = fulcrum.read_log(log)["/slave/measured_js"]["position"]
+    np.testing.assert_array_equal(topics["/slave/measured_js"]["position"], whole[:n])
+
+
 def test_read_log_as_data_frames(tmp_path):
     pd = pytest.importorskip("pandas")
     log = tmp_path / "run.mcap"

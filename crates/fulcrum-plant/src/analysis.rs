@@ -118,6 +118,14 @@ pub fn frequency_response<S>(
     out
 }
 
+/// The largest gain (dB) and phase (rad) differences of response `a` from response `b`, point by
+/// point, over the points up to `up_to_hz`.
+pub fn largest_difference(a: &[FrequencyPoint], b: &[FrequencyPoint], up_to_hz: f64) -> (f64, f64) {
+    a.iter().zip(b).filter(|(p, _)| p.hz <= up_to_hz + 1e-9).fold((0.0, 0.0), |(db, ph), (p, q)| {
+        (f64::max(db, (20.0 * (p.gain / q.gain).log10()).abs()), f64::max(ph, (p.phase - q.phase).abs()))
+    })
+}
+
 /// The -3 dB bandwidth (Hz): the first frequency at which the gain falls below `1/sqrt(2)` of the
 /// gain at the lowest frequency, interpolated in log frequency.
 pub fn bandwidth(resp: &[FrequencyPoint]) -> Option<f64> {

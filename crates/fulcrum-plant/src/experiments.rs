@@ -162,10 +162,7 @@ pub fn frequency_responses(plant: &Plant, quick: bool) -> Vec<(String, JointResp
         );
         let mut r = summarise("commanded bladder pressure -> joint position", pts);
         let theory = crate::line_theory::bladder_joint_points(&plant.description.hydraulic, &m.d, &freqs);
-        let (db, rad) =
-            r.points.iter().zip(&theory).filter(|(p, _)| p.hz <= 10.0).fold((0.0, 0.0), |(db, ph), (p, q)| {
-                (f64::max(db, (20.0 * (p.gain / q.gain).log10()).abs()), f64::max(ph, (p.phase - q.phase).abs()))
-            });
+        let (db, rad) = analysis::largest_difference(&r.points, &theory, 10.0);
         r.theory = Some(LineTheoryResponse {
             bandwidth_hz: analysis::bandwidth(&theory).unwrap_or(f64::NAN),
             worst_db_to_10_hz: db,

@@ -34,13 +34,6 @@ fn simulated(m: &BladderJointModel, freqs: &[f64]) -> Vec<analysis::FrequencyPoi
     )
 }
 
-/// The largest gain (dB) and phase (rad) differences of `a` from `b` up to `up_to_hz`.
-fn worst(a: &[analysis::FrequencyPoint], b: &[analysis::FrequencyPoint], up_to_hz: f64) -> (f64, f64) {
-    a.iter().zip(b).filter(|(p, _)| p.hz <= up_to_hz + 1e-9).fold((0.0, 0.0), |(db, ph), (p, q)| {
-        (f64::max(db, (20.0 * (p.gain / q.gain).log10()).abs()), f64::max(ph, (p.phase - q.phase).abs()))
-    })
-}
-
 #[test]
 fn the_bessel_functions_agree_with_their_integrals_and_the_kelvin_functions() {
     // J0(z) = (1/pi) int_0^pi cos(z sin t) dt, J1(z) = (1/pi) int_0^pi cos(t - z sin t) dt: periodic
@@ -103,12 +96,13 @@ fn the_transmission_line_model_follows_the_exact_theory_to_10_hz_and_the_ladder_
         let tlm = model(&p, name, LineModel::Tlm);
         let exact = line_theory::bladder_joint_points(h, &tlm.d, &freqs);
         let sim = simulated(&tlm, &freqs);
-        let (db, rad) = worst(&sim, &exact, 10.0);
+        let (db, rad) = analysis::largest_difference(&sim, &exact, 10.0);
         assert!(db < 1.0 && rad < 0.2, "{name}: TLM {db:.3} dB, {rad:.3} rad from the theory");
         let (bw, bw_exact) = (analysis::bandwidth(&sim).unwrap(), analysis::bandwidth(&exact).unwrap());
         assert!((bw / bw_exact - 1.0).abs() < 0.05, "{name}: bandwidth {bw:.3} Hz, theory {bw_exact:.3} Hz");
         // The reference ladder's steady friction misses the loss that rises with frequency.
-        let (db_ladder, rad_ladder) = worst(&simulated(&model(&p, name, LineModel::Segmented), &freqs), &exact, 10.0);
+        let (db_ladder, rad_ladder) =
+            analysis::largest_difference(&simulated(&model(&p, name, LineModel::Segmented), &freqs), &exact, 10.0);
         assert!(db_ladder > 1.0 && db_ladder > 3.0 * db, "{name}: ladder {db_ladder:.3} dB against TLM {db:.3} dB");
         assert!(rad_ladder > rad, "{name}: ladder {rad_ladder:.3} rad against TLM {rad:.3} rad");
     }
