@@ -104,18 +104,25 @@ pub fn frequency_response<S>(
         let gain = (a * a + b * b).sqrt() / amplitude;
         let mut phase = b.atan2(a);
         if let Some(prev) = out.last() {
-            while phase > prev.phase + std::f64::consts::PI {
-                phase -= std::f64::consts::TAU;
-            }
-            while phase < prev.phase - std::f64::consts::PI {
-                phase += std::f64::consts::TAU;
-            }
+            phase = unwrap_phase(prev.phase, phase);
         } else if phase > 0.5 {
             phase -= std::f64::consts::TAU;
         }
         out.push(FrequencyPoint { hz: f, gain, phase });
     }
     out
+}
+
+/// `phase` moved by whole turns to within half a turn of `previous` (rad): a sweep's phase
+/// unwrapped point by point.
+pub fn unwrap_phase(previous: f64, mut phase: f64) -> f64 {
+    while phase > previous + std::f64::consts::PI {
+        phase -= std::f64::consts::TAU;
+    }
+    while phase < previous - std::f64::consts::PI {
+        phase += std::f64::consts::TAU;
+    }
+    phase
 }
 
 /// The largest gain (dB) and phase (rad) differences of response `a` from response `b`, point by

@@ -159,19 +159,10 @@ pub fn bladder_joint_points(
     d: &BladderJointDescription,
     freqs: &[f64],
 ) -> Vec<crate::analysis::FrequencyPoint> {
-    use std::f64::consts::{PI, TAU};
     let mut out: Vec<crate::analysis::FrequencyPoint> = Vec::with_capacity(freqs.len());
     for &hz in freqs {
         let r = bladder_joint_response(h, d, hz);
-        let mut phase = r.arg();
-        if let Some(prev) = out.last() {
-            while phase > prev.phase + PI {
-                phase -= TAU;
-            }
-            while phase < prev.phase - PI {
-                phase += TAU;
-            }
-        }
+        let phase = out.last().map_or(r.arg(), |prev| crate::analysis::unwrap_phase(prev.phase, r.arg()));
         out.push(crate::analysis::FrequencyPoint { hz, gain: r.norm(), phase });
     }
     out

@@ -300,22 +300,27 @@ fn quaternion(g: &Se3) -> Quaternion {
 
 /// The frames of one arm's 3D scene, under `prefix` (`""` or `arm1/`): the fulcrum frame F
 /// (`fulcrum`) with the measured tool (`tool`, the slave's `measured_cp`) and its setpoint
-/// (`setpoint`) in it; the master's base (`master_base`) with its handle (`handle`).
-pub fn scene_transforms(prefix: &str, t: Time, s: &WorkstationState) -> FrameTransforms {
-    let tf = |parent: &str, child: &str, g: &Se3| FrameTransform {
+/// (`setpoint`) in it; the master's base (`master_base`) with its handle (`handle`). A setup's arm
+/// is `placed` by its port `g_pf` (its `fulcrum` in `patient`) and its master's base `g_cb` (in
+/// `console`).
+pub fn scene_transforms(prefix: &str, t: Time, s: &WorkstationState, placed: Option<&(Se3, Se3)>) -> FrameTransforms {
+    let tf = |parent: String, child: &str, g: &Se3| FrameTransform {
         timestamp: t,
-        parent_frame_id: format!("{prefix}{parent}"),
+        parent_frame_id: parent,
         child_frame_id: format!("{prefix}{child}"),
         translation: vector(&g.p),
         rotation: quaternion(g),
     };
-    FrameTransforms {
-        transforms: vec![
-            tf("fulcrum", "tool", &s.slave.measured_cp),
-            tf("fulcrum", "setpoint", &s.slave.setpoint_cp),
-            tf("master_base", "handle", &s.master.master_cp),
-        ],
+    let mut transforms = vec![
+        tf(format!("{prefix}fulcrum"), "tool", &s.slave.measured_cp),
+        tf(format!("{prefix}fulcrum"), "setpoint", &s.slave.setpoint_cp),
+        tf(format!("{prefix}master_base"), "handle", &s.master.master_cp),
+    ];
+    if let Some((g_pf, g_cb)) = placed {
+        transforms.push(tf("patient".into(), "fulcrum", g_pf));
+        transforms.push(tf("console".into(), "master_base", g_cb));
     }
+    FrameTransforms { transforms }
 }
 
 /// One arm's 3D scene in its fulcrum frame: the gross stage's legs and arm, the instrument's
@@ -476,8 +481,8 @@ struct LogMsg<'a> {
 }
 
 fn pose(g: &Se3) -> Pose {
-    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(g.r));
-    Pose { position: Xyz { x: g.p.x, y: g.p.y, z: g.p.z }, orientation: Quat { x: q.i, y: q.j, z: q.k, w: q.w } }
+    let q = quaternion(g);
+    Pose { position: Xyz { x: g.p.x, y: g.p.y, z: g.p.z }, orientation: Quat { x: q.x, y: q.y, z: q.z, w: q.w } }
 }
 
 /// Where each cycle goes: nowhere, or an MCAP file. Static dispatch: the run is generic over it.
@@ -578,6 +583,8 @@ struct ArmLog {
     ports: Option<[u16; 4]>,
     /// Where the arm's frames sit in a setup's shared frames ([`McapRecorder::place_arm`]).
     placement: Option<(Se3, Se3)>,
+    /// The 3D frames' prefix: empty for a one-arm log, `arm1/` in a setup's.
+    frames: String,
 }
 
 /// An MCAP recorder: one arm's topics (`/master/...`, `/slave/...`, `/events`,
@@ -640,7 +647,8 @@ impl<W: Write + Seek> McapRecorder<W> {
                 tf: add(tf_id, "/tf")?,
                 scene: add(scene_id, "/scene")?,
             };
-            arms.push(ArmLog { prefix, ch, previous: None, ports: None, placement: None });
+            let frames = if name.is_empty() { String::new() } else { format!("{name}/") };
+            arms.push(ArmLog { prefix, ch, previous: None, ports: None, placement: None, frames });
         }
         writer.write_metadata(&mcap::records::Metadata { name: "fulcrum.run".into(), metadata: metadata.clone() })?;
         Ok(Self { writer, arms, buf: Vec::with_capacity(1024), sequence: 0, port_schemas: None })
@@ -791,24 +799,11 @@ impl<W: Write + Seek> Recorder for ArmRecorder<'_, W> {
         log_.put(ch.actual_js, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &actual, &va, &[]))?;
         log_.put(ch.servo_jf, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &[], &[], &s.slave.command))?;
         if cycle.is_multiple_of(SCENE_EVERY) {
-            let frames = match log_.arms[arm].prefix.strip_prefix('/') {
-                Some(name) => format!("{name}/"),
-                None => String::new(),
-            };
-            let mut tf = scene_transforms(&frames, t, s);
-            if let Some((g_pf, g_cb)) = &log_.arms[arm].placement {
-                for (parent, child, g) in [("patient", "fulcrum", g_pf), ("console", "master_base", g_cb)] {
-                    tf.transforms.push(FrameTransform {
-                        timestamp: t,
-                        parent_frame_id: parent.into(),
-                        child_frame_id: format!("{frames}{child}"),
-                        translation: vector(&g.p),
-                        rotation: quaternion(g),
-                    });
-                }
-            }
+            let a = &log_.arms[arm];
+            let (tf, scene) =
+                (scene_transforms(&a.frames, t, s, a.placement.as_ref()), scene_update(&a.frames, t, ws, s));
             log_.put(ch.tf, ns, &tf)?;
-            log_.put(ch.scene, ns, &scene_update(&frames, t, ws, s))?;
+            log_.put(ch.scene, ns, &scene)?;
         }
         let st = StateMsg {
             stamp: t,

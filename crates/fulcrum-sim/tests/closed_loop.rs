@@ -484,7 +484,7 @@ fn the_log_carries_the_robot_in_3d_at_a_viewer_s_rate_in_frames_that_join_up() {
         assert!((Vector3::new(jaws[1].x, jaws[1].y, jaws[1].z) - tip).norm() < 1e-9, "jaws end off the tool's tip");
     }
     // A setup's arms draw in frames under their names.
-    let f = fulcrum_sim::record::scene_transforms("arm2/", tf[0].1.transforms[0].timestamp, &out.state);
+    let f = fulcrum_sim::record::scene_transforms("arm2/", tf[0].1.transforms[0].timestamp, &out.state, None);
     assert!(
         f.transforms.iter().all(|t| t.parent_frame_id.starts_with("arm2/") && t.child_frame_id.starts_with("arm2/"))
     );
