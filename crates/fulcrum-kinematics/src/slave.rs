@@ -215,18 +215,27 @@ impl SlaveModel {
     /// motor gimbals to the ball joints `S1`, `S2`. The gross stage depends only on the tool
     /// arm's direction and insertion (Lemma 2), so the pose alone places every body.
     pub fn bodies(&self, g_ft: &Se3) -> SlaveBodies {
-        let wrist = g_ft.p;
+        let [shaft, jaws] = self.instrument_bodies(g_ft);
+        let (p, wrist) = (shaft[0], shaft[1]);
         let d = wrist.norm();
         let n = if d > 0.0 { wrist / d } else { Vector3::z() };
-        let p = -(self.l - d) * n;
         let (par, _) = self.parallel_geometry(&n, d);
         let w = p - par.r_fw * Vector3::new(0.0, self.p_wy, 0.0);
         SlaveBodies {
-            shaft: [p, wrist],
-            jaws: [wrist, self.tip(g_ft)],
+            shaft,
+            jaws,
             arm: [self.m_f, w],
             legs: [[self.p_o1_f, w + par.r_fw * self.s1_w], [self.p_o2_f, w + par.r_fw * self.s2_w]],
         }
+    }
+
+    /// The instrument's bodies of [`SlaveModel::bodies`] alone, the shaft and the jaws, in closed
+    /// form (no gross stage geometry).
+    pub fn instrument_bodies(&self, g_ft: &Se3) -> [[Vector3<f64>; 2]; 2] {
+        let wrist = g_ft.p;
+        let d = wrist.norm();
+        let n = if d > 0.0 { wrist / d } else { Vector3::z() };
+        [[-(self.l - d) * n, wrist], [wrist, self.tip(g_ft)]]
     }
 
     /// The gripper tip in F for a tool frame: `g_ft (0, 0, wrist_to_gripper)`.

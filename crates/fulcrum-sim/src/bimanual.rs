@@ -135,16 +135,27 @@ impl Guarded<'_> {
     /// On the ways only the instruments move far (the rotations turn them; the legs change little
     /// in a cycle): there, with `full` false, the instruments alone are compared, and the gross
     /// stages where the arms are and at the setpoint.
-    fn clearance(&self, bodies: &ArmBodies, going: bool, full: bool) -> Option<Near> {
+    ///
+    /// The answer is exact where it is less than `floor`; where it is not, it is `floor` or more
+    /// (all the guard asks of it then), and another arm's way may not have been computed: every
+    /// body on a way lies within its [`sweep`] of the measured bodies, so where `bodies`'
+    /// instruments clear the other arm's measured instruments by that sweep, [`GUARD_MARGIN`] and
+    /// `floor`, none of its way's bodies can come closer than `floor`.
+    fn clearance(&self, bodies: &ArmBodies, going: bool, full: bool, floor: f64) -> Option<Near> {
         let mut least: Option<Near> = None;
         for (k, other) in self.snapshot.iter().enumerate() {
             if k == self.me {
                 continue;
             }
-            let way: &[ArmBodies] = if going { &other.going } else { &[] };
-            for (i, b) in std::iter::once(&other.measured).chain(way).enumerate() {
-                let c = if full && i == 0 { bodies.clearance(b) } else { bodies.instruments_clearance(b) };
-                least = Near::least(least, Near { c, other: k });
+            let c =
+                if full { bodies.clearance(&other.measured) } else { bodies.instruments_clearance(&other.measured) };
+            least = Near::least(least, Near { c, other: k });
+            // A NaN distance or sweep computes the way.
+            if !going || c.instruments - other.sweep - GUARD_MARGIN >= floor {
+                continue;
+            }
+            for b in &other.going {
+                least = Near::least(least, Near { c: bodies.instruments_clearance(b), other: k });
             }
         }
         least
@@ -156,21 +167,22 @@ impl Guarded<'_> {
     }
 
     /// The least clearance to the other arms (and their ways) along this arm's way from its
-    /// measured joints to the setpoint `to`; `None` where a point's kinematics fail.
-    fn way_clearance(&self, safe: &SafeState, to: &[f64; 7]) -> Option<Near> {
+    /// measured joints to the setpoint `to`, exact below `floor` ([`Guarded::clearance`]); `None`
+    /// where a point's kinematics fail.
+    fn way_clearance(&self, safe: &SafeState, to: &[f64; 7], floor: f64) -> Option<Near> {
         let mut least: Option<Near> = None;
-        for n in self.way_clearances(safe, to)?.0 {
+        for n in self.way_clearances(safe, to, floor)?.0 {
             least = Near::least(least, n);
         }
         least
     }
 
-    /// The clearance at each of the ways' points ([`way_bodies`]), in order, and how many of them
-    /// are the straight way's.
-    fn way_clearances(&self, safe: &SafeState, to: &[f64; 7]) -> Option<(Vec<Near>, usize)> {
+    /// The clearance at each of the ways' points ([`way_bodies`]), in order, each exact below
+    /// `floor`, and how many of them are the straight way's.
+    fn way_clearances(&self, safe: &SafeState, to: &[f64; 7], floor: f64) -> Option<(Vec<Near>, usize)> {
         let arm = &self.setup.arms[self.me];
         let (way, straight) = way_bodies(&self.sw.ws, arm, self.setup.safety.stage_radius, &safe.ws.slave, to)?;
-        let points = way.iter().enumerate().map(|(i, b)| self.clearance(b, true, i + 1 == straight));
+        let points = way.iter().enumerate().map(|(i, b)| self.clearance(b, true, i + 1 == straight, floor));
         Some((points.collect::<Option<Vec<_>>>()?, straight))
     }
 
@@ -178,7 +190,7 @@ impl Guarded<'_> {
         let SetupSafety { warning_distance, pause_distance, .. } = self.setup.safety;
         let arm = &self.setup.arms[self.me];
         let measured = ArmBodies::at(&arm.robot, &safe.ws.slave.measured_cp, &arm.port, self.setup.safety.stage_radius);
-        let Some(now) = self.clearance(&measured, false, true) else { return };
+        let Some(now) = self.clearance(&measured, false, true, f64::INFINITY) else { return };
         if !(now.c.parts_distance >= pause_distance) {
             // Too close, measured: pause and hold where it is (once: following the measured joints
             // every cycle would follow the analog roll sensor's noise).
@@ -211,7 +223,8 @@ impl Guarded<'_> {
         // setpoints, the hydraulic roll by a tenth of a second: on the way the jaws sweep),
         // against the other arms where they are and on their ways to their setpoints.
         let held = g.last.unwrap_or(safe.ws.slave.measured);
-        let asked_clear = self.way_clearance(safe, &asked);
+        // Exact below the warning distance: above it the setpoint passes, whatever the value.
+        let asked_clear = self.way_clearance(safe, &asked, warning_distance);
         let hold = match &asked_clear {
             // A setpoint whose kinematics fail is not passed on (the monitor reports it).
             None => true,
@@ -225,7 +238,7 @@ impl Guarded<'_> {
             // too (the trailing joints still carry the arm on toward it), only as far along that
             // way as keeps the distance: the trailing joints are stopped where they are safe.
             let keep = warning_distance.min(now.c.parts_distance);
-            let (along, straight) = match self.way_clearances(safe, &held) {
+            let (along, straight) = match self.way_clearances(safe, &held, keep) {
                 // Where the roll-last way closes in, the arm stops where it is.
                 Some((way, straight)) if way[straight..].iter().all(|n| n.c.parts_distance >= keep) => {
                     (way[..straight].iter().take_while(|n| n.c.parts_distance >= keep).count(), straight)
@@ -263,7 +276,9 @@ impl Guarded<'_> {
 /// `to` with the roll where it is, then the roll. `None` where the setpoint's forward kinematics
 /// fail. One Newton solve: the gross stage's angles are the measured pose's (`theta_f`) and the
 /// setpoint's at the ends, between them interpolated with the legs (the serial part above them is
-/// closed form).
+/// closed form). Only the straight way's last point has the gross stage's bodies; the others
+/// have the instrument's alone ([`ArmBodies::instruments_at`]): on the ways the guard compares
+/// instruments only ([`Guarded::clearance`]).
 fn way_bodies(
     ws: &crate::workstation::Workstation,
     arm: &crate::setup::Arm,
@@ -281,20 +296,24 @@ fn way_bodies(
     mid[ROLL] = from[ROLL];
     let mut out = Vec::new();
     // A leg from `a` to `b`, the gross stage's angles from `ta` to `tb`.
-    let mut leg = |a: &[f64; 7], b: &[f64; 7], ta: &[f64; 4], tb: &[f64; 4]| {
+    let mut leg = |a: &[f64; 7], b: &[f64; 7], ta: &[f64; 4], tb: &[f64; 4], stage_at_end: bool| {
         let n = way_points(&arm.robot, a, b);
         for i in 1..=n {
             let f = i as f64 / n as f64;
             let q = SlaveJoints::from_array(std::array::from_fn(|k| a[k] + f * (b[k] - a[k])));
             let tf: [f64; 4] = std::array::from_fn(|k| ta[k] + f * (tb[k] - ta[k]));
             let g = SlaveModel::serial_fk(&SlaveModel::theta_s(&tf, &q));
-            out.push(ArmBodies::at(&arm.robot, &g, &arm.port, stage_radius));
+            out.push(if stage_at_end && i == n {
+                ArmBodies::at(&arm.robot, &g, &arm.port, stage_radius)
+            } else {
+                ArmBodies::instruments_at(&arm.robot, &g, &arm.port)
+            });
         }
         n
     };
-    let straight = leg(&from, to, &tf_from, &tf_to);
-    leg(&from, &mid, &tf_from, &tf_to);
-    leg(&mid, to, &tf_to, &tf_to);
+    let straight = leg(&from, to, &tf_from, &tf_to, true);
+    leg(&from, &mid, &tf_from, &tf_to, false);
+    leg(&mid, to, &tf_to, &tf_to, false);
     Some((out, straight))
 }
 

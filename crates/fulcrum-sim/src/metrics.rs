@@ -162,31 +162,71 @@ pub struct JointTracking {
 /// Step of the coarse latency search (cycles): the error-versus-lag curve is smooth on this scale.
 const COARSE: usize = 5;
 
-/// RMS of `setpoint[i - lag] - position[i]` over cycles engaged at both `i` and `i - lag`.
-fn rms_at_lag(tr: &Trace, position: &[[f64; 7]], k: usize, lag: usize) -> Option<f64> {
-    let (mut sum, mut n) = (0.0, 0usize);
-    for (i, p) in position.iter().enumerate().skip(lag) {
-        if tr.engaged[i] && tr.engaged[i - lag] {
-            let e = tr.setpoint[i - lag][k] - p[k];
-            sum += e * e;
-            n += 1;
+/// One joint's setpoints and positions, each contiguous, and the cycles' engagement as bit masks
+/// (all ones where engaged): what the latency search reads at every lag, laid out so that a lag's
+/// sum runs on the vector units.
+struct Lagged {
+    setpoint: Vec<f64>,
+    position: Vec<f64>,
+    engaged: Vec<u64>,
+}
+
+/// Independent partial sums of one lag's sum: the loop's lanes.
+const LANES: usize = 8;
+
+impl Lagged {
+    fn new(tr: &Trace, position: &[[f64; 7]], k: usize) -> Self {
+        Self {
+            setpoint: tr.setpoint.iter().map(|q| q[k]).collect(),
+            position: position.iter().map(|q| q[k]).collect(),
+            engaged: tr.engaged.iter().map(|&e| if e { u64::MAX } else { 0 }).collect(),
         }
     }
-    (n > 0).then(|| (sum / n as f64).sqrt())
+
+    /// RMS of `setpoint[i - lag] - position[i]` over cycles engaged at both `i` and `i - lag`. A
+    /// cycle not engaged adds nothing, whatever its values (a NaN there is masked out, not
+    /// multiplied by zero); the sum is taken in `LANES` interleaved partial sums.
+    fn rms(&self, lag: usize) -> Option<f64> {
+        let pairs = self.position.len().saturating_sub(lag);
+        let (s, ms) = (&self.setpoint[..pairs], &self.engaged[..pairs]);
+        let from = lag.min(self.position.len());
+        let (p, mp) = (&self.position[from..], &self.engaged[from..]);
+        let mut sum = [0.0f64; LANES];
+        let mut n = [0u64; LANES];
+        let mut add = |j: usize, s: f64, p: f64, both: u64| {
+            let e = s - p;
+            sum[j] += f64::from_bits((e * e).to_bits() & both);
+            n[j] += both & 1;
+        };
+        let chunks =
+            s.chunks_exact(LANES).zip(p.chunks_exact(LANES)).zip(ms.chunks_exact(LANES).zip(mp.chunks_exact(LANES)));
+        for ((s, p), (ms, mp)) in chunks {
+            for j in 0..LANES {
+                add(j, s[j], p[j], ms[j] & mp[j]);
+            }
+        }
+        let tail = pairs - pairs % LANES;
+        for i in tail..pairs {
+            add(i - tail, s[i], p[i], ms[i] & mp[i]);
+        }
+        let (sum, n) = (sum.iter().sum::<f64>(), n.iter().sum::<u64>());
+        (n > 0).then(|| (sum / n as f64).sqrt())
+    }
 }
 
 /// The tracking of joint `k` (0..7) by the measure `m`, with latency searched up to `max_lag`
 /// cycles of `dt` s.
 pub fn joint_tracking(tr: &Trace, m: Measure, k: usize, dt: f64, max_lag: usize) -> Option<JointTracking> {
     let position = tr.positions(m);
-    let rms = rms_at_lag(tr, position, k, 0)?;
+    let lagged = Lagged::new(tr, position, k);
+    let rms = lagged.rms(0)?;
     let engaged: Vec<usize> = (0..tr.len()).filter(|&i| tr.engaged[i]).collect();
     let max = engaged.iter().map(|&i| (tr.setpoint[i][k] - position[i][k]).abs()).fold(0.0, f64::max);
     let mean = engaged.iter().map(|&i| tr.setpoint[i][k]).sum::<f64>() / engaged.len() as f64;
     let motion_rms =
         (engaged.iter().map(|&i| (tr.setpoint[i][k] - mean).powi(2)).sum::<f64>() / engaged.len() as f64).sqrt();
     // Coarse search every COARSE cycles, then every cycle about the coarse minimum.
-    let at = |l: usize| rms_at_lag(tr, position, k, l).unwrap_or(f64::INFINITY);
+    let at = |l: usize| lagged.rms(l).unwrap_or(f64::INFINITY);
     let argmin = |lags: &mut dyn Iterator<Item = usize>| {
         lags.map(|l| (l, at(l))).fold((0, f64::INFINITY), |a, b| if b.1 < a.1 { b } else { a })
     };
@@ -207,6 +247,50 @@ pub fn joint_tracking(tr: &Trace, m: Measure, k: usize, dt: f64, max_lag: usize)
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The sum as first written: one lag, cycle by cycle, skipping the cycles not engaged.
+    fn rms_at_lag(tr: &Trace, position: &[[f64; 7]], k: usize, lag: usize) -> Option<f64> {
+        let (mut sum, mut n) = (0.0, 0usize);
+        for (i, p) in position.iter().enumerate().skip(lag) {
+            if tr.engaged[i] && tr.engaged[i - lag] {
+                let e = tr.setpoint[i - lag][k] - p[k];
+                sum += e * e;
+                n += 1;
+            }
+        }
+        (n > 0).then(|| (sum / n as f64).sqrt())
+    }
+
+    #[test]
+    fn the_lane_sums_equal_the_sum_cycle_by_cycle() {
+        // A delayed, noisy motion with engaged gaps, and NaN in cycles not engaged.
+        let mut tr = Trace::default();
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut noise = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for i in 0..1237 {
+            let t = i as f64 * 1e-3;
+            let sp = [0.3 * (3.0 * t).sin(); 7];
+            let late = [0.3 * (3.0 * (t - 0.037)).sin() + 1e-3 * noise(); 7];
+            let engaged = !(200..260).contains(&i) && i % 97 != 5;
+            let nan = if engaged { 0.0 } else { f64::NAN };
+            tr.push(t, sp.map(|v| v + nan), late, late, engaged);
+        }
+        let lagged = Lagged::new(&tr, &tr.measured, 3);
+        for lag in [0, 1, 7, 8, 9, 37, 100, 1236, 1237, 1300] {
+            let (a, b) = (lagged.rms(lag), rms_at_lag(&tr, &tr.measured, 3, lag));
+            match (a, b) {
+                (Some(a), Some(b)) => assert!((a - b).abs() <= 1e-12 * b, "lag {lag}: {a} against {b}"),
+                (a, b) => assert_eq!(a, b, "lag {lag}"),
+            }
+        }
+        let jt = joint_tracking(&tr, Measure::Sensors, 3, 1e-3, 400).unwrap();
+        assert!((jt.latency - 0.037).abs() < 1e-3, "latency {}", jt.latency);
+    }
 
     #[test]
     fn the_nan_winning_extremes_keep_a_nan() {

@@ -461,6 +461,18 @@ impl ArmBodies {
         ])
     }
 
+    /// The instrument's bodies alone ([`ArmBodies::at`]'s shaft and jaws): what
+    /// [`ArmBodies::instruments_clearance`] reads, without the gross stage's geometry. The stage's
+    /// parts are not placed: they are NaN, which a full [`ArmBodies::clearance`] takes as a pose
+    /// that failed (never clear).
+    pub fn instruments_at(robot: &Robot, g_ft: &Se3, port: &Se3) -> Self {
+        let [shaft, jaws] = robot.slave.instrument_bodies(g_ft);
+        let ri = 0.5 * robot.description.slave.instrument_diameter;
+        let c = |s: [Vector3<f64>; 2], radius| Capsule { a: s[0], b: s[1], radius }.transformed(port);
+        let unplaced = Capsule { a: Vector3::repeat(f64::NAN), b: Vector3::repeat(f64::NAN), radius: f64::NAN };
+        Self([c(shaft, ri), c(jaws, ri), unplaced, unplaced, unplaced])
+    }
+
     /// The least distances between two arms' bodies: the instruments' (shaft and jaws against
     /// shaft and jaws) and those with a stage part in them. A pair whose bounding spheres lie
     /// farther apart than the least distance found so far is not computed (it cannot be less).
