@@ -35,6 +35,7 @@ struct BenchReport {
     control_cycle_ns: f64,
     force_feedback_cycle_ns: f64,
     safety_cycle_ns: f64,
+    log_cycle_ns: f64,
     sim_realtime_factor_logged: f64,
     sim_realtime_factor_unlogged: f64,
     sim_realtime_factor_tissue: f64,
@@ -183,7 +184,7 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
     let control_cycle_ns = control_cycle(robot, &mut timer, n, Architecture::None)?;
     let force_feedback_cycle_ns = control_cycle(robot, &mut timer, n, Architecture::PositionForce)?;
     let safety_cycle_ns = safety_cycle(robot, &mut timer, n, &joints)?;
-    let (sim_realtime_factor_logged, sim_realtime_factor_unlogged) = realtime_factors(robot, args.quick)?;
+    let (sim_realtime_factor_logged, sim_realtime_factor_unlogged, log_cycle_ns) = realtime_factors(robot, args.quick)?;
     let (campaign_serial_s, campaign_parallel_s) = campaign_times(robot, args.quick)?;
     let (sim_realtime_factor_tissue, tissue_contact_s) = tissue_realtime_factor(robot, args.quick)?;
     let (sim_realtime_factor_one_arm, sim_realtime_factor_two_arms) = two_arm_realtime_factors(args.quick)?;
@@ -199,6 +200,7 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
         control_cycle_ns,
         force_feedback_cycle_ns,
         safety_cycle_ns,
+        log_cycle_ns,
         sim_realtime_factor_logged,
         sim_realtime_factor_unlogged,
         sim_realtime_factor_tissue,
@@ -227,6 +229,7 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
         ("control cycle (1 kHz)", report.control_cycle_ns, Some(800.0)),
         ("control cycle, force feedback (pf)", report.force_feedback_cycle_ns, Some(1.2 * report.control_cycle_ns)),
         ("safety monitor cycle (1 kHz)", report.safety_cycle_ns, None),
+        ("logging a cycle (the loop's share)", report.log_cycle_ns, Some(1500.0)),
     ] {
         let t = target.map_or("-".to_string(), |t: f64| format!("<= {t:.0}"));
         println!("{name:<34} {v:>12.1} {t:>12}");
@@ -312,19 +315,54 @@ fn control_cycle(
     Ok(ns)
 }
 
-/// Simulated seconds per wall second of the default run, logging to memory and not logging.
-fn realtime_factors(robot: &Robot, quick: bool) -> Result<(f64, f64), String> {
+/// A recorder that times another's calls on the loop's thread.
+struct Timed<R> {
+    inner: R,
+    ns: u128,
+    cycles: u64,
+}
+
+impl<R: fulcrum_sim::record::Recorder> fulcrum_sim::record::Recorder for Timed<R> {
+    fn record(
+        &mut self,
+        ws: &fulcrum_sim::Workstation,
+        s: &fulcrum_sim::workstation::WorkstationState,
+        events: &[fulcrum_sim::workstation::TimedEvent],
+    ) -> Result<(), fulcrum_sim::record::RecordError> {
+        let t0 = Instant::now();
+        let r = self.inner.record(ws, s, events);
+        self.ns += t0.elapsed().as_nanos();
+        self.cycles += 1;
+        r
+    }
+
+    fn record_safety(
+        &mut self,
+        events: &[fulcrum_safety::SafetyEvent],
+    ) -> Result<(), fulcrum_sim::record::RecordError> {
+        let t0 = Instant::now();
+        let r = self.inner.record_safety(events);
+        self.ns += t0.elapsed().as_nanos();
+        r
+    }
+}
+
+/// Simulated seconds per wall second of the default run, logging to memory and not logging, and
+/// the loop thread's time in the recorder per servo cycle of the logged run (ns: the messages'
+/// encoding; the compression and the writing are on the log's own thread).
+fn realtime_factors(robot: &Robot, quick: bool) -> Result<(f64, f64, f64), String> {
     use fulcrum_sim::record::{McapRecorder, NoRecord};
     use fulcrum_sim::{RunOptions, Scenario, Workstation};
     let ws = Workstation::new(robot.clone()).map_err(|e| e.to_string())?;
     let sc = Scenario::built_in(fulcrum_sim::scenario::DEFAULT).expect("the default scenario is built in");
     let opts = RunOptions { duration: Some(if quick { 1.0 } else { 10.0 }), seed: 1 };
-    let mut rec =
-        McapRecorder::new(std::io::Cursor::new(Vec::new()), &Default::default()).map_err(|e| e.to_string())?;
+    let rec = McapRecorder::new(std::io::Cursor::new(Vec::new()), &Default::default()).map_err(|e| e.to_string())?;
+    let mut rec = Timed { inner: rec, ns: 0, cycles: 0 };
     let logged = fulcrum_sim::run(&ws, &sc, &opts, &mut rec, |_, _| {}).map_err(|e| e.to_string())?;
-    black_box(rec.finish().map_err(|e| e.to_string())?);
+    let log_cycle_ns = rec.ns as f64 / rec.cycles.max(1) as f64;
+    black_box(rec.inner.finish().map_err(|e| e.to_string())?);
     let unlogged = fulcrum_sim::run(&ws, &sc, &opts, &mut NoRecord, |_, _| {}).map_err(|e| e.to_string())?;
-    Ok((logged.summary.realtime_factor, unlogged.summary.realtime_factor))
+    Ok((logged.summary.realtime_factor, unlogged.summary.realtime_factor, log_cycle_ns))
 }
 
 /// The real-time factor of the default run with the safety system and a tissue plane 2 mm short

@@ -16,7 +16,7 @@ use fulcrum_link::net::{NetLink, NetOptions, wall_clock};
 use fulcrum_link::sim::{Impairment, SimLink};
 use fulcrum_link::{Direction, Frame};
 use fulcrum_sim::metrics::max_nan;
-use fulcrum_sim::record::{McapRecorder, Recorder};
+use fulcrum_sim::record::{McapRecorder, QueueFull, Recorder};
 use fulcrum_sim::remote::{
     MAX_FRAMES_PER_CYCLE, REPORTS, Reporter, ScriptedOperator, master_tick, quantile, slave_tick, take_arrived,
 };
@@ -195,6 +195,8 @@ struct SlaveReport {
     max_setpoint_step_mm: f64,
     /// The largest force of the tissue on the tool (N; `null` without `--tissue`).
     max_contact_force_n: Option<f64>,
+    /// Log messages dropped because the log's writer fell behind (`null` without `--log`).
+    log_dropped_messages: Option<u64>,
     realtime: String,
 }
 
@@ -237,7 +239,8 @@ pub fn slave(robot: &Robot, robot_given: bool, a: &SlaveArgs) -> Result<(), Stri
                 ("arm".to_string(), side.net.arm.clone()),
             ]);
             meta.extend(fulcrum_sim::identify::geometry(&robot.description));
-            Some(McapRecorder::new(BufWriter::new(file), &meta).map_err(|e| e.to_string())?)
+            // On wall-clock time the loop never waits on the disk: a full queue drops and counts.
+            Some(McapRecorder::new(BufWriter::new(file), &meta).map_err(|e| e.to_string())?.when_full(QueueFull::Drop))
         }
         None => None,
     };
@@ -322,6 +325,8 @@ pub fn slave(robot: &Robot, robot_given: bool, a: &SlaveArgs) -> Result<(), Stri
         }
         runner.wait();
     }
+    // Counted before the end's flush, which waits for the writer (no deadline then).
+    let log_dropped_messages = log.as_ref().map(McapRecorder::dropped_messages);
     if let Some(rec) = log {
         rec.finish().map_err(|e| e.to_string())?;
     }
@@ -354,6 +359,7 @@ pub fn slave(robot: &Robot, robot_given: bool, a: &SlaveArgs) -> Result<(), Stri
         max_tip_motion_while_disengaged_mm: max_motion * 1e3,
         max_setpoint_step_mm: max_step * 1e3,
         max_contact_force_n: a.tissue.is_some().then_some(max_force),
+        log_dropped_messages,
         realtime: rt,
     };
     print_report(&report, side.json, || {
@@ -368,6 +374,9 @@ pub fn slave(robot: &Robot, robot_given: bool, a: &SlaveArgs) -> Result<(), Stri
             report.link.faults,
             report.state
         ) + &report.max_contact_force_n.map_or(String::new(), |f| format!("; tissue force at most {f:.3} N"))
+            + &report
+                .log_dropped_messages
+                .map_or(String::new(), |n| format!("; {n} log messages dropped (the disk fell behind)"))
     })
 }
 

@@ -576,7 +576,7 @@ pub fn metadata(b: &Bimanual, scenarios: &[Scenario], seed: u64) -> BTreeMap<Str
 
 /// [`run`] with the run's MCAP log written to `w`: each arm's topics under its name, the
 /// metadata of [`metadata`].
-pub fn run_logged<W: std::io::Write + std::io::Seek>(
+pub fn run_logged<W: std::io::Write + std::io::Seek + Send + 'static>(
     b: &Bimanual,
     scenarios: &[Scenario],
     opts: &RunOptions,

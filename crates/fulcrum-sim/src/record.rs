@@ -21,6 +21,8 @@
 //! The writer compresses chunks with zstd on the calling thread and stamps messages with
 //! simulated time only, so the same run gives the same bytes.
 
+use crate::log_writer::LogWriter;
+pub use crate::log_writer::QueueFull;
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
 
@@ -536,7 +538,7 @@ impl ArmsRecorder for NoRecord {
     }
 }
 
-impl<W: Write + Seek> ArmsRecorder for McapRecorder<W> {
+impl<W: Write + Seek + Send + 'static> ArmsRecorder for McapRecorder<W> {
     fn record_arm(
         &mut self,
         k: usize,
@@ -590,22 +592,22 @@ struct ArmLog {
 /// An MCAP recorder: one arm's topics (`/master/...`, `/slave/...`, `/events`,
 /// `/safety/events`), or, in a setup of several arms, each arm's under its own prefix
 /// (`/arm1/slave/measured_js`).
-pub struct McapRecorder<W: Write + Seek> {
-    writer: mcap::Writer<W>,
+pub struct McapRecorder<W: Write + Seek + Send + 'static> {
+    /// The MCAP writer, on its own thread.
+    writer: LogWriter<W>,
     arms: Vec<ArmLog>,
-    buf: Vec<u8>,
     sequence: u32,
     /// The twist and wrench schemas, added with the first force-feedback channels.
     port_schemas: Option<(u16, u16)>,
 }
 
 /// One arm's recorder in a log of several ([`McapRecorder::arm`]).
-pub struct ArmRecorder<'a, W: Write + Seek> {
+pub struct ArmRecorder<'a, W: Write + Seek + Send + 'static> {
     log: &'a mut McapRecorder<W>,
     arm: usize,
 }
 
-impl<W: Write + Seek> McapRecorder<W> {
+impl<W: Write + Seek + Send + 'static> McapRecorder<W> {
     /// Starts a log on `w`; `metadata` (robot, scenario, seed...) goes into a metadata record.
     pub fn new(w: W, metadata: &BTreeMap<String, String>) -> Result<Self, RecordError> {
         Self::with_arms(w, metadata, &[""])
@@ -651,7 +653,21 @@ impl<W: Write + Seek> McapRecorder<W> {
             arms.push(ArmLog { prefix, ch, previous: None, ports: None, placement: None, frames });
         }
         writer.write_metadata(&mcap::records::Metadata { name: "fulcrum.run".into(), metadata: metadata.clone() })?;
-        Ok(Self { writer, arms, buf: Vec::with_capacity(1024), sequence: 0, port_schemas: None })
+        let writer = LogWriter::spawn(writer, QueueFull::Wait)?;
+        Ok(Self { writer, arms, sequence: 0, port_schemas: None })
+    }
+
+    /// What the loop does when the writer's queue is full: wait (the default, a simulation's
+    /// back-pressure) or drop the messages and count them (a real-time runner's:
+    /// [`McapRecorder::dropped_messages`]).
+    pub fn when_full(mut self, full: QueueFull) -> Self {
+        self.writer.full = full;
+        self
+    }
+
+    /// Messages the writer's full queue made the loop drop ([`QueueFull::Drop`]).
+    pub fn dropped_messages(&self) -> u64 {
+        self.writer.dropped()
     }
 
     /// Places arm `k`'s 3D frames in a setup's shared ones: its fulcrum frame at `g_pf` in the
@@ -671,50 +687,48 @@ impl<W: Write + Seek> McapRecorder<W> {
         if let Some(p) = self.arms[k].ports {
             return Ok(p);
         }
-        let none = BTreeMap::new();
-        let w = &mut self.writer;
-        let (twist, wrench) = match self.port_schemas {
-            Some(s) => s,
-            None => {
-                let twist = w.add_schema(
-                    "fulcrum.Twist",
-                    "jsonschema",
-                    vector_schema("Twist", "twist", ["linear", "angular"], "m/s, rad/s").as_bytes(),
-                )?;
-                let wrench = w.add_schema(
-                    "fulcrum.Wrench",
-                    "jsonschema",
-                    vector_schema("Wrench", "wrench", ["force", "torque"], "N, N m").as_bytes(),
-                )?;
-                self.port_schemas = Some((twist, wrench));
-                (twist, wrench)
-            }
-        };
-        let prefix = &self.arms[k].prefix;
-        let p = [
-            w.add_channel(twist, &format!("{prefix}/master/measured_cv"), "json", &none)?,
-            w.add_channel(wrench, &format!("{prefix}/master/servo_cf"), "json", &none)?,
-            w.add_channel(twist, &format!("{prefix}/slave/measured_cv"), "json", &none)?,
-            w.add_channel(wrench, &format!("{prefix}/slave/measured_cf"), "json", &none)?,
-        ];
+        let (schemas, prefix) = (self.port_schemas, self.arms[k].prefix.clone());
+        // On the writer's thread, in order after every message put so far.
+        let ((twist, wrench), p) = self.writer.call(move |w| -> Result<_, mcap::McapError> {
+            let none = BTreeMap::new();
+            let (twist, wrench) = match schemas {
+                Some(s) => s,
+                None => (
+                    w.add_schema(
+                        "fulcrum.Twist",
+                        "jsonschema",
+                        vector_schema("Twist", "twist", ["linear", "angular"], "m/s, rad/s").as_bytes(),
+                    )?,
+                    w.add_schema(
+                        "fulcrum.Wrench",
+                        "jsonschema",
+                        vector_schema("Wrench", "wrench", ["force", "torque"], "N, N m").as_bytes(),
+                    )?,
+                ),
+            };
+            let p = [
+                w.add_channel(twist, &format!("{prefix}/master/measured_cv"), "json", &none)?,
+                w.add_channel(wrench, &format!("{prefix}/master/servo_cf"), "json", &none)?,
+                w.add_channel(twist, &format!("{prefix}/slave/measured_cv"), "json", &none)?,
+                w.add_channel(wrench, &format!("{prefix}/slave/measured_cf"), "json", &none)?,
+            ];
+            Ok(((twist, wrench), p))
+        })??;
+        self.port_schemas = Some((twist, wrench));
         self.arms[k].ports = Some(p);
         Ok(p)
     }
 
     fn put<T: Serialize>(&mut self, channel_id: u16, ns: u64, msg: &T) -> Result<(), RecordError> {
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, msg)?;
-        self.writer.write_to_known_channel(
-            &MessageHeader { channel_id, sequence: self.sequence, log_time: ns, publish_time: ns },
-            &self.buf,
-        )?;
-        Ok(())
+        let header = MessageHeader { channel_id, sequence: self.sequence, log_time: ns, publish_time: ns };
+        self.writer.put(header, |buf| Ok(serde_json::to_writer(buf, msg)?))
     }
 
-    /// Writes the summary and index and returns the underlying writer.
-    pub fn finish(mut self) -> Result<W, RecordError> {
-        self.writer.finish()?;
-        Ok(self.writer.into_inner())
+    /// Writes every message, the summary and the index, and returns the underlying writer.
+    pub fn finish(self) -> Result<W, RecordError> {
+        let mut w = self.writer.finish()?;
+        w.finish()?;
+        Ok(w.into_inner())
     }
 }
 
@@ -729,7 +743,7 @@ fn joint_state<'a>(
     JointStateMsg { header: Header { stamp: Time::from_nanos(ns), frame_id }, name, position, velocity, effort }
 }
 
-impl<W: Write + Seek> Recorder for McapRecorder<W> {
+impl<W: Write + Seek + Send + 'static> Recorder for McapRecorder<W> {
     fn record_safety(&mut self, events: &[fulcrum_safety::SafetyEvent]) -> Result<(), RecordError> {
         self.arm(0).record_safety(events)
     }
@@ -739,7 +753,7 @@ impl<W: Write + Seek> Recorder for McapRecorder<W> {
     }
 }
 
-impl<W: Write + Seek> Recorder for ArmRecorder<'_, W> {
+impl<W: Write + Seek + Send + 'static> Recorder for ArmRecorder<'_, W> {
     fn record_safety(&mut self, events: &[fulcrum_safety::SafetyEvent]) -> Result<(), RecordError> {
         let channel = self.log.arms[self.arm].ch.safety;
         for e in events {

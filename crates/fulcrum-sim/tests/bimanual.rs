@@ -290,8 +290,11 @@ fn a_setup_s_log_draws_both_arms_in_the_patient_s_frame_through_their_ports() {
     let b = arms();
     let sc = Scenario::built_in("suturing").unwrap();
     let opts = RunOptions { duration: Some(0.5), seed: 1 };
-    let mut bytes = vec![];
-    let out = bimanual::run_logged(&b, &[sc.clone(), sc], &opts, std::io::Cursor::new(&mut bytes), |_, _| {}).unwrap();
+    let path = std::env::temp_dir().join(format!("fulcrum-bimanual-3d-{}.mcap", std::process::id()));
+    let file = std::fs::File::create(&path).unwrap();
+    let out = bimanual::run_logged(&b, &[sc.clone(), sc], &opts, std::io::BufWriter::new(file), |_, _| {}).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::remove_file(&path).unwrap();
     assert!(out.summary.cycles > 400);
     for (k, arm) in b.setup.arms.iter().enumerate() {
         let topic = format!("/{}/tf", arm.name);
