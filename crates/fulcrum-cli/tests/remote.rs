@@ -146,7 +146,8 @@ fn commands_and_feedback_flow_and_the_master_shows_the_slave_s_state() {
     let _one = one_at_a_time();
     let dir = Dir::new("flow");
     let ep = format!("tcp/127.0.0.1:{}", port());
-    let s = slave(&ep, &dir, &["--duration", "6"]);
+    let log = dir.0.join("slave.mcap");
+    let s = slave(&ep, &dir, &["--duration", "6", "--log", log.to_str().unwrap()]);
     let mut m = master(&ep, &dir, &["--duration", "4"]);
     m.wait_for("slave Enabled, homed, teleoperation engaged", Duration::from_secs(10));
     let (mr, _) = m.report();
@@ -170,6 +171,17 @@ fn commands_and_feedback_flow_and_the_master_shows_the_slave_s_state() {
     assert_eq!(n(&sr, "link.faults"), 1.0, "{sr}");
     assert_eq!(sr["state"], "FAULT");
     assert!(n(&sr, "max_tip_motion_while_disengaged_mm") < 1.0, "{sr}");
+    // The log's writer thread kept up, or the report counts what it dropped: a cycle's joint
+    // state is in the log unless its batch was dropped.
+    let bytes = std::fs::read(&log).unwrap();
+    assert!(fulcrum_sim::record::is_complete(&bytes));
+    let logged = fulcrum_sim::record::read_topics(&bytes).unwrap()["/slave/measured_js"].log_time.len() as f64;
+    let dropped = n(&sr, "log_dropped_messages");
+    if dropped == 0.0 {
+        assert_eq!(logged, n(&sr, "cycles"), "{sr}");
+    } else {
+        assert!(logged < n(&sr, "cycles"), "{sr}");
+    }
 }
 
 #[test]

@@ -96,8 +96,8 @@ struct TwistMsg<'a> {
 
 #[derive(Serialize)]
 struct TwistBody {
-    linear: Xyz,
-    angular: Xyz,
+    linear: Vector,
+    angular: Vector,
 }
 
 #[derive(Serialize)]
@@ -108,12 +108,12 @@ struct WrenchMsg<'a> {
 
 #[derive(Serialize)]
 struct WrenchBody {
-    force: Xyz,
-    torque: Xyz,
+    force: Vector,
+    torque: Vector,
 }
 
-fn xyz(v: &[f64]) -> Xyz {
-    Xyz { x: v[0], y: v[1], z: v[2] }
+fn xyz(v: &[f64]) -> Vector {
+    Vector { x: v[0], y: v[1], z: v[2] }
 }
 
 fn log_schema() -> String {
@@ -194,9 +194,9 @@ pub struct Quaternion {
     pub w: f64,
 }
 
-/// A pose of the scene's primitives.
+/// A pose, `foxglove.Pose`: of `/slave/measured_cp` and the others, and of the scene's primitives.
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
-pub struct ScenePose {
+pub struct Pose {
     /// Position (m).
     pub position: Vector,
     /// Orientation.
@@ -223,7 +223,7 @@ pub struct LinePrimitive {
     #[serde(rename = "type")]
     pub kind: u8,
     /// Where the points are given.
-    pub pose: ScenePose,
+    pub pose: Pose,
     /// Thickness (m).
     pub thickness: f64,
     /// Whether the thickness is in pixels.
@@ -242,7 +242,7 @@ pub struct LinePrimitive {
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct SpherePrimitive {
     /// Centre and orientation.
-    pub pose: ScenePose,
+    pub pose: Pose,
     /// Diameters along x, y, z (m).
     pub size: Vector,
     /// Colour.
@@ -331,7 +331,7 @@ pub fn scene_transforms(prefix: &str, t: Time, s: &WorkstationState, placed: Opt
 pub fn scene_update(prefix: &str, t: Time, ws: &Workstation, s: &WorkstationState) -> SceneUpdate {
     let slave = &ws.robot.slave;
     let b = slave.bodies(&s.slave.measured_cp);
-    let here = ScenePose {
+    let here = Pose {
         position: Vector { x: 0.0, y: 0.0, z: 0.0 },
         orientation: Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 },
     };
@@ -346,7 +346,7 @@ pub fn scene_update(prefix: &str, t: Time, ws: &Workstation, s: &WorkstationStat
         indices: vec![],
     };
     let sphere = |centre: &nalgebra::Vector3<f64>, diameter, color| SpherePrimitive {
-        pose: ScenePose { position: vector(centre), ..here },
+        pose: Pose { position: vector(centre), ..here },
         size: Vector { x: diameter, y: diameter, z: diameter },
         color,
     };
@@ -435,27 +435,6 @@ fn nullable_f64s<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::
 }
 
 #[derive(Serialize)]
-struct Xyz {
-    x: f64,
-    y: f64,
-    z: f64,
-}
-
-#[derive(Serialize)]
-struct Quat {
-    x: f64,
-    y: f64,
-    z: f64,
-    w: f64,
-}
-
-#[derive(Serialize)]
-struct Pose {
-    position: Xyz,
-    orientation: Quat,
-}
-
-#[derive(Serialize)]
 struct PoseMsg<'a> {
     timestamp: Time,
     frame_id: &'a str,
@@ -483,8 +462,7 @@ struct LogMsg<'a> {
 }
 
 fn pose(g: &Se3) -> Pose {
-    let q = quaternion(g);
-    Pose { position: Xyz { x: g.p.x, y: g.p.y, z: g.p.z }, orientation: Quat { x: q.x, y: q.y, z: q.z, w: q.w } }
+    Pose { position: vector(&g.p), orientation: quaternion(g) }
 }
 
 /// Where each cycle goes: nowhere, or an MCAP file. Static dispatch: the run is generic over it.

@@ -648,6 +648,12 @@ mod tests {
             }
             assert_eq!((c.instruments, c.stages, c.parts_distance), (inst, stage, inst.min(stage)));
             assert_eq!(a.0[c.pair.0].distance(&b.0[c.pair.1]), c.parts_distance);
+            // The instrument alone: the same shaft and jaws, the same instruments' clearance; a
+            // full clearance of it is NaN, never clear.
+            let ai = ArmBodies::instruments_at(robot, &g[0], &s.arms[0].port);
+            assert_eq!(ai.0[..2], a.0[..2]);
+            assert_eq!(ai.instruments_clearance(&b), a.instruments_clearance(&b));
+            assert!(ai.clearance(&b).parts_distance.is_nan());
         }
     }
 
