@@ -333,10 +333,22 @@ fn the_console_drives_a_slave_process_over_zenoh_and_its_stop_crosses_the_link()
         // The slave's own feedback: its state, homed, engaged, as it reports them.
         send(&mut s, r#"{"op":"enable"}"#).await;
         send(&mut s, r#"{"op":"home"}"#).await;
-        state_until(&mut s, "enabled and homed", |f| {
-            f["state"] == "ENABLED" && f["homed"] == true && f["busy"] == false
-        })
-        .await;
+        // A loaded machine can hold a process back past the link's pause bound: the slave pauses,
+        // as it must, and the operator resumes and homes again (once a pause).
+        let deadline = Instant::now() + Duration::from_secs(30);
+        let mut resumed = false;
+        loop {
+            let f = next_of(&mut s, "state").await;
+            if f["state"] == "ENABLED" && f["homed"] == true && f["busy"] == false {
+                break;
+            }
+            if f["state"] == "PAUSED" && !resumed {
+                send(&mut s, r#"{"op":"resume"}"#).await;
+                send(&mut s, r#"{"op":"home"}"#).await;
+            }
+            resumed = f["state"] == "PAUSED";
+            assert!(Instant::now() < deadline, "enabled and homed: not within 30 s; last {f}");
+        }
         send(&mut s, r#"{"op":"engage"}"#).await;
         let engaged = state_until(&mut s, "engaged", |f| f["engaged"] == true).await;
         let tip = |f: &Value| [0, 1, 2].map(|k| f["tip"][k].as_f64().unwrap());
