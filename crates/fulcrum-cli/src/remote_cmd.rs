@@ -376,6 +376,7 @@ pub fn slave(robot: &Robot, robot_given: bool, a: &SlaveArgs) -> Result<(), Stri
         ) + &report.max_contact_force_n.map_or(String::new(), |f| format!("; tissue force at most {f:.3} N"))
             + &report
                 .log_dropped_messages
+                .filter(|&n| n > 0)
                 .map_or(String::new(), |n| format!("; {n} log messages dropped (the disk fell behind)"))
     })
 }

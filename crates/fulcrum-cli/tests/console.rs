@@ -336,17 +336,17 @@ fn the_console_drives_a_slave_process_over_zenoh_and_its_stop_crosses_the_link()
         // A loaded machine can hold a process back past the link's pause bound: the slave pauses,
         // as it must, and the operator resumes and homes again (once a pause).
         let deadline = Instant::now() + Duration::from_secs(30);
-        let mut resumed = false;
+        let mut was_paused = false;
         loop {
             let f = next_of(&mut s, "state").await;
             if f["state"] == "ENABLED" && f["homed"] == true && f["busy"] == false {
                 break;
             }
-            if f["state"] == "PAUSED" && !resumed {
+            if f["state"] == "PAUSED" && !was_paused {
                 send(&mut s, r#"{"op":"resume"}"#).await;
                 send(&mut s, r#"{"op":"home"}"#).await;
             }
-            resumed = f["state"] == "PAUSED";
+            was_paused = f["state"] == "PAUSED";
             assert!(Instant::now() < deadline, "enabled and homed: not within 30 s; last {f}");
         }
         send(&mut s, r#"{"op":"engage"}"#).await;

@@ -118,28 +118,34 @@ impl<W: Write + Seek + Send + 'static> LogWriter<W> {
         self.dropped
     }
 
-    /// Hands the batch over (if it holds anything), as `full` says when the queue is full.
+    /// Hands the batch over (if it holds anything), as `full` says when the queue is full. A
+    /// dropped batch is emptied and filled again: dropping allocates nothing.
     fn hand_over(&mut self, full: QueueFull) -> Result<(), RecordError> {
         if self.batch.messages.is_empty() {
             return Ok(());
         }
-        let next = self.spare.try_recv().unwrap_or_else(|_| Batch::with_capacity());
-        let batch = std::mem::replace(&mut self.batch, next);
         let Some(tx) = &self.tx else { return Err(self.stopped()) };
+        let job = Job::Write(std::mem::take(&mut self.batch));
         let sent = match full {
-            QueueFull::Wait => tx.send(Job::Write(batch)).is_ok(),
-            QueueFull::Drop => match tx.try_send(Job::Write(batch)) {
-                Ok(()) => true,
-                Err(TrySendError::Full(job)) => {
-                    if let Job::Write(b) = job {
-                        self.dropped += b.messages.len() as u64;
-                    }
-                    true
+            QueueFull::Wait => tx.send(job).map_err(|_| ()),
+            QueueFull::Drop => match tx.try_send(job) {
+                Err(TrySendError::Full(Job::Write(mut b))) => {
+                    self.dropped += b.messages.len() as u64;
+                    b.bytes.clear();
+                    b.messages.clear();
+                    self.batch = b;
+                    return Ok(());
                 }
-                Err(TrySendError::Disconnected(_)) => false,
+                r => r.map_err(|_| ()),
             },
         };
-        if sent { Ok(()) } else { Err(self.stopped()) }
+        match sent {
+            Ok(()) => {
+                self.batch = self.spare.try_recv().unwrap_or_else(|_| Batch::with_capacity());
+                Ok(())
+            }
+            Err(()) => Err(self.stopped()),
+        }
     }
 
     /// Runs `f` on the writer after every message put so far (waiting for the queue, whatever
@@ -163,20 +169,24 @@ impl<W: Write + Seek + Send + 'static> LogWriter<W> {
     /// Every message put handed over and written: the writer back.
     pub fn finish(mut self) -> Result<mcap::Writer<W>, RecordError> {
         self.hand_over(QueueFull::Wait)?;
+        self.join()
+    }
+
+    /// Closes the queue and waits for the thread: the writer, or why it stopped.
+    fn join(&mut self) -> Result<mcap::Writer<W>, RecordError> {
         self.tx = None;
         match self.thread.take().map(JoinHandle::join) {
             Some(Ok(result)) => result,
-            _ => Err(RecordError::Content("the log's writer thread panicked".into())),
+            Some(Err(_)) => Err(RecordError::Content("the log's writer thread panicked".into())),
+            None => Err(RecordError::Content("the log's writer thread has stopped".into())),
         }
     }
 
     /// Why the writer stopped: its error.
     fn stopped(&mut self) -> RecordError {
-        self.tx = None;
-        match self.thread.take().map(JoinHandle::join) {
-            Some(Ok(Err(e))) => e,
-            Some(Err(_)) => RecordError::Content("the log's writer thread panicked".into()),
-            _ => RecordError::Content("the log's writer thread has stopped".into()),
+        match self.join() {
+            Err(e) => e,
+            Ok(_) => RecordError::Content("the log's writer thread has stopped".into()),
         }
     }
 }
@@ -187,10 +197,7 @@ impl<W: Write + Seek + Send + 'static> Drop for LogWriter<W> {
     fn drop(&mut self) {
         if self.thread.is_some() {
             let _ = self.hand_over(QueueFull::Wait);
-            self.tx = None;
-            if let Some(t) = self.thread.take() {
-                let _ = t.join();
-            }
+            let _ = self.join();
         }
     }
 }

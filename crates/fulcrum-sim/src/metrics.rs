@@ -264,14 +264,10 @@ mod tests {
     #[test]
     fn the_lane_sums_equal_the_sum_cycle_by_cycle() {
         // A delayed, noisy motion with engaged gaps, and NaN in cycles not engaged.
+        use rand::{Rng, SeedableRng};
         let mut tr = Trace::default();
-        let mut x = 0x9e37_79b9_7f4a_7c15u64;
-        let mut noise = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+        let mut noise = || rng.random_range(-0.5..0.5);
         for i in 0..1237 {
             let t = i as f64 * 1e-3;
             let sp = [0.3 * (3.0 * t).sin(); 7];
