@@ -225,18 +225,15 @@ impl MasterDevice {
         // The handle point's Jacobian carries the hand's mass. The mass matrix is positive
         // definite for any finite configuration (positive joint inertias); a non-finite state
         // makes the device's speeds NaN, for its sensors to show, rather than freezing it in place.
-        let mass = match s.mass {
-            Some(m) if m.age < MASS_REFRESH_S - 0.5 * self.dt => m,
-            _ => match self.factor(&jp) {
-                Some(m) => m,
-                None => {
-                    s.qd = [f64::NAN; 6];
-                    s.mass = None;
-                    return;
-                }
-            },
+        if !s.mass.as_ref().is_some_and(|m| m.age < MASS_REFRESH_S - 0.5 * self.dt) {
+            s.mass = self.factor(&jp);
+        }
+        // Borrowed where it is kept: the factor is 43 numbers, not to be copied twice a step.
+        let Some(mass) = s.mass.as_mut() else {
+            s.qd = [f64::NAN; 6];
+            return;
         };
-        s.mass = Some(MassFactor { age: mass.age + self.dt, ..mass });
+        mass.age += self.dt;
         let qdd = mass.inverse * tau;
         for i in 0..6 {
             // Coulomb friction as an impulse that cannot reverse the joint.
