@@ -295,18 +295,33 @@ fn servo_cv_cycles(
     hold: bool,
 ) -> (u64, Option<String>) {
     let input = resting_hand(station.ws());
+    // The setpoint this call last gave `servo_jp`: while the servos still hold it (no safety
+    // stage has moved it since), its pose is the `setpoint_cp` that `servo_jp` computed, and the
+    // next cycle need not solve the forward kinematics again.
+    let mut given: Option<[f64; 7]> = None;
     for i in 0..n {
         let (ws, s) = station.parts();
         let sp = s.slave.setpoint;
         let j = SlaveJoints::from_array(std::array::from_fn(|k| sp[k]));
-        let refusal = match robot.slave.fk_retrying(&j, Some(&s.slave.theta_f), &ws.newton) {
-            Ok(fk) => {
-                let target = Se3::new(fk.g_ft.r, fk.g_ft.p + v * ws.dt);
+        let pose = match given {
+            Some(g) if g[..6] == sp[..6] => Ok(s.slave.setpoint_cp),
+            _ => robot.slave.fk_retrying(&j, Some(&s.slave.theta_f), &ws.newton).map(|fk| fk.g_ft),
+        };
+        given = None;
+        let refusal = match pose {
+            Ok(pose) => {
+                let target = Se3::new(pose.r, pose.p + v * ws.dt);
                 match robot.slave.ik(&target, Some(&j)) {
                     Ok(sol) => {
                         let mut next = sp;
                         next[..6].copy_from_slice(&sol.joints.to_array());
-                        ws.servo_jp(s, &next).err().map(|e| e.to_string())
+                        match ws.servo_jp(s, &next) {
+                            Ok(()) => {
+                                given = Some(next);
+                                None
+                            }
+                            Err(e) => Some(e.to_string()),
+                        }
                     }
                     Err(e) => Some(e.to_string()),
                 }
