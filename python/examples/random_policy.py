@@ -67,17 +67,23 @@ def main():
     core_s = time.perf_counter() - start
     core_rate = cycles / core_s
 
-    # The vector env: num_envs workstations stepped in Rust over every core.
-    envs = gym.make_vec("fulcrum/Reach-v0", num_envs=a.num_envs, vectorization_mode="vector_entry_point",
-                        frame_skip=a.frame_skip)
-    envs.reset(seed=0)
+    # The vector env: num_envs workstations stepped in Rust over every core, then the same steps on
+    # one thread, for what the threads gain.
     vec_steps = max(1, a.steps // a.num_envs)
     vec_actions = np.random.default_rng(1).uniform(-1, 1, size=(vec_steps, a.num_envs, 3)).astype(np.float32)
-    start = time.perf_counter()
-    for action in vec_actions:
-        envs.step(action)
-    vec_s = time.perf_counter() - start
-    vec_rate = vec_steps * a.num_envs * a.frame_skip / vec_s
+
+    def vector_rate(**threads):
+        envs = gym.make_vec("fulcrum/Reach-v0", num_envs=a.num_envs, vectorization_mode="vector_entry_point",
+                            frame_skip=a.frame_skip, **threads)
+        envs.reset(seed=0)
+        start = time.perf_counter()
+        for action in vec_actions:
+            envs.step(action)
+        vec_s = time.perf_counter() - start
+        return envs, vec_s, vec_steps * a.num_envs * a.frame_skip / vec_s
+
+    envs, vec_s, vec_rate = vector_rate()
+    _, _, one_thread_rate = vector_rate(threads=1)
 
     print(f"fulcrum/Reach-v0, frame_skip={a.frame_skip}: {a.steps} steps ({episodes} episodes ended) in {env_s:.2f} s")
     print(f"  {a.steps / env_s:,.0f} env steps/s, {env_rate:,.0f} servo cycles/s")
@@ -86,6 +92,8 @@ def main():
     print(f"  the core alone, holding still: {core_rate:,.0f} servo cycles/s")
     print(f"  vector of {a.num_envs} ({envs.unwrapped.ws.threads} threads): {vec_steps} steps in {vec_s:.2f} s, "
           f"{vec_rate:,.0f} servo cycles/s")
+    print(f"  the same on one thread: {one_thread_rate:,.0f} servo cycles/s "
+          f"({vec_rate / one_thread_rate:.2f} times faster on {envs.unwrapped.ws.threads})")
 
 
 if __name__ == "__main__":
