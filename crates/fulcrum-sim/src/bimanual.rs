@@ -97,6 +97,19 @@ pub struct GuardState {
     pub clamped_cycles: u64,
     /// The setpoint the servos held at the end of the previous cycle.
     pub last: Option<[f64; 7]>,
+    /// The last two setpoints whose ways were computed, the latest first, and their gross-stage
+    /// angles (`theta_f`) by the forward kinematics: a setpoint judged in the snapshot, asked and
+    /// then held by the guard, is solved once ([`way_bodies`]).
+    pub way_ends: std::cell::Cell<[Option<WayEnd>; 2]>,
+}
+
+/// A setpoint's arm joints and the gross stage's angles its forward kinematics gave.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WayEnd {
+    /// `l0 l1 l2 theta0 theta1 theta2`.
+    pub joints: [f64; 6],
+    /// `theta_f`.
+    pub theta_f: [f64; 4],
 }
 
 /// A clearance to another arm.
@@ -169,9 +182,9 @@ impl Guarded<'_> {
     /// The least clearance to the other arms (and their ways) along this arm's way from its
     /// measured joints to the setpoint `to`, exact below `floor` ([`Guarded::clearance`]); `None`
     /// where a point's kinematics fail.
-    fn way_clearance(&self, safe: &SafeState, to: &[f64; 7], floor: f64) -> Option<Near> {
+    fn way_clearance(&self, safe: &SafeState, g: &GuardState, to: &[f64; 7], floor: f64) -> Option<Near> {
         let mut least: Option<Near> = None;
-        for n in self.way_clearances(safe, to, floor)?.0 {
+        for n in self.way_clearances(safe, g, to, floor)?.0 {
             least = Near::least(least, n);
         }
         least
@@ -179,9 +192,16 @@ impl Guarded<'_> {
 
     /// The clearance at each of the ways' points ([`way_bodies`]), in order, each exact below
     /// `floor`, and how many of them are the straight way's.
-    fn way_clearances(&self, safe: &SafeState, to: &[f64; 7], floor: f64) -> Option<(Vec<Near>, usize)> {
+    fn way_clearances(
+        &self,
+        safe: &SafeState,
+        g: &GuardState,
+        to: &[f64; 7],
+        floor: f64,
+    ) -> Option<(Vec<Near>, usize)> {
         let arm = &self.setup.arms[self.me];
-        let (way, straight) = way_bodies(&self.sw.ws, arm, self.setup.safety.stage_radius, &safe.ws.slave, to)?;
+        let (way, straight) =
+            way_bodies(&self.sw.ws, arm, self.setup.safety.stage_radius, &safe.ws.slave, &g.way_ends, to)?;
         let points = way.iter().enumerate().map(|(i, b)| self.clearance(b, true, i + 1 == straight, floor));
         Some((points.collect::<Option<Vec<_>>>()?, straight))
     }
@@ -224,7 +244,7 @@ impl Guarded<'_> {
         // against the other arms where they are and on their ways to their setpoints.
         let held = g.last.unwrap_or(safe.ws.slave.measured);
         // Exact below the warning distance: above it the setpoint passes, whatever the value.
-        let asked_clear = self.way_clearance(safe, &asked, warning_distance);
+        let asked_clear = self.way_clearance(safe, g, &asked, warning_distance);
         let hold = match &asked_clear {
             // A setpoint whose kinematics fail is not passed on (the monitor reports it).
             None => true,
@@ -238,7 +258,7 @@ impl Guarded<'_> {
             // too (the trailing joints still carry the arm on toward it), only as far along that
             // way as keeps the distance: the trailing joints are stopped where they are safe.
             let keep = warning_distance.min(now.c.parts_distance);
-            let (along, straight) = match self.way_clearances(safe, &held, keep) {
+            let (along, straight) = match self.way_clearances(safe, g, &held, keep) {
                 // Where the roll-last way closes in, the arm stops where it is.
                 Some((way, straight)) if way[straight..].iter().all(|n| n.c.parts_distance >= keep) => {
                     (way[..straight].iter().take_while(|n| n.c.parts_distance >= keep).count(), straight)
@@ -274,9 +294,9 @@ impl Guarded<'_> {
 /// point; their number is the second value), then the way on which the hydraulic roll, the joint
 /// that trails its setpoint most (the paper's 135 ms, Sec. V), moves last: every other joint to
 /// `to` with the roll where it is, then the roll. `None` where the setpoint's forward kinematics
-/// fail. One Newton solve: the gross stage's angles are the measured pose's (`theta_f`) and the
-/// setpoint's at the ends, between them interpolated with the legs (the serial part above them is
-/// closed form). Only the straight way's last point has the gross stage's bodies; the others
+/// fail. One Newton solve, or none where `memo` holds the setpoint's from an earlier call: the
+/// gross stage's angles are the measured pose's (`theta_f`) and the setpoint's at the ends, between
+/// them interpolated with the legs (the serial part above them is closed form). Only the straight way's last point has the gross stage's bodies; the others
 /// have the instrument's alone ([`ArmBodies::instruments_at`]): on the ways the guard compares
 /// instruments only ([`Guarded::clearance`]).
 fn way_bodies(
@@ -284,13 +304,23 @@ fn way_bodies(
     arm: &crate::setup::Arm,
     stage_radius: f64,
     slave: &crate::workstation::SlaveSideState,
+    memo: &std::cell::Cell<[Option<WayEnd>; 2]>,
     to: &[f64; 7],
 ) -> Option<(Vec<ArmBodies>, usize)> {
     use fulcrum_kinematics::SlaveModel;
     const ROLL: usize = 4;
     let from = slave.measured;
-    let end = SlaveJoints::from_array(std::array::from_fn(|k| to[k]));
-    let tf_to = ws.robot.slave.fk_retrying(&end, Some(&slave.theta_f), &ws.newton).ok()?.theta_f;
+    let joints: [f64; 6] = std::array::from_fn(|k| to[k]);
+    let known = memo.get();
+    let tf_to = match known.iter().flatten().find(|e| e.joints == joints) {
+        Some(e) => e.theta_f,
+        None => {
+            let end = SlaveJoints::from_array(joints);
+            let theta_f = ws.robot.slave.fk_retrying(&end, Some(&slave.theta_f), &ws.newton).ok()?.theta_f;
+            memo.set([Some(WayEnd { joints, theta_f }), known[0]]);
+            theta_f
+        }
+    };
     let tf_from = slave.theta_f;
     let mut mid = *to;
     mid[ROLL] = from[ROLL];
@@ -454,9 +484,16 @@ impl Bimanual {
                 // A way whose kinematics fail is taken as the setpoint alone: the measured bodies
                 // still stand.
                 let going = if is_near {
-                    way_bodies(&self.arms[k].ws, &self.setup.arms[k], r, slave, &slave.setpoint)
-                        .map(|(w, _)| w)
-                        .unwrap_or_default()
+                    way_bodies(
+                        &self.arms[k].ws,
+                        &self.setup.arms[k],
+                        r,
+                        slave,
+                        &states[k].guard.way_ends,
+                        &slave.setpoint,
+                    )
+                    .map(|(w, _)| w)
+                    .unwrap_or_default()
                 } else {
                     Vec::new()
                 };
@@ -700,6 +737,51 @@ mod tests {
     use nalgebra::Vector3;
     use rand::{Rng, SeedableRng};
     use rand_pcg::Pcg64;
+
+    /// A way's end solved once and taken from the memo after gives the bodies a fresh solve
+    /// gives (to the Newton solve's tolerance: the two start from different angles), and a memo of
+    /// other setpoints is not taken for this one.
+    #[test]
+    fn a_way_end_taken_from_the_memo_is_the_one_a_solve_gives() {
+        let setup = Setup::resolve("bimanual").unwrap();
+        let b = Bimanual::new(setup, &Default::default()).unwrap();
+        let (sw, arm) = (&b.arms[0], &b.setup.arms[0]);
+        let state = sw.initial_state(1, None);
+        let slave = &state.ws.slave;
+        let mut to = slave.setpoint;
+        to[0] += 0.004;
+        to[4] += 0.3;
+        let r = b.setup.safety.stage_radius;
+        let ends =
+            |w: &[ArmBodies]| -> Vec<Vector3<f64>> { w.iter().flat_map(|b| b.0).flat_map(|c| [c.a, c.b]).collect() };
+        let memo = std::cell::Cell::new([None; 2]);
+        let (first, n) = way_bodies(&sw.ws, arm, r, slave, &memo, &to).unwrap();
+        let kept = memo.get()[0].expect("the solve is kept");
+        assert_eq!(kept.joints[..], to[..6]);
+        // Another setpoint's solve pushes this one second; both are kept.
+        let mut other = to;
+        other[1] -= 0.003;
+        way_bodies(&sw.ws, arm, r, slave, &memo, &other).unwrap();
+        assert_eq!(memo.get()[1], Some(kept));
+        let (again, m) = way_bodies(&sw.ws, arm, r, slave, &memo, &to).unwrap();
+        assert_eq!(memo.get()[0].unwrap().joints[..], other[..6], "a hit solves nothing and keeps the order");
+        assert_eq!(n, m);
+        let fresh = way_bodies(&sw.ws, arm, r, slave, &std::cell::Cell::new([None; 2]), &to).unwrap().0;
+        for (x, y) in ends(&again).iter().zip(ends(&fresh)) {
+            assert!((x - y).norm() < 1e-9 || (x.iter().all(|v| v.is_nan()) && y.iter().all(|v| v.is_nan())), "{x} {y}");
+        }
+        assert_eq!(ends(&first).len(), ends(&again).len());
+        // The memo of two other setpoints is not this one's: a solve, and the bodies differ.
+        let mut third = other;
+        third[2] += 0.002;
+        way_bodies(&sw.ws, arm, r, slave, &memo, &third).unwrap();
+        assert!(memo.get().iter().flatten().all(|e| e.joints[..] != to[..6]));
+        let (last, _) = way_bodies(&sw.ws, arm, r, slave, &memo, &to).unwrap();
+        assert_eq!(memo.get()[0].unwrap().joints[..], to[..6], "solved again");
+        for (x, y) in ends(&last).iter().zip(ends(&fresh)) {
+            assert!((x - y).norm() < 1e-9 || (x.iter().all(|v| v.is_nan()) && y.iter().all(|v| v.is_nan())), "{x} {y}");
+        }
+    }
 
     /// [`sweep`] bounds how far any end of the bodies moves between two configurations (so any
     /// point along the straight way between them, each segment's points lying between its ends),
