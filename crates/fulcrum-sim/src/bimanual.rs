@@ -99,7 +99,7 @@ pub struct GuardState {
     pub last: Option<[f64; 7]>,
     /// The last two setpoints whose ways were computed, the latest first, and their gross-stage
     /// angles (`theta_f`) by the forward kinematics: a setpoint judged in the snapshot, asked and
-    /// then held by the guard, is solved once ([`way_bodies`]).
+    /// then held by the guard, is solved once (`way_bodies`).
     pub way_ends: std::cell::Cell<[Option<WayEnd>; 2]>,
 }
 
