@@ -54,7 +54,8 @@ class _One:
         return [self.ws.enable(wait=wait) and self.ws.home(wait=wait)]
 
     def servo_cv(self, v, n):
-        done, refusal = self.ws.servo_cv(v[0], n, hold=True)
+        # The task has checked the velocity (finite, bounded) and the count: straight to the core.
+        done, refusal = self.ws._ws.servo_cv(np.ascontiguousarray(v[0], dtype=np.float64), n, True)
         return np.array([done]), [refusal]
 
     def measured_js(self):
@@ -86,6 +87,9 @@ class _Task:
         self.home_tip = fulcrum.slave_tip(fulcrum.slave_ik(self.home_pose, robot=robot)[0], robot=robot)
         self.q = np.zeros((n, 7))
         self.rate = np.zeros((n, 7))
+        # The gripper tips by FK of the measurements, read once a step for the score and the
+        # observation.
+        self.tip = np.zeros((n, 3))
 
     def reset(self, rng: np.random.Generator, idx: np.ndarray) -> None:
         seeds = [int(s) for s in rng.integers(0, 2**63, size=len(idx))]
@@ -95,6 +99,7 @@ class _Task:
         self.draw(rng, idx)
         self.q[idx] = self.ws.measured_js()[idx]
         self.rate[idx] = 0.0
+        self.tip[idx] = self.ws.measured_tip()[idx]
 
     def move(self, actions: np.ndarray, still: np.ndarray) -> np.ndarray:
         """One step's motion; ``still`` sub-environments hold. Whether each was refused."""
@@ -107,6 +112,7 @@ class _Task:
         q = self.ws.measured_js()
         self.rate = (q - self.q) / (self.ws.dt * self.frame_skip)
         self.q = q
+        self.tip = self.ws.measured_tip()
         return np.array([r is not None for r in refusals])
 
     def draw(self, rng: np.random.Generator, idx: np.ndarray) -> None:
@@ -140,10 +146,10 @@ class _Reach(_Task):
             self.targets[i] = self.home_tip + offset
 
     def distance(self) -> np.ndarray:
-        return np.linalg.norm(self.ws.measured_tip() - self.targets, axis=1)
+        return np.linalg.norm(self.tip - self.targets, axis=1)
 
     def observe(self):
-        return np.concatenate([self.q, self.rate, self.ws.measured_tip(), self.targets], axis=1).astype(np.float32)
+        return np.concatenate([self.q, self.rate, self.tip, self.targets], axis=1).astype(np.float32)
 
     def info(self):
         return {"distance": self.distance()}
@@ -174,7 +180,7 @@ class _Palpate(_Task):
     def observe(self):
         f = self.ws.contact_force()
         return np.concatenate(
-            [self.q, self.rate, self.ws.measured_tip(), f[:, None], self.targets[:, None]], axis=1
+            [self.q, self.rate, self.tip, f[:, None], self.targets[:, None]], axis=1
         ).astype(np.float32)
 
     def info(self):
