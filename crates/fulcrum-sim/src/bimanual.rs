@@ -295,10 +295,11 @@ impl Guarded<'_> {
 /// that trails its setpoint most (the paper's 135 ms, Sec. V), moves last: every other joint to
 /// `to` with the roll where it is, then the roll. `None` where the setpoint's forward kinematics
 /// fail. One Newton solve, or none where `memo` holds the setpoint's from an earlier call: the
-/// gross stage's angles are the measured pose's (`theta_f`) and the setpoint's at the ends, between
-/// them interpolated with the legs (the serial part above them is closed form). Only the straight way's last point has the gross stage's bodies; the others
-/// have the instrument's alone ([`ArmBodies::instruments_at`]): on the ways the guard compares
-/// instruments only ([`Guarded::clearance`]).
+/// gross stage's angles are the measured pose's (`theta_f`) and the setpoint's at the ends,
+/// between them interpolated with the legs (the serial part above them is closed form). Only the
+/// straight way's last point has the gross stage's bodies; the others have the instrument's alone
+/// ([`ArmBodies::instruments_at`]): on the ways the guard compares instruments only
+/// ([`Guarded::clearance`]).
 fn way_bodies(
     ws: &crate::workstation::Workstation,
     arm: &crate::setup::Arm,
