@@ -289,19 +289,21 @@ pub struct ContactFrame {
 
 impl ContactFrame {
     /// The exact kinematics of the true joints `q`, Newton warm-started at `warm` (the gross
-    /// stage's angles); `None` when the forward kinematics fail.
+    /// stage's angles), with the Jacobians where `jacobians` asks for them; `None` when the
+    /// forward kinematics fail.
     pub fn at(
         slave: &fulcrum_kinematics::SlaveModel,
         newton: &fulcrum_kinematics::slave::NewtonOptions,
         q: &[f64; 6],
         warm: &[f64; 4],
+        jacobians: bool,
     ) -> Option<Self> {
         let j = SlaveJoints { l0: q[0], l1: q[1], l2: q[2], theta0: q[3], theta1: q[4], theta2: q[5] };
         let fk = slave.fk_retrying(&j, Some(warm), newton).ok()?;
         let tip = slave.tip(&fk.g_ft);
-        let jacobians = slave
-            .jacobian_space(&fk.theta_f, &j)
-            .ok()
+        let jacobians = jacobians
+            .then(|| slave.jacobian_space(&fk.theta_f, &j).ok())
+            .flatten()
             .map(|(_, js)| (js, fulcrum_kinematics::se3::point_jacobian(&js, &tip)));
         Some(Self { joints: *q, tip, jacobians })
     }
@@ -598,10 +600,15 @@ impl SafeWorkstation {
     fn contact(&self, s: &mut SafeState) -> [f64; 7] {
         let a = Workstation::actual(&s.ws);
         let q = [a[0], a[1], a[2], a[3], a[4], a[5]];
+        // The Jacobians serve the contact's force and the tip's twist for force feedback; without
+        // a tissue or force feedback the cycle needs the tip alone.
+        let jacobians = self.tissue.is_some() || self.ws.control.force_feedback.on();
         let frame = match s.contact_frame {
-            Some(f) if f.jacobians.is_some() => f,
+            Some(f) if f.jacobians.is_some() || !jacobians => f,
             _ => {
-                let Some(f) = ContactFrame::at(&self.ws.robot.slave, &self.ws.newton, &q, &s.ws.slave.theta_f) else {
+                let Some(f) =
+                    ContactFrame::at(&self.ws.robot.slave, &self.ws.newton, &q, &s.ws.slave.theta_f, jacobians)
+                else {
                     s.plant_failed = true;
                     return s.contact_joint_forces;
                 };

@@ -274,7 +274,9 @@ fn the_tip_advanced_by_its_jacobian_over_a_servo_cycle_stays_far_inside_the_tiss
         let h = ws.home.to_array();
         let q: [f64; 6] =
             std::array::from_fn(|i| h[i] + rng.random_range(-1.0..1.0) * [0.03, 0.03, 0.03, 1.0, 0.6, 0.6][i]);
-        let Some(frame) = ContactFrame::at(slave, &ws.newton, &q, &ws.initial_state(1).slave.theta_f) else { continue };
+        let Some(frame) = ContactFrame::at(slave, &ws.newton, &q, &ws.initial_state(1).slave.theta_f, true) else {
+            continue;
+        };
         let qd: [f64; 6] = std::array::from_fn(|i| fast[i] * if rng.random::<bool>() { 1.0 } else { -1.0 });
         for step in 1..=9 {
             let t = step as f64 * 1e-4;
