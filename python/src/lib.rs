@@ -295,9 +295,9 @@ fn servo_cv_cycles(
     hold: bool,
 ) -> (u64, Option<String>) {
     let input = resting_hand(station.ws());
-    // The setpoint this call last gave `servo_jp`: while the servos still hold it (no safety
-    // stage has moved it since), its pose is the `setpoint_cp` that `servo_jp` computed, and the
-    // next cycle need not solve the forward kinematics again.
+    // The setpoint this call last gave the servos: while they still hold it (no safety stage has
+    // moved it since), its pose is the `setpoint_cp` given with it (the target it was solved for),
+    // and the next cycle need not solve the forward kinematics.
     let mut given: Option<[f64; 7]> = None;
     for i in 0..n {
         let (ws, s) = station.parts();
@@ -312,17 +312,14 @@ fn servo_cv_cycles(
             Ok(pose) => {
                 let target = Se3::new(pose.r, pose.p + v * ws.dt);
                 match robot.slave.ik(&target, Some(&j)) {
-                    Ok(sol) => {
-                        let mut next = sp;
-                        next[..6].copy_from_slice(&sol.joints.to_array());
-                        match ws.servo_jp(s, &next) {
-                            Ok(()) => {
-                                given = Some(next);
-                                None
-                            }
-                            Err(e) => Some(e.to_string()),
+                    // The inverse kinematics' solution is the setpoint and its pose is the target.
+                    Ok(sol) => match ws.servo_jp_solved(s, &sol, sp[6], &target) {
+                        Ok(()) => {
+                            given = Some(s.slave.setpoint);
+                            None
                         }
-                    }
+                        Err(e) => Some(e.to_string()),
+                    },
                     Err(e) => Some(e.to_string()),
                 }
             }
@@ -638,16 +635,14 @@ impl PyWorkstation {
     }
 
     /// CRTK `servo_cp`: a pose setpoint `g_ft` `(4, 4)`, by the slave's IK next to the current
-    /// setpoint, then `servo_jp` (the gripper kept).
+    /// setpoint, then `servo_jp` (the gripper kept); `setpoint_cp` is then `g_ft`.
     fn servo_cp(&mut self, g: PyReadonlyArray2<'_, f64>) -> PyResult<()> {
         let pose = se3(g.as_array(), "g_ft").map_err(PyValueError::new_err)?;
         let (ws, s) = self.station.parts();
         let sp = s.slave.setpoint;
         let j = SlaveJoints::from_array(std::array::from_fn(|k| sp[k]));
         let sol = self.robot.slave.ik(&pose, Some(&j)).map_err(err)?;
-        let mut next = sp;
-        next[..6].copy_from_slice(&sol.joints.to_array());
-        ws.servo_jp(s, &next).map_err(err)
+        ws.servo_jp_solved(s, &sol, sp[6], &pose).map_err(err)
     }
 
     /// CRTK operating state: "DISABLED", "ENABLED", "PAUSED" or "FAULT".

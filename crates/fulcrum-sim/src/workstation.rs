@@ -820,6 +820,42 @@ impl Workstation {
     /// CRTK `servo_jp`: a joint setpoint `l0 l1 l2 theta0 theta1 theta2 gripper` for the servos,
     /// accepted only when ENABLED, homed and not teleoperated, and only within the joint limits.
     pub fn servo_jp(&self, s: &mut WorkstationState, setpoint: &[f64; 7]) -> Result<(), ServoJpRefusal> {
+        self.servo_jp_accepts(s, setpoint)?;
+        // The actuated limits allow configurations that pull the tool out of the trocar or swing
+        // a passive joint past its stop: the setpoint's forward kinematics and passive joints too.
+        let j = SlaveJoints::from_array(std::array::from_fn(|k| setpoint[k]));
+        let fk =
+            self.robot.slave.fk_retrying(&j, Some(&s.slave.theta_f), &self.newton).map_err(ServoJpRefusal::Pose)?;
+        self.robot.slave.check_passive(&fk.theta_f).map_err(ServoJpRefusal::Pose)?;
+        s.slave.setpoint = *setpoint;
+        // CRTK: `setpoint_cp` is the pose of the setpoint the servos hold.
+        s.slave.setpoint_cp = fk.g_ft;
+        Ok(())
+    }
+
+    /// [`Workstation::servo_jp`] of a setpoint whose pose is known: the joints the slave's inverse
+    /// kinematics `ik` gave for `pose`, the gripper `gripper`. Refused as `servo_jp` refuses for the
+    /// state and the joint limits; the passive joints are the ones the inverse kinematics checked
+    /// (`SlaveModel::parallel_ik`, the same limits), so no forward kinematics is solved, and
+    /// `setpoint_cp` is `pose` (which the forward kinematics of the joints gives back to the Newton
+    /// solve's tolerance).
+    pub fn servo_jp_solved(
+        &self,
+        s: &mut WorkstationState,
+        ik: &fulcrum_kinematics::slave::SlaveIk,
+        gripper: f64,
+        pose: &Se3,
+    ) -> Result<(), ServoJpRefusal> {
+        let j = ik.joints.to_array();
+        let setpoint = [j[0], j[1], j[2], j[3], j[4], j[5], gripper];
+        self.servo_jp_accepts(s, &setpoint)?;
+        s.slave.setpoint = setpoint;
+        s.slave.setpoint_cp = *pose;
+        Ok(())
+    }
+
+    /// `servo_jp`'s checks of the state and the joint limits.
+    fn servo_jp_accepts(&self, s: &WorkstationState, setpoint: &[f64; 7]) -> Result<(), ServoJpRefusal> {
         if s.slave.machine.state != OperatingState::Enabled || !s.slave.machine.is_homed || s.slave.machine.is_busy {
             return Err(ServoJpRefusal::State(s.slave.machine.state));
         }
@@ -838,15 +874,6 @@ impl Workstation {
                 });
             }
         }
-        // The actuated limits allow configurations that pull the tool out of the trocar or swing
-        // a passive joint past its stop: the setpoint's forward kinematics and passive joints too.
-        let j = SlaveJoints::from_array(std::array::from_fn(|k| setpoint[k]));
-        let fk =
-            self.robot.slave.fk_retrying(&j, Some(&s.slave.theta_f), &self.newton).map_err(ServoJpRefusal::Pose)?;
-        self.robot.slave.check_passive(&fk.theta_f).map_err(ServoJpRefusal::Pose)?;
-        s.slave.setpoint = *setpoint;
-        // CRTK: `setpoint_cp` is the pose of the setpoint the servos hold.
-        s.slave.setpoint_cp = fk.g_ft;
         Ok(())
     }
 

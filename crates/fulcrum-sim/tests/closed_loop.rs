@@ -143,6 +143,44 @@ fn teleoperation_is_refused_until_enabled_and_homed() {
 }
 
 #[test]
+fn a_solved_servo_jp_sets_the_pose_it_was_solved_for_and_refuses_as_servo_jp_does() {
+    let ws = ws();
+    let slave = &ws.robot.slave;
+    let mut s = ws.initial_state(1);
+    let home = slave.ik(&s.slave.setpoint_cp, None).unwrap();
+    let sp = s.slave.setpoint;
+    // Refused in the same state as servo_jp, with the same refusal.
+    assert_eq!(
+        ws.servo_jp_solved(&mut s, &home, sp[6], &ws.home_pose),
+        Err(ServoJpRefusal::State(OperatingState::Disabled))
+    );
+    let s = enabled_and_homed(&ws, 1);
+    let sp = s.slave.setpoint;
+    // A pose 5 mm and 0.2 rad of roll away: the joints its inverse kinematics give, and the pose.
+    let mut target = s.slave.setpoint_cp;
+    target.p += Vector3::new(0.005, -0.003, 0.002);
+    target.r *= rot_z(0.2);
+    let ik = slave.ik(&target, None).unwrap();
+    let (mut a, mut b) = (s.clone(), s.clone());
+    ws.servo_jp_solved(&mut a, &ik, sp[6], &target).unwrap();
+    let mut next = sp;
+    next[..6].copy_from_slice(&ik.joints.to_array());
+    ws.servo_jp(&mut b, &next).unwrap();
+    assert_eq!(a.slave.setpoint, b.slave.setpoint);
+    assert_eq!(a.slave.setpoint_cp, target);
+    // servo_jp's forward kinematics gives back the same pose to the Newton solve's tolerance.
+    let off = (a.slave.setpoint_cp.p - b.slave.setpoint_cp.p).norm();
+    let turned = fulcrum_kinematics::se3::log3(&(a.slave.setpoint_cp.r.transpose() * b.slave.setpoint_cp.r)).norm();
+    assert!(off < 1e-9 && turned < 1e-9, "{off} m, {turned} rad");
+    // Engaged, both refuse.
+    a.slave.machine.teleop_engaged = true;
+    assert_eq!(ws.servo_jp_solved(&mut a, &ik, sp[6], &target), Err(ServoJpRefusal::Teleoperated));
+    // A gripper outside its range is refused, naming it.
+    let e = ws.servo_jp_solved(&mut b, &ik, 1.0, &target).unwrap_err();
+    assert!(e.to_string().contains("gripper = 1"), "{e}");
+}
+
+#[test]
 fn engaging_needs_the_handle_aligned_with_the_tool() {
     let ws = ws();
     let mut s = enabled_and_homed(&ws, 1);
