@@ -834,11 +834,11 @@ impl Workstation {
     }
 
     /// [`Workstation::servo_jp`] of a setpoint whose pose is known: the joints the slave's inverse
-    /// kinematics `ik` gave for `pose`, the gripper `gripper`. Refused as `servo_jp` refuses for the
-    /// state and the joint limits; the passive joints are the ones the inverse kinematics checked
-    /// (`SlaveModel::parallel_ik`, the same limits), so no forward kinematics is solved, and
-    /// `setpoint_cp` is `pose` (which the forward kinematics of the joints gives back to the Newton
-    /// solve's tolerance).
+    /// kinematics `ik` gave for `pose`, the gripper `gripper`. Refused as `servo_jp` refuses: the
+    /// state, the joint limits, and the passive joints, checked on the inverse kinematics' own
+    /// gross-stage solution (`theta_f`, closed form) rather than on a Newton solve of the forward
+    /// kinematics; `setpoint_cp` is `pose` (which the forward kinematics of the joints gives back
+    /// to the Newton solve's tolerance).
     pub fn servo_jp_solved(
         &self,
         s: &mut WorkstationState,
@@ -849,6 +849,8 @@ impl Workstation {
         let j = ik.joints.to_array();
         let setpoint = [j[0], j[1], j[2], j[3], j[4], j[5], gripper];
         self.servo_jp_accepts(s, &setpoint)?;
+        // Whoever built `ik`, a passive joint past its stop is refused (a NaN angle too).
+        self.robot.slave.check_passive(&ik.theta_f).map_err(ServoJpRefusal::Pose)?;
         s.slave.setpoint = setpoint;
         s.slave.setpoint_cp = *pose;
         Ok(())

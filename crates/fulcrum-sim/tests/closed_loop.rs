@@ -175,6 +175,12 @@ fn a_solved_servo_jp_sets_the_pose_it_was_solved_for_and_refuses_as_servo_jp_doe
     // Engaged, both refuse.
     a.slave.machine.teleop_engaged = true;
     assert_eq!(ws.servo_jp_solved(&mut a, &ik, sp[6], &target), Err(ServoJpRefusal::Teleoperated));
+    assert_eq!(ws.servo_jp(&mut a, &next), Err(ServoJpRefusal::Teleoperated));
+    // A solution whose gross stage is past a passive joint's stop (or NaN) is refused, as the
+    // forward kinematics' check would refuse it.
+    let mut bent = ik;
+    bent.theta_f[3] = f64::NAN;
+    assert!(matches!(ws.servo_jp_solved(&mut b.clone(), &bent, sp[6], &target), Err(ServoJpRefusal::Pose(_))));
     // A gripper outside its range is refused, naming it.
     let e = ws.servo_jp_solved(&mut b, &ik, 1.0, &target).unwrap_err();
     assert!(e.to_string().contains("gripper = 1"), "{e}");
