@@ -228,7 +228,7 @@ pub fn slave(robot: &Robot, robot_given: bool, a: &SlaveArgs) -> Result<(), Stri
             Scenario::resolve(name, Hand::Right, None, &robot.master).map_err(|e| format!("--tissue {name}: {e}"))?;
         let t =
             sc.tissue().ok_or_else(|| format!("--tissue {name}: the scenario places no tissue (palpation does)"))?;
-        sw.tissue = Some(fulcrum_sim::campaign::scenario_tissue(&sw.ws, &t));
+        sw.place(Some(t));
     }
     let mut log = match &a.log {
         Some(p) => {

@@ -72,8 +72,13 @@ pub fn run(robot: &Robot, cmd: SafetyCommand) -> Result<(), String> {
 
 fn run_campaign(robot: &Robot, a: &CampaignArgs) -> Result<(), String> {
     let sw = SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?;
-    let scenarios: Vec<Scenario> =
-        fulcrum_sim::scenario::BUILT_IN.iter().map(|(n, _)| Scenario::built_in(n).expect("built in")).collect();
+    // The scenarios that touch tissue with the jaws: the campaign places its tissue block, and
+    // does not yet model a needle in it (docs/safety.md).
+    let scenarios: Vec<Scenario> = fulcrum_sim::scenario::BUILT_IN
+        .iter()
+        .map(|(n, _)| Scenario::built_in(n).expect("built in"))
+        .filter(|sc| sc.tissue().is_none_or(|t| t.contact == fulcrum_sim::scenario::Contact::Block))
+        .collect();
     let mut recordings = Vec::new();
     for p in &a.recording {
         recordings.push(

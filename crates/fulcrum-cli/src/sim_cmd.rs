@@ -33,7 +33,7 @@ pub enum HandArg {
 
 #[derive(Args)]
 pub struct SimArgs {
-    /// A built-in scenario (suturing, knot-tying, palpation; with --setup also the two-handed
+    /// A built-in scenario (suturing, knot-tying, palpation, needle; with --setup also the two-handed
     /// bimanual-suturing and bimanual-knot-tying), a script (.toml) or a JIGSAWS recording
     /// (.txt; with --setup, both of its hands).
     #[arg(long, default_value = scenario::DEFAULT, value_name = "NAME|FILE")]

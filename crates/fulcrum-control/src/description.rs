@@ -39,12 +39,21 @@ pub struct ControlDescription {
 pub struct ForceLimitDescription {
     /// Largest force on the tissue (N).
     pub tissue_bound: f64,
+    /// Largest force on a needle driven into tissue (N): above the capsule's puncture force, which
+    /// the tissue bound is below (Okamura, Simone and O'Leary 2004: 2.3 N in bovine liver), so that
+    /// a needle can be driven at all. Default 4 N.
+    #[serde(default = "default_needle_bound")]
+    pub needle_bound: f64,
     /// Largest grip force of the jaws (N).
     pub grasp_bound: f64,
     /// Depth rate per newton of force error while regulating (m/(N s)).
     pub gain: f64,
     /// Fraction of the bound at which regulation starts.
     pub engage_fraction: f64,
+}
+
+fn default_needle_bound() -> f64 {
+    4.0
 }
 
 impl ForceLimitDescription {
@@ -180,6 +189,7 @@ impl ControlDescription {
         let f = &self.force_limit;
         for (key, v) in [
             ("control.force_limit.tissue_bound", f.tissue_bound),
+            ("control.force_limit.needle_bound", f.needle_bound),
             ("control.force_limit.grasp_bound", f.grasp_bound),
             ("control.force_limit.gain", f.gain),
         ] {

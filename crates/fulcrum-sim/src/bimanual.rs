@@ -445,7 +445,7 @@ impl Bimanual {
     /// Places each arm's scenario's tissue, if it has one, relative to that arm's tip at home.
     pub fn place_tissue(&mut self, scenarios: &[Scenario]) {
         for (sw, sc) in self.arms.iter_mut().zip(scenarios) {
-            sw.tissue = sc.tissue().map(|t| crate::campaign::scenario_tissue(&sw.ws, &t));
+            sw.place(sc.tissue());
         }
     }
 

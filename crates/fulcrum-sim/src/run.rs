@@ -387,7 +387,7 @@ pub fn simulate<R: Recorder>(
     if session.safety {
         let mut sw = crate::safety::SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?;
         session.apply(&mut sw.ws);
-        sw.tissue = scenario.tissue().map(|t| crate::campaign::scenario_tissue(&sw.ws, &t));
+        sw.place(scenario.tissue());
         if session.fault.is_some_and(|f| f.kind.is_attack()) {
             sw.ws.link_key = Some(crate::safety::simulated_pairing(opts.seed));
         }

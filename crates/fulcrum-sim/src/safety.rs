@@ -13,7 +13,7 @@ use fulcrum_control::{Command, OperatingState};
 use fulcrum_kinematics::SlaveJoints;
 use fulcrum_plant::PlantInput;
 use fulcrum_plant::sensors::Calibration;
-use fulcrum_plant::tissue::TissueDescription;
+use fulcrum_plant::tissue::{NeedleDescription, NeedleState, TissueDescription};
 use fulcrum_safety::monitor::{MonitorInput, MonitorState, Response, SafetyEvent, SafetyMonitor};
 use fulcrum_safety::{Check, SafetyDescription, SafetyDescriptionError, Watchdog, WatchdogState};
 use nalgebra::{Matrix3x6, Matrix6, Vector3, Vector6};
@@ -215,6 +215,9 @@ pub struct SafeWorkstation {
     pub calibrations: [Calibration; 2],
     /// Tissue the tool may touch (none: free motion).
     pub tissue: Option<TissueDescription>,
+    /// A needle the jaws hold into the tissue ([`SafeWorkstation::place`]): its insertion model
+    /// is the contact along the tissue's normal instead of the block's law (none: the jaws touch).
+    pub needle: Option<NeedleDescription>,
     /// The force limiter, when on.
     pub limiter: Option<ForceLimit>,
     /// Largest gripper pressure: the grasp bound's (Pa).
@@ -254,6 +257,8 @@ pub struct SafeState {
     pub contact_force: f64,
     /// The tissue's force on the tool's tip at the last plant step (F, N).
     pub contact_vector: Vector3<f64>,
+    /// The needle's insertion, where the jaws hold one ([`SafeWorkstation::needle`]).
+    pub needle: NeedleState,
     /// The tip's true position (F, m).
     pub tip: Vector3<f64>,
     /// The force limiter could not compute its correction this cycle.
@@ -371,7 +376,30 @@ impl SafeWorkstation {
         let g = &ws.plant.gripper.d;
         let grip_pressure_max = ws.control.force_limit.grasp_bound / (g.bladder_area * g.arm);
         let limiter = Some(ws.control.force_limit.limiter(ws.control.force_limit.tissue_bound));
-        Ok(Self { ws, monitor, watchdog, ratios, calibrations: [roll, grip], tissue, limiter, grip_pressure_max })
+        Ok(Self {
+            ws,
+            monitor,
+            watchdog,
+            ratios,
+            calibrations: [roll, grip],
+            tissue,
+            needle: None,
+            limiter,
+            grip_pressure_max,
+        })
+    }
+
+    /// Places a scenario's tissue (`None`: free space), relative to the tool's tip at home
+    /// ([`crate::campaign::scenario_tissue`]). With a needle contact the jaws hold the robot file's
+    /// needle (`plant.environment.needle`) and the force limiter, where on, bounds the force at
+    /// `control.force_limit.needle_bound` (above the capsule's puncture force); otherwise at the
+    /// tissue bound.
+    pub fn place(&mut self, t: Option<crate::scenario::ScenarioTissue>) {
+        self.tissue = t.map(|t| crate::campaign::scenario_tissue(&self.ws, &t));
+        let needle = t.is_some_and(|t| t.contact == crate::scenario::Contact::Needle);
+        self.needle = needle.then_some(self.ws.plant.description.environment.needle);
+        let fl = self.ws.control.force_limit;
+        self.limiter = self.limiter.map(|_| fl.limiter(if needle { fl.needle_bound } else { fl.tissue_bound }));
     }
 
     /// The initial state; `fault` is injected at its time.
@@ -394,6 +422,7 @@ impl SafeWorkstation {
             events: Vec::new(),
             contact_force: 0.0,
             contact_vector: Vector3::zeros(),
+            needle: NeedleState::outside(),
             tip,
             limiter_failed: false,
             plant_failed: false,
@@ -625,7 +654,9 @@ impl SafeWorkstation {
             return s.contact_joint_forces;
         }
         let Some(tissue) = &self.tissue else { return [0.0; 7] };
-        if !(tissue.depth(&tip) > 0.0) {
+        let depth = tissue.depth(&tip);
+        if !(depth > 0.0) {
+            s.needle = NeedleState::outside();
             s.contact_force = 0.0;
             s.contact_vector = Vector3::zeros();
             s.contact_joint_forces = [0.0; 7];
@@ -639,7 +670,15 @@ impl SafeWorkstation {
         let tw = js * qd;
         let w = Vector3::new(tw[3], tw[4], tw[5]);
         let v = Vector3::new(tw[0], tw[1], tw[2]) + w.cross(&tip);
-        let f = tissue.force(&tip, &v);
+        let f = match &self.needle {
+            // The needle's shaft along the normal, its point at the tip: the insertion model's
+            // axial force, on the depth and its rate.
+            Some(needle) => {
+                let n = Vector3::from(tissue.surface_normal).normalize();
+                n * needle.force(&mut s.needle, depth, -v.dot(&n))
+            }
+            None => tissue.force(&tip, &v),
+        };
         s.contact_force = f.norm();
         s.contact_vector = f;
         let m = tip.cross(&f);

@@ -16,10 +16,11 @@ use serde::{Deserialize, Serialize};
 use crate::jigsaws::{self, Frame, ReplayMapping};
 
 /// The built-in scenarios: name and text.
-pub const BUILT_IN: [(&str, &str); 3] = [
+pub const BUILT_IN: [(&str, &str); 4] = [
     ("suturing", include_str!("../../../scenarios/suturing.toml")),
     ("knot-tying", include_str!("../../../scenarios/knot-tying.toml")),
     ("palpation", include_str!("../../../scenarios/palpation.toml")),
+    ("needle", include_str!("../../../scenarios/needle.toml")),
 ];
 
 /// The built-in two-handed scenarios ([`TwoHandedScript`]): name and text.
@@ -79,6 +80,29 @@ pub struct ScenarioTissue {
     /// The inclusion centre's depth under the surface (mm); default: the robot file's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub inclusion_depth_mm: Option<f64>,
+    /// What touches the tissue: the closed jaws (`block`, the default: the block's contact law and
+    /// inclusion), or a needle the jaws hold (`needle`: the robot file's `plant.environment.needle`
+    /// insertion model along the surface's normal, under the force limiter's `needle_bound`).
+    #[serde(default, skip_serializing_if = "Contact::is_block")]
+    pub contact: Contact,
+}
+
+/// What touches a scenario's tissue.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Contact {
+    /// The closed jaws press on the block.
+    #[default]
+    Block,
+    /// A needle held in the jaws, its point at the jaws' tip and its shaft along the surface's
+    /// normal, is driven into the tissue (docs/teleoperation.md gives the model's reach).
+    Needle,
+}
+
+impl Contact {
+    fn is_block(&self) -> bool {
+        *self == Contact::Block
+    }
 }
 
 /// Name and description of a script.

@@ -83,7 +83,7 @@ fn the_built_in_scenarios_raise_no_alarm() {
         let sc = Scenario::built_in(name).unwrap();
         // Palpation on its own tissue, pressing on it.
         let mut sw = sw();
-        sw.tissue = sc.tissue().map(|t| fulcrum_sim::campaign::scenario_tissue(&sw.ws, &t));
+        sw.place(sc.tissue());
         let run = fault_free(&sw, &sc, 1);
         assert!(run.alarms.is_empty(), "{name}: {:?}", run.alarms);
         assert!(run.duration_s > sc.duration(), "{name}: ran {} s", run.duration_s);

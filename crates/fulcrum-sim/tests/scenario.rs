@@ -92,3 +92,14 @@ fn a_bad_control_section_is_refused_naming_the_key() {
     let e = build(&BERKELEY_UCSF_1999.replacen("points = 21", "points = 3", 1)).unwrap_err();
     assert!(e.to_string().contains("control.calibration.points"), "{e}");
 }
+
+#[test]
+fn a_scenario_holds_a_needle_into_its_tissue_and_names_a_contact_it_does_not_know() {
+    use fulcrum_sim::scenario::Contact;
+    let sc = Scenario::built_in("needle").unwrap();
+    assert_eq!(sc.tissue().unwrap().contact, Contact::Needle);
+    assert_eq!(Scenario::built_in("palpation").unwrap().tissue().unwrap().contact, Contact::Block);
+    let text = include_str!("../../../scenarios/needle.toml").replace("contact = \"needle\"", "contact = \"knife\"");
+    let e = Scenario::from_script_str(&text, "bad contact").unwrap_err().to_string();
+    assert!(e.contains("knife") && e.contains("needle") && e.contains("block"), "{e}");
+}

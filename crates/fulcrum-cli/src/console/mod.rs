@@ -182,14 +182,14 @@ pub fn run(robot: &Robot, a: &ConsoleArgs) -> Result<(), String> {
     if let Some(r) = &replay {
         // The tissue of the log's scenario, where it is a built-in one that places tissue.
         let t = r.scenario.as_deref().and_then(fulcrum_sim::Scenario::built_in).and_then(|sc| sc.tissue());
-        sw.tissue = t.map(|t| fulcrum_sim::campaign::scenario_tissue(&sw.ws, &t));
+        sw.place(t);
     } else if a.tissue != "none" && a.slave.is_none() {
         let sc = fulcrum_sim::Scenario::resolve(&a.tissue, fulcrum_sim::jigsaws::Hand::Right, None, &robot.master)
             .map_err(|e| format!("--tissue {}: {e}", a.tissue))?;
         let t = sc
             .tissue()
             .ok_or_else(|| format!("--tissue {}: the scenario places no tissue (`none` for free space)", a.tissue))?;
-        sw.tissue = Some(fulcrum_sim::campaign::scenario_tissue(&sw.ws, &t));
+        sw.place(Some(t));
     }
     let remote = match &a.slave {
         Some(endpoint) => {
