@@ -39,6 +39,11 @@ pub enum ExperimentCommand {
     /// under every force-feedback architecture, without delay and at a 150 ms round trip; the force
     /// map felt at the hand, and where it finds the vessel (docs/teleoperation.md).
     Palpation(ScenarioArgs),
+    /// Sec. VI-A's needle entering tissue: a needle held in the jaws driven through the tissue's
+    /// capsule under every force-feedback architecture at round trips of 0 to 300 ms; the puncture
+    /// (the drop in force) as the hand feels it, how late, and how far the tool plunged
+    /// (docs/teleoperation.md).
+    Needle(NeedleArgs),
     /// Sec. VI-A's fidelity: pressed into the tissue, the handle moved along the press at 0.1-10 Hz;
     /// the impedance felt at the hand against the tissue's, per architecture and cited tissue set,
     /// and whether a 10 % and a 20 % stiffer tissue shows at the hand (docs/teleoperation.md).
@@ -54,6 +59,17 @@ pub struct ScenarioArgs {
     /// `[tissue]` table; for `experiment palpation` also phases named `sweep` and `lift`;
     /// scenarios/palpation.toml)
     #[arg(long, value_name = "NAME|FILE", default_value = fulcrum_sim::palpation::SCENARIO)]
+    scenario: String,
+}
+
+#[derive(Args)]
+pub struct NeedleArgs {
+    #[command(flatten)]
+    common: Common,
+    /// The scenario to drive the needle with: the built-in `needle`, or a script of its kind (a
+    /// `[tissue]` table with `contact = "needle"`, and phases named `insert` and `hold`;
+    /// scenarios/needle.toml)
+    #[arg(long, value_name = "NAME|FILE", default_value = fulcrum_sim::needle::SCENARIO)]
     scenario: String,
 }
 
@@ -126,6 +142,7 @@ pub fn run(robot: &Robot, cmd: ExperimentCommand) -> Result<(), String> {
         ExperimentCommand::Tissue(c) => tissue(&plant, &name, &c)?,
         ExperimentCommand::DelaySweep(a) => delay_sweep(robot, &name, &a)?,
         ExperimentCommand::Palpation(a) => palpation(robot, &name, &a)?,
+        ExperimentCommand::Needle(a) => needle(robot, &name, &a)?,
         ExperimentCommand::Transparency(c) => transparency(robot, &name, &c)?,
         ExperimentCommand::HydraulicDelay(c) => {
             let r = experiments::hydraulic_delay(&plant);
@@ -407,9 +424,14 @@ fn write(
 impl ScenarioArgs {
     /// The scenario named by `--scenario`.
     fn scenario(&self, robot: &Robot) -> Result<fulcrum_sim::Scenario, String> {
-        fulcrum_sim::Scenario::resolve(&self.scenario, fulcrum_sim::jigsaws::Hand::Right, None, &robot.master)
-            .map_err(|e| format!("--scenario {}: {e}", self.scenario))
+        resolve_scenario(&self.scenario, robot)
     }
+}
+
+/// The scenario `--scenario` names (a built-in one or a file), for the right hand.
+fn resolve_scenario(spec: &str, robot: &Robot) -> Result<fulcrum_sim::Scenario, String> {
+    fulcrum_sim::Scenario::resolve(spec, fulcrum_sim::jigsaws::Hand::Right, None, &robot.master)
+        .map_err(|e| format!("--scenario {spec}: {e}"))
 }
 
 /// The progress bar of an experiment's `total` runs, hidden under `--json`.
@@ -828,6 +850,151 @@ impl plot::Figure for PalpationFigure<'_> {
                 if let Some(h) = r.hand {
                     chart.draw_series([Circle::new((h.at_mm, h.peak_n), 5, c.filled())]).map_err(plot::err)?;
                 }
+            }
+            chart.configure_series_labels().border_style(BLACK).background_style(WHITE).draw().map_err(plot::err)?;
+        }
+        Ok(())
+    }
+}
+
+/// `experiment needle`.
+fn needle(robot: &Robot, name: &str, args: &NeedleArgs) -> Result<(), String> {
+    use fulcrum_sim::needle as ne;
+    let c = &args.common;
+    let sc = resolve_scenario(&args.scenario, robot)?;
+    let archs = fulcrum_sim::delay_sweep::ARCHITECTURES;
+    let bar = experiment_bar(archs.len() * ne::ROUND_TRIPS_MS.len(), c.json);
+    let rows = ne::needle(robot, &sc, &archs, &ne::ROUND_TRIPS_MS, |d, _| bar.set_position(d as u64))?;
+    bar.finish_and_clear();
+    let doc = json!({ "robot": name, "scenario": sc.name, "force_jnd": ne::FORCE_JND,
+        "least_felt_drop_n": ne::LEAST_FELT_DROP, "drop_window_ms": ne::DROP_WINDOW * 1e3, "rows": rows });
+    let mut files = write(c, "needle", &doc, Some(&NeedleFigure(&rows)))?;
+    let drop = |d: &Option<ne::Drop>| {
+        d.map_or("-".to_string(), |d| format!("{:.2} → {:.2} N ({:.0} %)", d.peak_n, d.after_n, d.fraction * 100.0))
+    };
+    let opt = |v: Option<f64>, digits: usize| v.map_or("-".to_string(), |v| format!("{v:.digits$}"));
+    let table = md_table(
+        &[
+            "architecture",
+            "round trip (ms)",
+            "puncture: the tissue's force",
+            "depth (mm)",
+            "the hand's force",
+            "transmitted",
+            "felt",
+            "after (ms)",
+            "plunge (mm)",
+            "chatter (N)",
+            "largest at the hand (N)",
+            "safety stops",
+        ],
+        rows.iter().map(|r| {
+            vec![
+                format!("`{}`", r.architecture),
+                format!("{}", r.delay_ms),
+                drop(&r.puncture),
+                opt(r.puncture_depth_mm, 1),
+                drop(&r.hand),
+                r.transmitted.map_or("-".to_string(), |v| format!("{:.0} %", v * 100.0)),
+                if r.felt { "yes" } else { "**no**" }.to_string(),
+                opt(r.felt_after_ms.filter(|_| r.felt), 0),
+                opt(r.plunge_mm, 2),
+                opt(r.chatter_n, 2),
+                format!("{:.2}{}", r.max_hand_force_n, if r.hand_saturated { " (saturated)" } else { "" }),
+                r.safety_stops.to_string(),
+            ]
+        }),
+    );
+    let text = format!(
+        "# Needle insertion: {name}, {}\n\nThe puncture is the largest fall of the tissue's force over the insertion, \
+         the hand's the largest fall of its force over the force scale that began from just before it to {:.0} ms after \
+         its feedback reached the master; each fall measured over {:.0} ms; transmitted: the hand's fall over the \
+         tissue's. Felt: the hand's force fell by {:.0} % of its value at the puncture (after: how long that took), and \
+         by at least {:.2} N at the hand. \
+         Plunge: how much farther the needle went in the {:.0} ms after the puncture than in the {:.0} ms before; \
+         chatter: the tissue's force's standard deviation over the half second after the fall (stick and slip). \
+         (docs/teleoperation.md). Plot: `needle.png`.\n\n{table}",
+        sc.name,
+        ne::FELT_WITHIN * 1e3,
+        ne::DROP_WINDOW * 1e3,
+        ne::FORCE_JND * 100.0,
+        ne::LEAST_FELT_DROP,
+        ne::PLUNGE_WINDOW * 1e3,
+        ne::PLUNGE_WINDOW * 1e3,
+    );
+    files.push(report(c, "needle", &text)?);
+    if c.json {
+        return print_json(&doc);
+    }
+    print!("{text}");
+    done(&files);
+    Ok(())
+}
+
+/// The forces around the puncture: one panel per architecture, the tissue's force at no delay and
+/// the hand's at every round trip, from half a second before the puncture to a second after.
+struct NeedleFigure<'a>(&'a [fulcrum_sim::needle::NeedleRow]);
+
+impl plot::Figure for NeedleFigure<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        let root = root
+            .titled("Needle insertion: the puncture in the tissue's force and as the hand feels it", ("sans-serif", 24))
+            .map_err(plot::err)?;
+        let mut archs: Vec<&str> = vec![];
+        for r in self.0 {
+            if !archs.contains(&r.architecture) {
+                archs.push(r.architecture);
+            }
+        }
+        let panels = root.split_evenly((archs.len().div_ceil(3).max(1), 3.min(archs.len().max(1))));
+        let colours = [BLUE, GREEN, MAGENTA, RED, CYAN];
+        for (area, arch) in panels.iter().zip(&archs) {
+            let rows: Vec<_> = self.0.iter().filter(|r| r.architecture == *arch).collect();
+            // The time axis around the puncture of the run without delay (the first one).
+            let Some(at) = rows.iter().find_map(|r| r.puncture.map(|p| p.at_s)) else { continue };
+            let (x0, x1) = (at - 0.5, at + 1.0);
+            let near = || rows.iter().flat_map(|r| r.trace.iter()).filter(|p| p.t_s >= x0 && p.t_s <= x1);
+            let y1 = near().flat_map(|p| [p.tissue_n, p.hand_n]).fold(0.1f64, f64::max) * 1.15;
+            let mut chart = ChartBuilder::on(area)
+                .caption(format!("`{arch}`"), ("sans-serif", 20))
+                .margin(10)
+                .x_label_area_size(35)
+                .y_label_area_size(55)
+                .build_cartesian_2d((x0 - at) * 1e3..(x1 - at) * 1e3, 0.0..y1)
+                .map_err(plot::err)?;
+            chart
+                .configure_mesh()
+                .x_desc("from the puncture (ms)")
+                .y_desc("force (N at the tool)")
+                .draw()
+                .map_err(plot::err)?;
+            let grey = RGBColor(120, 120, 120);
+            if let Some(r) = rows.first() {
+                let pts: Vec<(f64, f64)> = r
+                    .trace
+                    .iter()
+                    .filter(|p| p.t_s >= x0 && p.t_s <= x1)
+                    .map(|p| ((p.t_s - at) * 1e3, p.tissue_n))
+                    .collect();
+                chart
+                    .draw_series(LineSeries::new(pts, grey.stroke_width(3)))
+                    .map_err(plot::err)?
+                    .label(format!("the tissue on the needle ({} ms)", r.delay_ms))
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(3)));
+            }
+            for (k, r) in rows.iter().enumerate() {
+                let c = colours[k % colours.len()];
+                let pts: Vec<(f64, f64)> = r
+                    .trace
+                    .iter()
+                    .filter(|p| p.t_s >= x0 && p.t_s <= x1)
+                    .map(|p| ((p.t_s - at) * 1e3, p.hand_n))
+                    .collect();
+                chart
+                    .draw_series(LineSeries::new(pts, c.stroke_width(2)))
+                    .map_err(plot::err)?
+                    .label(format!("hand, {} ms{}", r.delay_ms, if r.felt { "" } else { " (not felt)" }))
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
             }
             chart.configure_series_labels().border_style(BLACK).background_style(WHITE).draw().map_err(plot::err)?;
         }

@@ -408,13 +408,47 @@ fn the_palpation_experiment_maps_the_force_and_finds_the_vessel_and_refuses_a_sc
     let found = |a: &str, d: f64| {
         rows.iter().find(|r| r["architecture"] == a && r["delay_ms"].as_f64() == Some(d)).unwrap()["found"] == true
     };
-    assert!(found("pp", 0.0) && found("pf", 150.0), "the vessel is found with and without delay");
+    assert!(found("pf", 0.0) && found("pf", 150.0), "the vessel is found with and without delay");
     for f in ["palpation.json", "palpation.png", "palpation.svg", "palpation.md"] {
         assert!(dir.join(f).exists(), "{f}");
     }
     let out = fulcrum(&["experiment", "palpation", "--scenario", "suturing", "--out", dir.to_str().unwrap()], "");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("suturing") && err.contains("tissue"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_needle_experiment_finds_the_puncture_at_the_hand_and_refuses_a_scenario_without_a_needle() {
+    let dir = std::env::temp_dir().join(format!("fulcrum-needle-{}", std::process::id()));
+    let out = fulcrum(&["experiment", "needle", "--json", "--out", dir.to_str().unwrap()], "");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["scenario"], "needle");
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 20, "five architectures, four round trips");
+    for r in rows {
+        assert!(r["felt"].is_boolean() && r["trace"].as_array().is_some_and(|t| t.len() > 100), "{r}");
+        for k in ["delay_ms", "max_hand_force_n", "max_tissue_force_n"] {
+            assert!(r[k].is_number(), "{k}: {r}");
+        }
+    }
+    let row =
+        |a: &str, d: f64| rows.iter().find(|r| r["architecture"] == a && r["delay_ms"].as_f64() == Some(d)).unwrap();
+    for d in [0.0, 150.0] {
+        let r = row("pf", d);
+        for k in ["at_s", "peak_n", "after_n", "drop_n", "fraction"] {
+            assert!(r["puncture"][k].is_number() && r["hand"][k].is_number(), "{k}: {r}");
+        }
+        assert!(r["felt"] == true, "{r}");
+    }
+    assert!(row("position-error", 0.0)["felt"] == false);
+    for f in ["needle.json", "needle.png", "needle.svg", "needle.md"] {
+        assert!(dir.join(f).exists(), "{f}");
+    }
+    let out = fulcrum(&["experiment", "needle", "--scenario", "palpation", "--out", dir.to_str().unwrap()], "");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("palpation") && err.contains("needle"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

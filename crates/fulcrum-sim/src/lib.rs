@@ -21,6 +21,7 @@ pub mod identify;
 pub mod jigsaws;
 mod log_writer;
 pub mod metrics;
+pub mod needle;
 pub mod palpation;
 pub mod record;
 pub mod remote;

@@ -336,3 +336,54 @@ fn transparency_is_lost_in_the_nuts_backlash_and_regained_without_it() {
     assert!(pf.ratio > 0.75 && pf.ratio < 1.1, "{pf:?}");
     assert!(transparency(&robot, &[Architecture::None], &[1.0], |_, _| {}).is_err());
 }
+
+#[test]
+fn the_needle_punctures_at_the_capsules_force_and_the_hand_feels_it_only_where_the_force_is_fed_back() {
+    use fulcrum_sim::needle::{FORCE_JND, insert};
+    let robot = Robot::berkeley_ucsf_1999();
+    let sc = Scenario::built_in("needle").unwrap();
+    let needle = fulcrum_plant::Plant::new(&robot.description).unwrap().description.environment.needle;
+    // Position-force without delay: the capsule gives way at its puncture force and depth (the
+    // closed loop's needle is the plant's model), and the hand feels the fall at once.
+    let r = insert(&robot, &sc, Architecture::PositionForce, 0.0).unwrap();
+    assert_eq!((r.architecture, r.delay_ms, r.safety_stops), ("pf", 0.0, 0));
+    let p = r.puncture.unwrap();
+    assert!((p.peak_n / needle.puncture_force - 1.0).abs() < 0.02, "{p:?}");
+    assert!(p.fraction > 0.4, "the force falls to the shaft's friction and the cutting force: {p:?}");
+    let depth = r.puncture_depth_mm.unwrap();
+    assert!((depth - needle.puncture_depth() * 1e3).abs() < 0.5, "{depth} mm");
+    let h = r.hand.unwrap();
+    assert!(r.felt && h.fraction >= FORCE_JND && r.felt_after_ms.unwrap() < 20.0, "{r:?}");
+    // A quarter or more of the fall reaches the hand: less than all, for the motors clip the peak.
+    assert!(r.transmitted.unwrap() > 0.25, "{r:?}");
+    // The force scale asks the master for 4.6 N at the puncture, past its motors' 3 N.
+    assert!(r.hand_saturated && r.max_hand_force_n <= 3.0 + 1e-9, "{}", r.max_hand_force_n);
+    assert!(r.trace.len() > 500 && r.trace.iter().any(|t| t.depth_mm.is_some_and(|d| d > 15.0)));
+
+    // At a 150 ms round trip the fall reaches the hand no sooner than the feedback's 75 ms, and
+    // after it the needle sticks and slips in the delayed force loop.
+    let r = insert(&robot, &sc, Architecture::PositionForce, 150.0).unwrap();
+    assert!(r.felt && r.felt_after_ms.unwrap() >= 75.0, "{r:?}");
+    assert_eq!(r.puncture_depth_mm.map(|d| d.round()), Some((needle.puncture_depth() * 1e3).round()));
+    let pf_chatter = r.chatter_n.unwrap();
+
+    // Position-error renders the slave's tracking error, not the needle's force: the puncture
+    // happens, and the hand cannot tell.
+    let r = insert(&robot, &sc, Architecture::PositionError, 0.0).unwrap();
+    assert!(r.puncture.is_some() && !r.felt && r.transmitted.unwrap() < 0.05, "{r:?}");
+    assert!(r.chatter_n.unwrap() < 0.1 * pf_chatter, "{:?} against pf's {pf_chatter}", r.chatter_n);
+
+    // A needle driven only 13 mm in never punctures, and nothing is found.
+    let text = include_str!("../../../scenarios/needle.toml");
+    let short = text.replace("position_mm = [0.0, 56.0, 0.0]", "position_mm = [0.0, 36.0, 0.0]");
+    assert_ne!(short, text);
+    let sc_short = Scenario::from_script_str(&short, "short insertion").unwrap();
+    let r = insert(&robot, &sc_short, Architecture::PositionForce, 0.0).unwrap();
+    assert!(r.puncture.is_none() && !r.felt && r.max_tissue_force_n < needle.puncture_force, "{r:?}");
+
+    // Refusals: no force feedback; a scenario whose jaws hold no needle.
+    let e = insert(&robot, &sc, Architecture::None, 0.0).unwrap_err();
+    assert!(e.contains("`none`"), "{e}");
+    let e = insert(&robot, &palpation(), Architecture::PositionForce, 0.0).unwrap_err();
+    assert!(e.contains("palpation") && e.contains("contact = \"needle\""), "{e}");
+}
