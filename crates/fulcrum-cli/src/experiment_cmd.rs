@@ -37,12 +37,13 @@ pub enum ExperimentCommand {
     DelaySweep(ScenarioArgs),
     /// Sec. VI-A's lump under the surface: the jaws swept over the tissue with its hidden vessel
     /// under every force-feedback architecture, without delay and at a 150 ms round trip; the force
-    /// map felt at the hand, and where it finds the vessel (docs/teleoperation.md).
+    /// map felt at the hand, and where it finds the vessel (docs/teleoperation.md). `--quick`:
+    /// without delay only.
     Palpation(ScenarioArgs),
     /// Sec. VI-A's needle entering tissue: a needle held in the jaws driven through the tissue's
     /// capsule under every force-feedback architecture at round trips of 0 to 300 ms; the puncture
     /// (the drop in force) as the hand feels it, how late, and how far the tool plunged
-    /// (docs/teleoperation.md).
+    /// (docs/teleoperation.md). `--quick`: round trips of 0 and 150 ms.
     Needle(NeedleArgs),
     /// Sec. VI-A's fidelity: pressed into the tissue, the handle moved along the press at 0.1-10 Hz;
     /// the impedance felt at the hand against the tissue's, per architecture and cited tissue set,
@@ -81,7 +82,7 @@ pub struct Common {
     /// Folder for the plot and the JSON.
     #[arg(long, value_name = "DIR", default_value = "out/experiments")]
     out: PathBuf,
-    /// Fewer frequencies (faster, coarser).
+    /// Fewer frequencies or round trips (faster, coarser; each experiment says which).
     #[arg(long)]
     quick: bool,
 }
@@ -738,12 +739,13 @@ fn palpation(robot: &Robot, name: &str, args: &ScenarioArgs) -> Result<(), Strin
     let c = &args.common;
     let sc = args.scenario(robot)?;
     let archs = fulcrum_sim::delay_sweep::ARCHITECTURES;
-    let bar = experiment_bar(archs.len() * pa::ROUND_TRIPS_MS.len(), c.json);
-    let rows = pa::palpation(robot, &sc, &archs, &pa::ROUND_TRIPS_MS, |d, _| bar.set_position(d as u64))?;
+    let trips: &[f64] = if c.quick { &[0.0] } else { &pa::ROUND_TRIPS_MS };
+    let bar = experiment_bar(archs.len() * trips.len(), c.json);
+    let rows = pa::palpation(robot, &sc, &archs, trips, |d, _| bar.set_position(d as u64))?;
     bar.finish_and_clear();
     let doc = json!({ "robot": name, "scenario": sc.name, "force_jnd": pa::FORCE_JND,
         "found_within_mm": pa::FOUND_WITHIN * 1e3, "rows": rows });
-    let mut files = write(c, "palpation", &doc, Some(&PalpationFigure(&rows)))?;
+    let mut files = write(c, "palpation", &doc, Some(&PalpationFigure(&rows, trips)))?;
     let find = |f: &Option<pa::Find>| {
         f.map_or("-".to_string(), |f| format!("{:.1} mm ({:+.1}), {:.0} %", f.at_mm, f.error_mm, f.contrast * 100.0))
     };
@@ -792,17 +794,17 @@ fn palpation(robot: &Robot, name: &str, args: &ScenarioArgs) -> Result<(), Strin
 
 /// The force maps: one panel per round trip, the hand's map of each architecture and the
 /// tissue's, with the vessel's true position.
-struct PalpationFigure<'a>(&'a [fulcrum_sim::palpation::PalpationRow]);
+struct PalpationFigure<'a>(&'a [fulcrum_sim::palpation::PalpationRow], &'a [f64]);
 
 impl plot::Figure for PalpationFigure<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
         let root = root
             .titled("Palpation: the force felt at the hand (over the force scale) along the sweep", ("sans-serif", 24))
             .map_err(plot::err)?;
-        let trips = fulcrum_sim::palpation::ROUND_TRIPS_MS;
+        let trips = self.1;
         let panels = root.split_evenly((1, trips.len()));
         let colours = [RED, BLUE, GREEN, MAGENTA, CYAN];
-        for (area, trip) in panels.iter().zip(trips) {
+        for (area, &trip) in panels.iter().zip(trips) {
             let rows: Vec<_> = self.0.iter().filter(|r| r.delay_ms == trip).collect();
             let bins = || rows.iter().flat_map(|r| r.map.iter());
             let x0 = bins().map(|b| b.at_mm).fold(f64::INFINITY, f64::min);
@@ -863,8 +865,9 @@ fn needle(robot: &Robot, name: &str, args: &NeedleArgs) -> Result<(), String> {
     let c = &args.common;
     let sc = resolve_scenario(&args.scenario, robot)?;
     let archs = fulcrum_sim::delay_sweep::ARCHITECTURES;
-    let bar = experiment_bar(archs.len() * ne::ROUND_TRIPS_MS.len(), c.json);
-    let rows = ne::needle(robot, &sc, &archs, &ne::ROUND_TRIPS_MS, |d, _| bar.set_position(d as u64))?;
+    let trips: &[f64] = if c.quick { &[0.0, 150.0] } else { &ne::ROUND_TRIPS_MS };
+    let bar = experiment_bar(archs.len() * trips.len(), c.json);
+    let rows = ne::needle(robot, &sc, &archs, trips, |d, _| bar.set_position(d as u64))?;
     bar.finish_and_clear();
     let doc = json!({ "robot": name, "scenario": sc.name, "force_jnd": ne::FORCE_JND,
         "least_felt_drop_n": ne::LEAST_FELT_DROP, "drop_window_ms": ne::DROP_WINDOW * 1e3, "rows": rows });

@@ -446,6 +446,10 @@ fn the_needle_experiment_finds_the_puncture_at_the_hand_and_refuses_a_scenario_w
     for f in ["needle.json", "needle.png", "needle.svg", "needle.md"] {
         assert!(dir.join(f).exists(), "{f}");
     }
+    // `--quick`: two round trips.
+    let out = fulcrum(&["experiment", "needle", "--quick", "--json", "--out", dir.to_str().unwrap()], "");
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["rows"].as_array().unwrap().len(), 10, "five architectures, 0 and 150 ms");
     let out = fulcrum(&["experiment", "needle", "--scenario", "palpation", "--out", dir.to_str().unwrap()], "");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("palpation") && err.contains("needle"), "{err}");
