@@ -263,9 +263,11 @@ fn one(
     let mut sw = crate::safety::SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?;
     SessionOptions { architecture: Some(architecture), ..Default::default() }.apply(&mut sw.ws);
     let placed = press.tissue().ok_or_else(|| format!("scenario `{}` places no tissue", press.name))?;
-    let mut tissue = crate::campaign::scenario_tissue(&sw.ws, &placed);
+    // The press's tissue, placed as every front end places it, with the law under test.
+    sw.place(Some(placed));
+    let tissue = sw.tissue.as_mut().ok_or("the press placed no tissue")?;
     tissue.contact = contact;
-    sw.tissue = Some(tissue);
+    let tissue = *tissue;
     let (sc, from, press) = press_and_vibrate(&sw.ws, press, f)?;
     let to = from + PERIODS_MEASURED as f64 / f;
     let mut rec = Signals {

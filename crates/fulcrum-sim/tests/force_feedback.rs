@@ -360,6 +360,17 @@ fn the_needle_punctures_at_the_capsules_force_and_the_hand_feels_it_only_where_t
     assert!(r.hand_saturated && r.max_hand_force_n <= 3.0 + 1e-9, "{}", r.max_hand_force_n);
     assert!(r.trace.len() > 500 && r.trace.iter().any(|t| t.depth_mm.is_some_and(|d| d > 15.0)));
 
+    // With a force scale of 1 the master stays within its motors and the hand feels the whole
+    // fall: the saturation, not the architecture, hid most of it.
+    let text = fulcrum_kinematics::description::BERKELEY_UCSF_1999;
+    let unscaled = text.replacen("force_scale = 2.0 ", "force_scale = 1.0 ", 1);
+    assert_ne!(unscaled, text);
+    let unscaled = Robot::new(
+        fulcrum_kinematics::description::RobotDescription::from_toml_str(&unscaled, "force scale 1").unwrap(),
+    );
+    let u = insert(&unscaled, &sc, Architecture::PositionForce, 0.0).unwrap();
+    assert!(!u.hand_saturated && u.felt && u.transmitted.unwrap() > 0.9, "{u:?}");
+
     // At a 150 ms round trip the fall reaches the hand no sooner than the feedback's 75 ms, and
     // after it the needle sticks and slips in the delayed force loop.
     let r = insert(&robot, &sc, Architecture::PositionForce, 150.0).unwrap();
