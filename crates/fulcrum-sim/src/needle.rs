@@ -237,13 +237,10 @@ pub fn insert(
         hand.iter().find(|s| s.0 >= p.at_s && s.0 <= end && s.1 <= (1.0 - FORCE_JND) * at).map(|s| (s.0 - p.at_s) * 1e3)
     });
     let plunge = match puncture {
-        Some(p) => {
-            let at = |t| depth_at(t);
-            match (at(p.at_s - PLUNGE_WINDOW)?, at(p.at_s)?, at(p.at_s + PLUNGE_WINDOW)?) {
-                (Some(a), Some(b), Some(c)) => Some(((c - b) - (b - a)) * 1e3),
-                _ => None,
-            }
-        }
+        Some(p) => match (depth_at(p.at_s - PLUNGE_WINDOW)?, depth_at(p.at_s)?, depth_at(p.at_s + PLUNGE_WINDOW)?) {
+            (Some(a), Some(b), Some(c)) => Some(((c - b) - (b - a)) * 1e3),
+            _ => None,
+        },
         None => None,
     };
     let max_hand = rec.samples.iter().map(|s| s.4).fold(0.0, f64::max);
