@@ -44,7 +44,7 @@ pub enum ExperimentCommand {
     /// capsule under every force-feedback architecture at round trips of 0 to 300 ms; the puncture
     /// (the drop in force) as the hand feels it, how late, and how far the tool plunged
     /// (docs/teleoperation.md). `--quick`: round trips of 0 and 150 ms.
-    Needle(NeedleArgs),
+    Needle(ScenarioArgs),
     /// Sec. VI-A's fidelity: pressed into the tissue, the handle moved along the press at 0.1-10 Hz;
     /// the impedance felt at the hand against the tissue's, per architecture and cited tissue set,
     /// and whether a 10 % and a 20 % stiffer tissue shows at the hand (docs/teleoperation.md).
@@ -56,22 +56,12 @@ pub enum ExperimentCommand {
 pub struct ScenarioArgs {
     #[command(flatten)]
     common: Common,
-    /// The scenario to press with: the built-in `palpation`, or a script of its kind (a
-    /// `[tissue]` table; for `experiment palpation` also phases named `sweep` and `lift`;
-    /// scenarios/palpation.toml)
-    #[arg(long, value_name = "NAME|FILE", default_value = fulcrum_sim::palpation::SCENARIO)]
-    scenario: String,
-}
-
-#[derive(Args)]
-pub struct NeedleArgs {
-    #[command(flatten)]
-    common: Common,
-    /// The scenario to drive the needle with: the built-in `needle`, or a script of its kind (a
-    /// `[tissue]` table with `contact = "needle"`, and phases named `insert` and `hold`;
-    /// scenarios/needle.toml)
-    #[arg(long, value_name = "NAME|FILE", default_value = fulcrum_sim::needle::SCENARIO)]
-    scenario: String,
+    /// The scenario: the experiment's built-in one (`palpation` for delay-sweep and palpation,
+    /// `needle` for needle), or a script of its kind: a `[tissue]` table; for palpation also
+    /// phases named `sweep` and `lift`; for needle `contact = "needle"` and phases named `insert`
+    /// and `hold` (scenarios/palpation.toml, scenarios/needle.toml)
+    #[arg(long, value_name = "NAME|FILE")]
+    scenario: Option<String>,
 }
 
 #[derive(Args)]
@@ -423,16 +413,13 @@ fn write(
 }
 
 impl ScenarioArgs {
-    /// The scenario named by `--scenario`.
-    fn scenario(&self, robot: &Robot) -> Result<fulcrum_sim::Scenario, String> {
-        resolve_scenario(&self.scenario, robot)
+    /// The scenario named by `--scenario` (a built-in one or a file), for the right hand;
+    /// without it, the built-in `default`.
+    fn scenario(&self, robot: &Robot, default: &str) -> Result<fulcrum_sim::Scenario, String> {
+        let spec = self.scenario.as_deref().unwrap_or(default);
+        fulcrum_sim::Scenario::resolve(spec, fulcrum_sim::jigsaws::Hand::Right, None, &robot.master)
+            .map_err(|e| format!("--scenario {spec}: {e}"))
     }
-}
-
-/// The scenario `--scenario` names (a built-in one or a file), for the right hand.
-fn resolve_scenario(spec: &str, robot: &Robot) -> Result<fulcrum_sim::Scenario, String> {
-    fulcrum_sim::Scenario::resolve(spec, fulcrum_sim::jigsaws::Hand::Right, None, &robot.master)
-        .map_err(|e| format!("--scenario {spec}: {e}"))
 }
 
 /// The progress bar of an experiment's `total` runs, hidden under `--json`.
@@ -617,7 +604,7 @@ impl plot::Figure for SpecsFigure<'_> {
 fn delay_sweep(robot: &Robot, name: &str, args: &ScenarioArgs) -> Result<(), String> {
     use fulcrum_sim::delay_sweep as ds;
     let c = &args.common;
-    let sc = args.scenario(robot)?;
+    let sc = args.scenario(robot, fulcrum_sim::delay_sweep::SCENARIO)?;
     let trips: &[f64] = if c.quick { &[0.0, 70.0, 700.0] } else { &ds::ROUND_TRIPS_MS };
     let bar = experiment_bar(ds::ARCHITECTURES.len() * ds::TISSUES.len() * trips.len(), c.json);
     let rows = ds::delay_sweep(robot, &sc, &ds::ARCHITECTURES, trips, |d, _| bar.set_position(d as u64))?;
@@ -737,7 +724,7 @@ impl plot::Figure for DelaySweepFigure<'_> {
 fn palpation(robot: &Robot, name: &str, args: &ScenarioArgs) -> Result<(), String> {
     use fulcrum_sim::palpation as pa;
     let c = &args.common;
-    let sc = args.scenario(robot)?;
+    let sc = args.scenario(robot, fulcrum_sim::palpation::SCENARIO)?;
     let archs = fulcrum_sim::delay_sweep::ARCHITECTURES;
     let trips: &[f64] = if c.quick { &[0.0] } else { &pa::ROUND_TRIPS_MS };
     let bar = experiment_bar(archs.len() * trips.len(), c.json);
@@ -860,10 +847,10 @@ impl plot::Figure for PalpationFigure<'_> {
 }
 
 /// `experiment needle`.
-fn needle(robot: &Robot, name: &str, args: &NeedleArgs) -> Result<(), String> {
+fn needle(robot: &Robot, name: &str, args: &ScenarioArgs) -> Result<(), String> {
     use fulcrum_sim::needle as ne;
     let c = &args.common;
-    let sc = resolve_scenario(&args.scenario, robot)?;
+    let sc = args.scenario(robot, fulcrum_sim::needle::SCENARIO)?;
     let archs = fulcrum_sim::delay_sweep::ARCHITECTURES;
     let trips: &[f64] = if c.quick { &[0.0, 150.0] } else { &ne::ROUND_TRIPS_MS };
     let bar = experiment_bar(archs.len() * trips.len(), c.json);

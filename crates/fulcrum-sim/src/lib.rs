@@ -122,6 +122,19 @@ pub fn in_parallel<J: Send, R: Send>(
         .collect()
 }
 
+/// `f(architecture, round_trip_ms)` for every architecture at every round trip, in parallel
+/// ([`in_parallel`]); the results in the order architecture, round trip. The force-feedback
+/// experiments' grid.
+pub fn each_architecture_and_round_trip<R: Send>(
+    architectures: &[fulcrum_control::force_feedback::Architecture],
+    round_trips_ms: &[f64],
+    progress: impl Fn(usize, usize) + Sync,
+    f: impl Fn(fulcrum_control::force_feedback::Architecture, f64) -> Result<R, String> + Sync,
+) -> Result<Vec<R>, String> {
+    let jobs: Vec<_> = architectures.iter().flat_map(|a| round_trips_ms.iter().map(move |d| (*a, *d))).collect();
+    in_parallel(jobs, progress, |(a, d)| f(a, d))
+}
+
 /// Runs `f` with rayon's parallel work on `jobs` threads (`None`: one per core, rayon's global
 /// pool). The campaign and the sweep run their trials on the pool they are called in.
 pub fn on_threads<T: Send>(jobs: Option<usize>, f: impl FnOnce() -> T + Send) -> Result<T, String> {

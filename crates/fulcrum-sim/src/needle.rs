@@ -204,14 +204,10 @@ pub fn insert(
     let placed = scenario.tissue().filter(|t| t.contact == Contact::Needle).ok_or_else(|| {
         format!("scenario `{}` drives no needle: its `[tissue]` needs `contact = \"needle\"`", scenario.name)
     })?;
-    let phases = scenario.phases();
-    let start = |name: &str| {
-        phases.iter().find(|p| p.0 == name).map(|p| p.2).ok_or_else(|| {
-            format!(
-                "scenario `{}` has no phase `{name}`: the puncture is sought from `{}` to `{}`",
-                scenario.name, INSERT_PHASES.0, INSERT_PHASES.1
-            )
-        })
+    let start = |name| {
+        scenario
+            .phase_start(name)
+            .map_err(|e| format!("{e}: the puncture is sought from `{}` to `{}`", INSERT_PHASES.0, INSERT_PHASES.1))
     };
     let window = (start(INSERT_PHASES.0)?, start(INSERT_PHASES.1)?);
     let ws = Workstation::new(robot.clone()).map_err(|e| e.to_string())?;
@@ -291,9 +287,7 @@ pub fn needle(
     round_trips_ms: &[f64],
     progress: impl Fn(usize, usize) + Sync,
 ) -> Result<Vec<NeedleRow>, String> {
-    let jobs: Vec<(Architecture, f64)> =
-        architectures.iter().flat_map(|a| round_trips_ms.iter().map(move |d| (*a, *d))).collect();
-    crate::in_parallel(jobs, progress, |(a, d)| insert(robot, sc, a, d))
+    crate::each_architecture_and_round_trip(architectures, round_trips_ms, progress, |a, d| insert(robot, sc, a, d))
 }
 
 #[cfg(test)]

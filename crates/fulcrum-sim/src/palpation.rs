@@ -221,14 +221,10 @@ pub fn palpate(
     }
     let tissue =
         scenario.tissue().ok_or_else(|| format!("scenario `{}` places no tissue to palpate", scenario.name))?;
-    let phases = scenario.phases();
-    let start = |name: &str| {
-        phases.iter().find(|p| p.0 == name).map(|p| p.2).ok_or_else(|| {
-            format!(
-                "scenario `{}` has no phase `{name}`: palpation sweeps from `{}` to `{}`",
-                scenario.name, SWEEP_PHASES.0, SWEEP_PHASES.1
-            )
-        })
+    let start = |name| {
+        scenario
+            .phase_start(name)
+            .map_err(|e| format!("{e}: palpation sweeps from `{}` to `{}`", SWEEP_PHASES.0, SWEEP_PHASES.1))
     };
     let window = (start(SWEEP_PHASES.0)?, start(SWEEP_PHASES.1)?);
     let ws = Workstation::new(robot.clone()).map_err(|e| e.to_string())?;
@@ -343,9 +339,7 @@ pub fn palpation(
     round_trips_ms: &[f64],
     progress: impl Fn(usize, usize) + Sync,
 ) -> Result<Vec<PalpationRow>, String> {
-    let jobs: Vec<(Architecture, f64)> =
-        architectures.iter().flat_map(|a| round_trips_ms.iter().map(move |d| (*a, *d))).collect();
-    crate::in_parallel(jobs, progress, |(a, d)| palpate(robot, sc, a, d))
+    crate::each_architecture_and_round_trip(architectures, round_trips_ms, progress, |a, d| palpate(robot, sc, a, d))
 }
 
 #[cfg(test)]

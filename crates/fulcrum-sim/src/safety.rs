@@ -679,6 +679,12 @@ impl SafeWorkstation {
             }
             None => tissue.force(&tip, &v),
         };
+        // A tip twist or a force that is not finite (NaN rates) would pass the needle's stick band
+        // or the block's law as no force at all: fail closed, as a failed solve does.
+        if !(v.iter().chain(f.iter()).all(|x| x.is_finite())) {
+            s.plant_failed = true;
+            return s.contact_joint_forces;
+        }
         s.contact_force = f.norm();
         s.contact_vector = f;
         let m = tip.cross(&f);

@@ -464,6 +464,16 @@ impl Scenario {
         }
     }
 
+    /// When the phase named `name` starts (s from the motion's start); an error that names the
+    /// scenario and the phase where it has none (a recording has no phases).
+    pub fn phase_start(&self, name: &str) -> Result<f64, String> {
+        let start = match &self.motion {
+            Motion::Script(s, starts) => s.phases.iter().zip(starts).find(|(p, _)| p.name == name).map(|(_, t)| *t),
+            Motion::Replay { .. } => None,
+        };
+        start.ok_or_else(|| format!("scenario `{}` has no phase `{name}`", self.name))
+    }
+
     /// Where the handle starts.
     pub fn start_pose(&self, home: &Se3) -> Se3 {
         match &self.motion {

@@ -131,12 +131,7 @@ pub fn press_and_vibrate(
     if !(f.is_finite() && f > 0.0 && f <= 100.0) {
         return Err(format!("frequency {f} Hz: must be in (0, 100]"));
     }
-    let hold = sc
-        .phases()
-        .iter()
-        .find(|p| p.0 == PRESS.1)
-        .map(|p| p.2)
-        .ok_or_else(|| format!("scenario `{}` has no phase `{}`", sc.name, PRESS.1))?;
+    let hold = sc.phase_start(PRESS.1)?;
     let rate = 1.0 / ws.dt;
     let period = 1.0 / f;
     let total = hold + (1.0 + PERIODS_MEASURED as f64) * period;
