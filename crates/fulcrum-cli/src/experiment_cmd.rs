@@ -17,6 +17,11 @@ use fulcrum_sim::metrics::unit;
 
 use crate::plot;
 
+/// One colour per architecture with force feedback, in `delay_sweep::ARCHITECTURES` order.
+const ARCHITECTURE_COLOURS: [RGBColor; 6] = [RED, BLUE, GREEN, MAGENTA, CYAN, ORANGE];
+/// The sixth colour.
+const ORANGE: RGBColor = RGBColor(255, 127, 14);
+
 #[derive(Subcommand)]
 pub enum ExperimentCommand {
     /// Sec. IV-A: wave speed and delay of each tube section by eq. (43), and the delay measured on a
@@ -673,7 +678,7 @@ impl plot::Figure for DelaySweepFigure<'_> {
             )
             .map_err(plot::err)?;
         let panels = root.split_evenly((1, 2));
-        let colours = [RED, BLUE, GREEN, MAGENTA, CYAN];
+        let colours = ARCHITECTURE_COLOURS;
         for (area, (tissue, material)) in panels.iter().zip(fulcrum_sim::delay_sweep::TISSUES) {
             let rows: Vec<_> = self.0.iter().filter(|r| r.tissue == tissue).collect();
             let x1 = rows.iter().map(|r| r.delay_ms).fold(1.0f64, f64::max);
@@ -790,7 +795,7 @@ impl plot::Figure for PalpationFigure<'_> {
             .map_err(plot::err)?;
         let trips = self.1;
         let panels = root.split_evenly((1, trips.len()));
-        let colours = [RED, BLUE, GREEN, MAGENTA, CYAN];
+        let colours = ARCHITECTURE_COLOURS;
         for (area, &trip) in panels.iter().zip(trips) {
             let rows: Vec<_> = self.0.iter().filter(|r| r.delay_ms == trip).collect();
             let bins = || rows.iter().flat_map(|r| r.map.iter());
@@ -937,7 +942,7 @@ impl plot::Figure for NeedleFigure<'_> {
             }
         }
         let panels = root.split_evenly((archs.len().div_ceil(3).max(1), 3.min(archs.len().max(1))));
-        let colours = [BLUE, GREEN, MAGENTA, RED, CYAN];
+        let colours = [BLUE, GREEN, MAGENTA, RED, CYAN, ORANGE];
         for (area, arch) in panels.iter().zip(&archs) {
             let rows: Vec<_> = self.0.iter().filter(|r| r.architecture == *arch).collect();
             // The time axis around the puncture of the run without delay (the first one).
@@ -1082,7 +1087,7 @@ impl plot::Figure for TransparencyFigure<'_> {
         if !(f0.is_finite() && f1 > f0) {
             return Ok(());
         }
-        let colours = [RED, BLUE, GREEN, MAGENTA, CYAN];
+        let colours = ARCHITECTURE_COLOURS;
         let db: Vec<f64> = rows.iter().map(|r| r.ratio_db).filter(|v| v.is_finite()).collect();
         let (lo, hi) =
             (db.iter().copied().fold(-3.0f64, f64::min) - 3.0, db.iter().copied().fold(3.0f64, f64::max) + 3.0);

@@ -166,6 +166,7 @@ fn command(seq: u64) -> Frame {
         request: None,
         clock_offset: 0.0,
         wave: None,
+        hand_force: None,
     };
     Frame::new(&c.encode()).expect("a command fits a frame")
 }

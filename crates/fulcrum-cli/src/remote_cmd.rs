@@ -94,7 +94,8 @@ pub struct SideArgs {
     clock_offset_ms: f64,
     /// Force feedback, in place of the robot file's (`control.force_feedback.architecture`), as
     /// `fulcrum sim --architecture`. The master alone renders position-error, pp, pf and tdpa; wave
-    /// variables need both sides to say `wave` (the slave moves by the waves).
+    /// variables need both sides to say `wave` (the slave moves by the waves); under
+    /// four-channel the slave takes the hand's force only when both sides say it.
     #[arg(long, value_name = "NAME", value_parser = crate::sim_cmd::parse_architecture)]
     architecture: Option<fulcrum_control::force_feedback::Architecture>,
     /// A setup of several arms, as `fulcrum sim --setup` (docs/bimanual.md): the slave runs the

@@ -47,7 +47,8 @@ pub struct SimArgs {
     /// (`control.force_feedback.architecture`): none, position-error (the slave's position error,
     /// Fig. 11), pp (position-position: the slave's pose against the master's now), pf
     /// (position-force: the tool's force sensor), tdpa (pf with the time-domain
-    /// passivity observer and controller at the hand's port) or wave (wave variables).
+    /// passivity observer and controller at the hand's port), wave (wave variables) or
+    /// four-channel (Lawrence's: pf and pp to the master, the hand's force to the slave).
     /// docs/teleoperation.md.
     #[arg(long, value_name = "NAME", value_parser = parse_architecture)]
     architecture: Option<Architecture>,

@@ -366,7 +366,7 @@ fn the_delay_sweep_experiment_writes_its_rows_and_plot() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     let rows = v["rows"].as_array().unwrap();
-    assert_eq!(rows.len(), 30, "five architectures, two tissues, three round trips");
+    assert_eq!(rows.len(), 36, "six architectures, two tissues, three round trips");
     for r in rows {
         for k in [
             "position_rms_mm",
@@ -395,7 +395,7 @@ fn the_palpation_experiment_maps_the_force_and_finds_the_vessel_and_refuses_a_sc
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["scenario"], "palpation");
     let rows = v["rows"].as_array().unwrap();
-    assert_eq!(rows.len(), 10, "five architectures, two round trips");
+    assert_eq!(rows.len(), 12, "six architectures, two round trips");
     for r in rows {
         for k in ["delay_ms", "inclusion_mm", "inclusion_off_line_mm", "inclusion_top_mm", "mean_depth_mm"] {
             assert!(r[k].is_number(), "{k}: {r}");
@@ -426,7 +426,7 @@ fn the_needle_experiment_finds_the_puncture_at_the_hand_and_refuses_a_scenario_w
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["scenario"], "needle");
     let rows = v["rows"].as_array().unwrap();
-    assert_eq!(rows.len(), 20, "five architectures, four round trips");
+    assert_eq!(rows.len(), 24, "six architectures, four round trips");
     for r in rows {
         assert!(r["felt"].is_boolean() && r["trace"].as_array().is_some_and(|t| t.len() > 100), "{r}");
         for k in ["delay_ms", "max_hand_force_n", "max_tissue_force_n"] {
@@ -449,7 +449,7 @@ fn the_needle_experiment_finds_the_puncture_at_the_hand_and_refuses_a_scenario_w
     // `--quick`: two round trips.
     let out = fulcrum(&["experiment", "needle", "--quick", "--json", "--out", dir.to_str().unwrap()], "");
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(v["rows"].as_array().unwrap().len(), 10, "five architectures, 0 and 150 ms");
+    assert_eq!(v["rows"].as_array().unwrap().len(), 12, "six architectures, 0 and 150 ms");
     let out = fulcrum(&["experiment", "needle", "--scenario", "palpation", "--out", dir.to_str().unwrap()], "");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("palpation") && err.contains("needle"), "{err}");
@@ -464,14 +464,14 @@ fn the_transparency_experiment_writes_its_rows_verdicts_and_plot() {
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["judged_material"], "human-liver-in-vivo");
     let materials = fulcrum_plant::literature::MATERIALS.len();
-    assert_eq!(v["rows"].as_array().unwrap().len(), 5 * 3 * materials, "five architectures, three frequencies");
+    assert_eq!(v["rows"].as_array().unwrap().len(), 6 * 3 * materials, "six architectures, three frequencies");
     for r in v["rows"].as_array().unwrap() {
         for k in ["frequency_hz", "environment_n_per_m", "transmitted_n_per_m", "ratio", "ratio_db", "phase_rad"] {
             assert!(r[k].is_number(), "{k}: {r}");
         }
     }
-    assert_eq!(v["verdicts"].as_array().unwrap().len(), 5);
-    assert_eq!(v["stiffness"].as_array().unwrap().len(), 10, "two changes per architecture");
+    assert_eq!(v["verdicts"].as_array().unwrap().len(), 6);
+    assert_eq!(v["stiffness"].as_array().unwrap().len(), 12, "two changes per architecture");
     for f in ["transparency.json", "transparency.png", "transparency.svg", "transparency.md"] {
         assert!(dir.join(f).exists(), "{f}");
     }

@@ -465,6 +465,7 @@ fn forged(seq: u64, time: f64) -> fulcrum_link::Frame {
         request: Some(fulcrum_link::StateRequest { command: fulcrum_link::StateCommand::Disable, number: 99 }),
         clock_offset: 0.0,
         wave: None,
+        hand_force: None,
     };
     fulcrum_link::Frame::new(&c.encode()).unwrap()
 }

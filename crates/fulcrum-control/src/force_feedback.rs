@@ -53,17 +53,25 @@ pub enum Architecture {
     /// for any constant delay.
     #[serde(rename = "wave")]
     Wave,
+    /// Lawrence's four channels (IEEE T-RA 9(5), 1993), for a position-servoed slave: the master
+    /// renders the tool's sensed force (C2) plus position-position's spring (C4); the slave
+    /// servos to the master's mapped pose (C1) moved by an admittance on the hand's force, as
+    /// the master's handle sensor reads it and the command carries it, less the tool's (C3, with
+    /// the local force feedback of Hashtrudi-Zaad and Salcudean 2002; [`ForceAdmittance`]).
+    #[serde(rename = "four-channel")]
+    FourChannel,
 }
 
 impl Architecture {
     /// Every architecture, by its name in the robot file and on the command line.
-    pub const ALL: [(&'static str, Architecture); 6] = [
+    pub const ALL: [(&'static str, Architecture); 7] = [
         ("none", Self::None),
         ("position-error", Self::PositionError),
         ("pp", Self::PositionPosition),
         ("pf", Self::PositionForce),
         ("tdpa", Self::Tdpa),
         ("wave", Self::Wave),
+        ("four-channel", Self::FourChannel),
     ];
 
     /// Its name in the robot file and on the command line.
@@ -117,6 +125,23 @@ pub struct ForceFeedbackDescription {
     /// wanders from the master's.
     #[serde(default)]
     pub wave_drift_gain: f64,
+    /// `four-channel`: the stiffness `k_c` of the slave's admittance on the force error (N/m,
+    /// slave side): a steady excess of the hand's scaled force over the tool's moves the
+    /// setpoint by that excess over `k_c`.
+    #[serde(default = "default_four_channel_stiffness")]
+    pub four_channel_stiffness: f64,
+    /// `four-channel`: the damping `b_c` of that admittance (N s/m): the offset settles with the
+    /// time constant `b_c / k_c` in free motion.
+    #[serde(default = "default_four_channel_damping")]
+    pub four_channel_damping: f64,
+}
+
+fn default_four_channel_stiffness() -> f64 {
+    500.0
+}
+
+fn default_four_channel_damping() -> f64 {
+    25.0
 }
 
 fn default_wave_impedance() -> f64 {
@@ -146,6 +171,8 @@ impl Default for ForceFeedbackDescription {
             wave_impedance: default_wave_impedance(),
             wave_filter_hz: default_wave_filter_hz(),
             wave_drift_gain: 0.0,
+            four_channel_stiffness: default_four_channel_stiffness(),
+            four_channel_damping: default_four_channel_damping(),
         }
     }
 }
@@ -175,6 +202,8 @@ impl ForceFeedbackDescription {
             ("wave_impedance", self.wave_impedance, false),
             ("wave_filter_hz", self.wave_filter_hz, false),
             ("wave_drift_gain", self.wave_drift_gain, true),
+            ("four_channel_stiffness", self.four_channel_stiffness, false),
+            ("four_channel_damping", self.four_channel_damping, false),
         ] {
             let ok = value.is_finite() && (value > 0.0 || (zero_ok && value == 0.0));
             if !ok {
@@ -194,22 +223,32 @@ impl ForceFeedbackDescription {
     /// from the slave's measured and setpoint poses (for position-position the setpoint is where
     /// the master is now, [`moved_setpoint`]) (the force `k (p_measured - p_setpoint)`, the
     /// torque `k_roll` times the roll error about the tool's axis, `z` of the measured pose); for
-    /// position-force what the tool's force sensor reads (`sensed`); nothing without feedback.
+    /// position-force what the tool's force sensor reads (`sensed`); for four channels the sum
+    /// of the two (C2 and C4, the setpoint moved as for position-position); nothing without
+    /// feedback.
     /// A pose or reading that is not finite gives no wrench.
     pub fn slave_wrench(&self, measured: &Se3, setpoint: &Se3, sensed: &Wrench6) -> Wrench6 {
         let w = match self.architecture {
             // Wave variables render from the waves ([`WaveTransform`]), not from a wrench.
             Architecture::None | Architecture::Wave => [0.0; 6],
             Architecture::PositionForce | Architecture::Tdpa => *sensed,
-            Architecture::PositionError | Architecture::PositionPosition => {
-                let f = (measured.p - setpoint.p) * self.position_gain;
-                let axis = measured.r.column(2).into_owned();
-                let roll = log3(&(measured.r * setpoint.r.transpose())).dot(&axis);
-                let m = axis * (self.roll_gain * roll);
-                [f.x, f.y, f.z, m.x, m.y, m.z]
+            Architecture::PositionError | Architecture::PositionPosition => self.spring(measured, setpoint),
+            Architecture::FourChannel => {
+                let k = self.spring(measured, setpoint);
+                std::array::from_fn(|i| sensed[i] + k[i])
             }
         };
         if w.iter().all(|x| x.is_finite()) { w } else { [0.0; 6] }
+    }
+
+    /// The spring of position-error feedback: `k (p_measured - p_setpoint)` and `k_roll` times
+    /// the roll error about the tool's axis.
+    fn spring(&self, measured: &Se3, setpoint: &Se3) -> Wrench6 {
+        let f = (measured.p - setpoint.p) * self.position_gain;
+        let axis = measured.r.column(2).into_owned();
+        let roll = log3(&(measured.r * setpoint.r.transpose())).dot(&axis);
+        let m = axis * (self.roll_gain * roll);
+        [f.x, f.y, f.z, m.x, m.y, m.z]
     }
 
     /// The wrench the master should apply to the hand (master base frame, about the handle point),
@@ -277,6 +316,38 @@ impl WaveTransform {
     pub fn slave(&self, u_s: &Vector3<f64>, f_s: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
         let s = (2.0 * self.b).sqrt();
         ((u_s * s - f_s) / self.b, u_s - f_s * (2.0 / self.b).sqrt())
+    }
+}
+
+/// The slave's side of the four-channel architecture for a position-servoed slave (Lawrence,
+/// "Stability and transparency in bilateral teleoperation", IEEE T-RA 9(5), 1993, channel C3;
+/// with the slave's local force feedback of Hashtrudi-Zaad and Salcudean, "Transparency in
+/// time-delayed systems and the effect of local force feedback for transparent teleoperation",
+/// IEEE T-RA 18(1), 2002): a slave that servos its position takes a force as an offset of its
+/// setpoint, through the admittance `b_c d' + k_c d = e`, where the force error `e` is the hand's
+/// force as the master's handle sensor reads it, mapped into the fulcrum frame and divided by the
+/// force scale, less the force the tool exerts on the tissue. A hand that pushes harder than the
+/// tissue pushes back drives the tool deeper until the two agree; in free motion the offset
+/// leads the tool by the hand's force over `k_c`. Per axis of the translation, fulcrum frame F.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ForceAdmittance {
+    /// `k_c` (N/m).
+    pub stiffness: f64,
+    /// `b_c` (N s/m).
+    pub damping: f64,
+}
+
+impl ForceAdmittance {
+    /// One step of `dt` with the error `e` (N) held over it, solved exactly (zero-order hold),
+    /// so the offset is stable at any step and never overshoots `e / k_c`. An error that is not
+    /// finite leaves the offset where it was.
+    pub fn step(&self, offset: &mut Vector3<f64>, e: &Vector3<f64>, dt: f64) {
+        if !e.iter().all(|x| x.is_finite()) {
+            return;
+        }
+        let decay = (-self.stiffness * dt / self.damping).exp();
+        let target = e / self.stiffness;
+        *offset = target + (*offset - target) * decay;
     }
 }
 
@@ -640,6 +711,83 @@ mod tests {
             }
             assert!(least > -1e-12, "delay {n}: {least}");
         }
+    }
+
+    /// One degree of freedom along `z` at zero delay, the blocks as the workstation joins them: a
+    /// massless master held by a hand that moves it as `x_m = A sin(w t)` (so the hand pushes with
+    /// minus the master's force on it, which the handle's sensor reads), an ideal
+    /// position-servoed slave at `a x_m` plus the four-channel offset, a spring `k_e` beyond it
+    /// whose force the tool's sensor reads; the master renders last cycle's feedback. Returns the
+    /// hand's force amplitude over `a b k_e A` (1: the hand feels the environment, scaled) and
+    /// the largest offset (m).
+    fn one_axis(architecture: Architecture, hz: f64) -> (f64, f64) {
+        let ff = ForceFeedbackDescription { architecture, force_scale: 2.0, force_max: 1e9, ..Default::default() };
+        let (alpha, k_e, amp, dt) = (0.5, 800.0, 1e-3, 1e-3);
+        let adm = ForceAdmittance { stiffness: ff.four_channel_stiffness, damping: ff.four_channel_damping };
+        let at = |z: f64| Se3::new(Matrix3::identity(), Vector3::new(0.0, 0.0, z));
+        let (mut x_s, mut x_sp, mut x_m_then, mut cf) = (0.0, 0.0, 0.0, [0.0; 6]);
+        let mut offset = Vector3::zeros();
+        let (n, settle) = ((3.0 / (hz * dt)) as usize, (1.0 / (hz * dt)) as usize);
+        let (mut re, mut im, mut largest) = (0.0, 0.0, 0.0_f64);
+        for k in 0..n {
+            let phase = std::f64::consts::TAU * hz * k as f64 * dt;
+            let x_m = amp * phase.sin();
+            // The master: last cycle's feedback, the setpoint moved by the hand since.
+            let moved = moved_setpoint(&at(x_sp), &at(x_m_then), &at(x_m), &Matrix3::identity(), alpha);
+            let w = ff.slave_wrench(&at(x_s), &moved, &cf);
+            let servo_cf = ff.hand_wrench(&w, &Matrix3::identity(), &Vector3::y());
+            let hand = -servo_cf[2];
+            // The slave: the hand's force as the command carries it, the sensor's last reading.
+            if architecture == Architecture::FourChannel {
+                let e = Vector3::new(0.0, 0.0, hand / ff.force_scale + cf[2]);
+                adm.step(&mut offset, &e, dt);
+            }
+            x_sp = alpha * x_m + offset.z;
+            x_s = x_sp;
+            cf = [0.0, 0.0, -k_e * x_s, 0.0, 0.0, 0.0];
+            x_m_then = x_m;
+            largest = largest.max(offset.z.abs());
+            if k >= settle {
+                re += hand * phase.sin();
+                im += hand * phase.cos();
+            }
+        }
+        let m = (n - settle) as f64;
+        let hand_amp = 2.0 * (re * re + im * im).sqrt() / m;
+        (hand_amp / (alpha * ff.force_scale * k_e * amp), largest)
+    }
+
+    #[test]
+    fn four_channels_are_transparent_at_zero_delay_with_ideal_devices() {
+        // Lawrence 1993: with every channel the hand feels the environment's impedance.
+        for hz in [0.1, 0.5, 1.0, 2.0, 5.0] {
+            let (ratio, offset) = one_axis(Architecture::FourChannel, hz);
+            assert!((ratio - 1.0).abs() < 0.01, "{hz} Hz: {ratio}");
+            // The hand's force is the tissue's, scaled: the offset stays tiny.
+            assert!(offset < 1e-5, "{hz} Hz: offset {offset}");
+            // Position-force is too; position-position, with no tracking error, feels nothing.
+            assert!((one_axis(Architecture::PositionForce, hz).0 - 1.0).abs() < 0.01);
+            assert!(one_axis(Architecture::PositionPosition, hz).0 < 0.05);
+        }
+    }
+
+    #[test]
+    fn the_force_admittance_settles_exactly_at_the_error_over_its_stiffness() {
+        let adm = ForceAdmittance { stiffness: 500.0, damping: 25.0 };
+        let mut d = Vector3::zeros();
+        let e = Vector3::new(1.0, -0.5, 0.0);
+        // One time constant (50 ms): 1 - 1/e of the way, whatever the step.
+        for _ in 0..50 {
+            adm.step(&mut d, &e, 1e-3);
+        }
+        let expect = (e / 500.0) * (1.0 - (-1.0_f64).exp());
+        assert!((d - expect).norm() < 1e-12, "{d:?}");
+        let mut big = Vector3::zeros();
+        adm.step(&mut big, &e, 1.0);
+        assert!((big - e / 500.0).norm() < 1e-9 && big.x <= 1.0 / 500.0);
+        // A NaN error leaves it where it was.
+        adm.step(&mut d, &Vector3::new(f64::NAN, 0.0, 0.0), 1e-3);
+        assert!((d - expect).norm() < 1e-12);
     }
 
     #[test]

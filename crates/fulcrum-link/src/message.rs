@@ -9,14 +9,14 @@
 //! repeats until the feedback says it was applied: a lost message delays a press, never loses it
 //! or applies it twice.
 //!
-//! Encoding, version 6, little-endian, fixed layout (`docs/link.md`):
+//! Encoding, version 7, little-endian, fixed layout (`docs/link.md`):
 //!
 //! | bytes | command (`servo_cp`, 176 bytes) | feedback (320 bytes) |
 //! |---|---|---|
 //! | 0 | magic `0xF1` | magic |
-//! | 1 | version `6` | version |
+//! | 1 | version `7` | version |
 //! | 2 | kind `1` | kind `2` |
-//! | 3 | flags: bit 0 clutch engaged, 1 wave variables | flags: bit 0 homed, 1 busy, 2 teleoperation engaged |
+//! | 3 | flags: bit 0 clutch engaged, 1 wave variables, 2 four channels (not with bit 1) | flags: bit 0 homed, 1 busy, 2 teleoperation engaged |
 //! | 4..12 | sequence number (u64) | sequence number |
 //! | 12..20 | send time (f64, s) | send time |
 //! | 20..116 | handle pose: `p` (3 f64, m), then `R` row by row (9 f64) | 20..28: last command sequence received (u64) |
@@ -24,7 +24,7 @@
 //! | 124..132 | session (u64, drawn when the master side starts) | 32..128: `measured_cp`, 128..224: `setpoint_cp` (as the handle pose) |
 //! | 132..144 | 132: operator's request (0 none, 1 enable, 2 disable, 3 pause, 4 resume, 5 home, 6 unhome, 7 emergency stop); 133..136 zero; 136..144: its number (u64) | 224..232: the last request number applied (u64) |
 //! | 144.. | 144..152: the master's estimate of the slave's clock less its own (f64, s; [`crate::clock`]) | 232..240: the send time of the last authentic command, accepted or not, as it carried it; 240..248: when the slave took it, on its clock (f64, s; both 0 before any) |
-//! | 152.. | 152..176: the wave `u` (3 f64, sqrt(W); zero unless flag 1) | 248..296: `measured_cf` (6 f64: N, N m); 296..320: the wave `v` (3 f64) |
+//! | 152.. | 152..176: the wave `u` (3 f64, sqrt(W)) under flag 1, the hand's force on the handle (3 f64, N, master base frame) under flag 2; zero under neither | 248..296: `measured_cf` (6 f64: N, N m); 296..320: the wave `v` (3 f64) |
 //!
 //! The slave also publishes, for other tools, three CRTK reports (sealed as the feedback, on the
 //! slave's sequence numbers):
@@ -46,7 +46,7 @@ use nalgebra::{Matrix3, Vector3};
 /// The first byte of every frame.
 pub const MAGIC: u8 = 0xF1;
 /// The encoding's version.
-pub const VERSION: u8 = 6;
+pub const VERSION: u8 = 7;
 /// The kind byte of a `servo_cp` command.
 pub const KIND_SERVO_CP: u8 = 1;
 /// The kind byte of the slave's feedback.
@@ -98,6 +98,12 @@ pub struct MasterCommand {
     /// when the master does not run wave variables (flag bit 1 clear), so that a slave of the
     /// other kind can refuse to engage with it.
     pub wave: Option<[f64; 3]>,
+    /// Four channels: the force the hand applies to the handle, as the handle's force sensor
+    /// reads it (master base frame, N), the channel the slave's admittance takes
+    /// (`fulcrum_control::force_feedback::ForceAdmittance`); `None` when the master does not run
+    /// four channels (flag bit 2 clear). Shares its bytes with the wave: a command carries at
+    /// most one of them.
+    pub hand_force: Option<[f64; 3]>,
 }
 
 /// An operator's button on the console: a CRTK `state_command`.
@@ -406,7 +412,10 @@ impl MasterCommand {
     /// The command's frame.
     pub fn encode(&self) -> [u8; COMMAND_LEN] {
         let mut b = [0; COMMAND_LEN];
-        let flags = u8::from(self.engage) | (u8::from(self.wave.is_some()) << 1);
+        // A command of both kinds is not made by this side; the wave wins, as the decoder would
+        // refuse the two flags together.
+        let hand = self.hand_force.filter(|_| self.wave.is_none());
+        let flags = u8::from(self.engage) | (u8::from(self.wave.is_some()) << 1) | (u8::from(hand.is_some()) << 2);
         head(&mut b, KIND_SERVO_CP, flags, self.seq, self.time);
         put_pose(&mut b, 20, &self.servo_cp);
         put_f64(&mut b, 116, self.grip);
@@ -416,7 +425,7 @@ impl MasterCommand {
             b[136..144].copy_from_slice(&r.number.to_le_bytes());
         }
         put_f64(&mut b, 144, self.clock_offset);
-        for (k, x) in self.wave.unwrap_or_default().iter().enumerate() {
+        for (k, x) in self.wave.or(hand).unwrap_or_default().iter().enumerate() {
             put_f64(&mut b, 152 + 8 * k, *x);
         }
         b
@@ -464,10 +473,10 @@ impl Message {
         match b[2] {
             KIND_SERVO_CP => {
                 head(COMMAND_LEN, "servo_cp")?;
-                if b[3] > 3 {
+                if b[3] > 7 || b[3] & 6 == 6 {
                     return Err(DecodeError::Reserved(3));
                 }
-                if b[3] & 2 == 0 && b[152..176] != [0; 24] {
+                if b[3] & 6 == 0 && b[152..176] != [0; 24] {
                     return Err(DecodeError::Reserved(152));
                 }
                 if b[133..136] != [0; 3] {
@@ -492,6 +501,11 @@ impl Message {
                     request,
                     clock_offset: f64_at(b, 144)?,
                     wave: if b[3] & 2 != 0 { Some([f64_at(b, 152)?, f64_at(b, 160)?, f64_at(b, 168)?]) } else { None },
+                    hand_force: if b[3] & 4 != 0 {
+                        Some([f64_at(b, 152)?, f64_at(b, 160)?, f64_at(b, 168)?])
+                    } else {
+                        None
+                    },
                 }))
             }
             KIND_FEEDBACK => {

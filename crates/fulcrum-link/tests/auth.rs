@@ -17,6 +17,7 @@ fn frame(seq: u64, time: f64) -> Frame {
         request: None,
         clock_offset: 0.0,
         wave: None,
+        hand_force: None,
     };
     Frame::new(&c.encode()).unwrap()
 }

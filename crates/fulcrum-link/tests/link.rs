@@ -25,6 +25,7 @@ fn command(seq: u64, time: f64) -> MasterCommand {
         request: None,
         clock_offset: 0.0,
         wave: None,
+        hand_force: None,
     }
 }
 
@@ -53,7 +54,7 @@ fn messages_round_trip_bit_for_bit_in_their_documented_sizes() {
     let c = MasterCommand { clock_offset: -0.25, ..command(42, 0.123) };
     let b = c.encode();
     assert_eq!(b.len(), COMMAND_LEN);
-    assert_eq!(&b[..4], &[0xF1, 6, 1, 1]);
+    assert_eq!(&b[..4], &[0xF1, 7, 1, 1]);
     assert_eq!(f64::from_le_bytes(b[144..152].try_into().unwrap()), -0.25);
     assert_eq!(&b[152..176], &[0; 24], "no wave but under wave variables");
     assert_eq!(u64::from_le_bytes(b[4..12].try_into().unwrap()), 42);
@@ -67,8 +68,18 @@ fn messages_round_trip_bit_for_bit_in_their_documented_sizes() {
     let mut bad = b;
     bad[160] = 1;
     assert!(Message::decode(&bad).is_err());
+    // A master of four channels sends the hand's force in the same bytes under flag bit 2; the
+    // two flags together are refused.
+    let h = MasterCommand { hand_force: Some([0.5, -1.25, 2.0]), ..c };
+    let bh = h.encode();
+    assert_eq!(bh[3], 0b101);
+    assert_eq!(f64::from_le_bytes(bh[160..168].try_into().unwrap()), -1.25);
+    assert_eq!(Message::decode(&bh), Ok(Message::Command(h)));
+    let mut bad = bh;
+    bad[3] = 0b111;
+    assert_eq!(Message::decode(&bad), Err(DecodeError::Reserved(3)));
     let mut bad = b;
-    bad[3] = 0b101;
+    bad[3] = 0b1001;
     assert!(Message::decode(&bad).is_err());
     let f = feedback();
     let b = f.encode();
@@ -144,8 +155,11 @@ fn a_bad_frame_is_refused_with_its_reason() {
     x[2] = 9;
     assert_eq!(Message::decode(&x), Err(DecodeError::Kind(9)));
     let mut x = b;
-    x[3] = 4;
+    x[3] = 8;
     assert_eq!(Message::decode(&x), Err(DecodeError::Reserved(3)));
+    let mut x = b;
+    x[3] = 6;
+    assert_eq!(Message::decode(&x), Err(DecodeError::Reserved(3)), "a wave and a hand's force at once");
     let mut x = b;
     x[116..124].copy_from_slice(&f64::NAN.to_le_bytes());
     assert_eq!(Message::decode(&x), Err(DecodeError::NonFinite(116)));
@@ -193,7 +207,7 @@ proptest! {
         use fulcrum_link::{StateCommand as B, StateRequest};
         let buttons = [B::Enable, B::Disable, B::Pause, B::Resume, B::Home, B::Unhome];
         let request = buttons.get(button).map(|&command| StateRequest { command, number });
-        let c = MasterCommand { seq, time, servo_cp: pose(a), grip, engage, session: seq ^ 5, request, clock_offset: a, wave: engage.then_some([a, -a, 2.0 * a]) };
+        let c = MasterCommand { seq, time, servo_cp: pose(a), grip, engage, session: seq ^ 5, request, clock_offset: a, wave: engage.then_some([a, -a, 2.0 * a]), hand_force: (!engage).then_some([2.0 * a, a, -a]) };
         prop_assert_eq!(Message::decode(&c.encode()), Ok(Message::Command(c)));
     }
 }

@@ -16,12 +16,13 @@ use crate::scenario::Scenario;
 pub const ROUND_TRIPS_MS: [f64; 8] = [0.0, 10.0, 35.0, 70.0, 150.0, 300.0, 500.0, 700.0];
 
 /// The architectures swept: every one with force feedback.
-pub const ARCHITECTURES: [Architecture; 5] = [
+pub const ARCHITECTURES: [Architecture; 6] = [
     Architecture::PositionError,
     Architecture::PositionPosition,
     Architecture::PositionForce,
     Architecture::Tdpa,
     Architecture::Wave,
+    Architecture::FourChannel,
 ];
 
 /// The tissues: a name and the cited set of `plant.environment.tissue.contact.material` (the

@@ -533,6 +533,7 @@ impl SafeWorkstation {
                 request: Some(StateRequest { command: StateCommand::Disable, number: m.requests_sent + 1 }),
                 clock_offset: m.clock.offset(),
                 wave: None,
+                hand_force: None,
             };
             Frame::new(&cmd.encode()).expect("a command fits a frame")
         };

@@ -17,7 +17,9 @@
 //! Time is the cycle count: the run is a pure function of the description, the operator's input
 //! and the noise seed, so the same inputs give the same run, bit for bit.
 
-use fulcrum_control::force_feedback::{Architecture, PassivityController, WaveTransform, moved_setpoint};
+use fulcrum_control::force_feedback::{
+    Architecture, ForceAdmittance, PassivityController, WaveTransform, moved_setpoint,
+};
 use fulcrum_control::teleop::{TeleopConfig, TeleopState};
 use fulcrum_control::{
     Command, ControlDescription, ControlDescriptionError, OperatingState, Refusal, ServoBank, ServoBankState,
@@ -394,6 +396,12 @@ pub struct SlaveSideState {
     pub wave_out: [f64; 3],
     /// Wave variables: the tool position the waves have moved it to while engaged (F, m).
     pub wave_position: Option<Vector3<f64>>,
+    /// Four channels: the hand's force on the handle that the last command carried (master base
+    /// frame, N; `None` when the master does not send it).
+    pub hand_force: Option<[f64; 3]>,
+    /// Four channels: the offset of the tool's position setpoint from the master's mapped
+    /// position that the admittance on the force error has reached (F, m; zero disengaged).
+    pub force_offset: Vector3<f64>,
     /// Whether the last cycle's forward kinematics of the measurements failed.
     pub measured_pose_failed: bool,
     /// Warm start of the gross-stage Newton.
@@ -685,6 +693,8 @@ impl Workstation {
                 wave_filtered: Vector3::zeros(),
                 wave_out: [0.0; 3],
                 wave_position: None,
+                hand_force: None,
+                force_offset: Vector3::zeros(),
                 measured_pose_failed: false,
                 theta_f,
                 command: [0.0; 7],
@@ -1012,7 +1022,7 @@ impl Workstation {
             return Some(ff.hand_wrench(&[-f_m.x, -f_m.y, -f_m.z, 0.0, 0.0, 0.0], r_fm, &stylus));
         }
         let setpoint = match (ff.architecture, answered) {
-            (Architecture::PositionPosition, Some(then)) => {
+            (Architecture::PositionPosition | Architecture::FourChannel, Some(then)) => {
                 moved_setpoint(&fb.setpoint_cp, &then, handle, &self.teleop.r_fm, self.teleop.position_scale)
             }
             _ => fb.setpoint_cp,
@@ -1159,6 +1169,11 @@ impl Workstation {
             request: s.master.request,
             clock_offset: s.master.clock.offset(),
             wave: (self.control.force_feedback.architecture == Architecture::Wave).then_some(s.master.wave_out),
+            // The handle's force sensor, read exactly as the encoders are.
+            hand_force: (self.control.force_feedback.architecture == Architecture::FourChannel).then(|| {
+                let w = &s.master.device.hand_wrench;
+                [w[0], w[1], w[2]]
+            }),
         };
         let frame = self.seal(Frame::new(&cmd.encode()).expect("a command fits a frame"));
         self.transport(s).send(Direction::Command, &frame, t);
@@ -1261,6 +1276,7 @@ impl Workstation {
             s.slave.grip = c.grip;
             s.slave.wave_arrived = c.wave;
             s.slave.master_waves = Some(c.wave.is_some());
+            s.slave.hand_force = c.hand_force;
             // The operator's press, once per number; a new session numbers its presses anew.
             if s.slave.request_session != Some(c.session) {
                 s.slave.request_session = Some(c.session);
@@ -1355,6 +1371,7 @@ impl Workstation {
         if !s.slave.machine.teleop_engaged {
             // The waves move the tool only while engaged; they start again from the mapped pose.
             s.slave.wave_position = None;
+            s.slave.force_offset = Vector3::zeros();
             s.slave.wave_out = [0.0; 3];
             s.slave.wave_filtered = Vector3::zeros();
         }
@@ -1368,10 +1385,10 @@ impl Workstation {
             }
             s.slave.clamped = false;
         } else if s.slave.machine.teleop_engaged {
-            let position = self.wave_position(s);
+            let position = self.wave_position(s).or_else(|| self.four_channel_position(s));
             if let Some(out) = self.teleop.step_at(&mut s.slave.teleop, &self.robot.slave, &s.slave.master_cp, position)
             {
-                if position.is_some() {
+                if position.is_some() && s.slave.wave_position.is_some() {
                     // What the tool was sent to, not past it: a clamped setpoint holds the waves'
                     // position where it is reachable.
                     s.slave.wave_position = Some(out.g_ft.p);
@@ -1445,6 +1462,27 @@ impl Workstation {
         sl.wave_out = v.into();
         sl.wave_position = Some(p);
         Some(p)
+    }
+
+    /// Four channels on the slave side, while engaged (C1 and C3): the master's mapped position
+    /// moved by the admittance on the force error ([`ForceAdmittance`]), the hand's force as the
+    /// command carried it, turned into F and divided by the force scale, less the force the tool
+    /// exerts on the tissue (minus the sensor's `measured_cf`). `None` under the other
+    /// architectures, and while the master sends no hand force (a master of another architecture:
+    /// the slave then follows its pose alone).
+    fn four_channel_position(&self, s: &mut WorkstationState) -> Option<Vector3<f64>> {
+        let ff = &self.control.force_feedback;
+        let sl = &mut s.slave;
+        if ff.architecture != Architecture::FourChannel {
+            return None;
+        }
+        let hand = Vector3::from(sl.hand_force?);
+        let mapped = self.teleop.mapped_position(&sl.teleop, &sl.master_cp)?;
+        let tool = -Vector3::new(sl.measured_cf[0], sl.measured_cf[1], sl.measured_cf[2]);
+        let e = self.teleop.r_fm * hand / ff.force_scale - tool;
+        let admittance = ForceAdmittance { stiffness: ff.four_channel_stiffness, damping: ff.four_channel_damping };
+        admittance.step(&mut sl.force_offset, &e, self.dt);
+        Some(mapped + sl.force_offset)
     }
 
     /// Steps 6 and 7: the joint servos on the current setpoints (zero commands and reset servos

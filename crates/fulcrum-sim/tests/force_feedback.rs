@@ -167,12 +167,12 @@ fn the_delay_sweep_finds_position_force_unstable_on_stiff_tissue_and_position_er
     use fulcrum_sim::delay_sweep::{ARCHITECTURES, delay_sweep};
     let rows =
         delay_sweep(&Robot::berkeley_ucsf_1999(), &palpation(), &ARCHITECTURES, &[0.0, 70.0], |_, _| {}).unwrap();
-    assert_eq!(rows.len(), 20);
+    assert_eq!(rows.len(), 24);
     let row = |a: &str, t: &str, d: f64| {
         rows.iter().find(|r| r.architecture == a && r.tissue == t && r.delay_ms == d).expect("a row")
     };
     // Without delay every architecture keeps one contact and stays within a little of passive.
-    for a in ["position-error", "pp", "pf", "tdpa", "wave"] {
+    for a in ["position-error", "pp", "pf", "tdpa", "wave", "four-channel"] {
         for t in ["soft", "stiff"] {
             let r = row(a, t, 0.0);
             assert!(r.stable && r.contacts == 1, "{r:?}");
@@ -202,6 +202,10 @@ fn the_delay_sweep_finds_position_force_unstable_on_stiff_tissue_and_position_er
     assert!(tdpa.min_master_port_energy_j >= -1e-9, "{tdpa:?}");
     assert!(pf.min_master_port_energy_j < -1e-2, "{pf:?}");
     assert!(tdpa.min_port_energy_j > 0.1 * pf.min_port_energy_j, "{tdpa:?}");
+    // Four channels hold the stiff tissue at 70 ms where position-force bounced: the tool's force
+    // is rendered as pf's, but the slave presses as the hand pushes.
+    let fc = row("four-channel", "stiff", 70.0);
+    assert!(fc.stable && fc.contacts == 1 && fc.passive && fc.safety_stops == 0, "{fc:?}");
     // Under delay position-force is active on soft tissue too (and, kicked by the vessel, bounces).
     let soft = row("pf", "soft", 70.0);
     assert!(soft.min_port_energy_j < 10.0 * row("pf", "soft", 0.0).min_port_energy_j, "{soft:?}");
@@ -397,4 +401,54 @@ fn the_needle_punctures_at_the_capsules_force_and_the_hand_feels_it_only_where_t
     assert!(e.contains("`none`"), "{e}");
     let e = insert(&robot, &palpation(), Architecture::PositionForce, 0.0).unwrap_err();
     assert!(e.contains("palpation") && e.contains("contact = \"needle\""), "{e}");
+}
+
+#[test]
+fn four_channels_press_the_tool_as_the_hand_pushes_and_show_the_hand_more_of_the_tissue_than_pf() {
+    // What the slave's admittance did: the offset of its setpoint, and the hand's scaled force
+    // against the tool's, every cycle in contact.
+    #[derive(Default)]
+    struct Offsets {
+        offset_mm: Vec<f64>,
+        error_n: Vec<f64>,
+    }
+    impl Recorder for Offsets {
+        fn record(&mut self, w: &Workstation, s: &WorkstationState, _: &[TimedEvent]) -> Result<(), RecordError> {
+            let sl = &s.slave;
+            if norm3(&sl.measured_cf) > 0.15 {
+                self.offset_mm.push(sl.force_offset.norm() * 1e3);
+                let hand = sl.hand_force.expect("a four-channel master sends the hand's force");
+                let scale = w.control.force_feedback.force_scale;
+                let to_f = w.teleop.r_fm * nalgebra::Vector3::from(hand) / scale;
+                let tool = -nalgebra::Vector3::new(sl.measured_cf[0], sl.measured_cf[1], sl.measured_cf[2]);
+                self.error_n.push((to_f - tool).norm());
+            }
+            Ok(())
+        }
+    }
+    let robot = Robot::berkeley_ucsf_1999();
+    let mut rec = Offsets::default();
+    let out = palpate(&robot, Architecture::FourChannel, &mut rec);
+    let s = &out.summary;
+    assert!(s.safety_events.as_ref().is_some_and(|e| e.is_empty()), "{:?}", s.safety_events);
+    let ff = s.force_feedback.expect("a force-feedback run's summary");
+    assert_eq!(ff.architecture, "four-channel");
+    assert!(ff.passive && ff.max_contact_force_n > 0.2, "{ff:?}");
+    assert!(rec.offset_mm.len() > 3000, "{} cycles in contact", rec.offset_mm.len());
+    let largest = rec.offset_mm.iter().cloned().fold(0.0, f64::max);
+    let mut errors = rec.error_n.clone();
+    errors.sort_by(f64::total_cmp);
+    let median = errors[errors.len() / 2];
+    // The force channel moves the setpoint, a fraction of a millimetre, the hand's scaled
+    // force within a tenth of a newton of the tool's over most of the press.
+    assert!(largest > 0.05 && largest < 1.0, "the offset reached {largest} mm");
+    assert!(median < 0.1, "the hand's scaled force and the tool's differ by {median} N (median)");
+    // Pressing as the hand pushes takes up more of the nuts' backlash than position-force does:
+    // the hand feels more of the tissue's impedance, and less late.
+    use fulcrum_sim::transparency::transparency;
+    let t = transparency(&robot, &[Architecture::PositionForce, Architecture::FourChannel], &[0.2], |_, _| {}).unwrap();
+    let row = |a: &str| t.rows.iter().find(|r| r.architecture == a && r.material == t.judged_material).unwrap().clone();
+    let (pf, fc) = (row("pf"), row("four-channel"));
+    assert_eq!(fc.safety_stops, 0);
+    assert!(fc.ratio > pf.ratio + 0.1 && fc.phase_rad.abs() < pf.phase_rad.abs(), "{pf:?}\n{fc:?}");
 }
