@@ -34,6 +34,7 @@ struct BenchReport {
     plant_step_ns: f64,
     control_cycle_ns: f64,
     force_feedback_cycle_ns: f64,
+    four_channel_cycle_ns: f64,
     safety_cycle_ns: f64,
     log_cycle_ns: f64,
     sim_realtime_factor_logged: f64,
@@ -183,6 +184,7 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
     use fulcrum_control::force_feedback::Architecture;
     let control_cycle_ns = control_cycle(robot, &mut timer, n, Architecture::None)?;
     let force_feedback_cycle_ns = control_cycle(robot, &mut timer, n, Architecture::PositionForce)?;
+    let four_channel_cycle_ns = control_cycle(robot, &mut timer, n, Architecture::FourChannel)?;
     let safety_cycle_ns = safety_cycle(robot, &mut timer, n, &joints)?;
     let (sim_realtime_factor_logged, sim_realtime_factor_unlogged, log_cycle_ns) = realtime_factors(robot, args.quick)?;
     let (campaign_serial_s, campaign_parallel_s) = campaign_times(robot, args.quick)?;
@@ -199,6 +201,7 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
         plant_step_ns,
         control_cycle_ns,
         force_feedback_cycle_ns,
+        four_channel_cycle_ns,
         safety_cycle_ns,
         log_cycle_ns,
         sim_realtime_factor_logged,
@@ -228,6 +231,7 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
         ("plant step (10 kHz)", report.plant_step_ns, Some(120.0)),
         ("control cycle (1 kHz)", report.control_cycle_ns, Some(800.0)),
         ("control cycle, force feedback (pf)", report.force_feedback_cycle_ns, Some(1.2 * report.control_cycle_ns)),
+        ("control cycle, four channels", report.four_channel_cycle_ns, Some(1.2 * report.control_cycle_ns)),
         ("safety monitor cycle (1 kHz)", report.safety_cycle_ns, None),
         ("logging a cycle (the loop's share)", report.log_cycle_ns, Some(1500.0)),
     ] {

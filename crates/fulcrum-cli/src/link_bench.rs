@@ -188,6 +188,7 @@ fn feedback(seq: u64, acknowledged: u64) -> Frame {
         acknowledged_received: 0.0,
         measured_cf: [0.0; 6],
         wave: [0.0; 3],
+        tactile: [0.0; 16],
     };
     Frame::new(&f.encode()).expect("a feedback fits a frame")
 }

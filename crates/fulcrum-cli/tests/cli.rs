@@ -158,6 +158,7 @@ fn bench_json_reports_every_kernel_with_zero_allocations() {
         "plant_step_ns",
         "control_cycle_ns",
         "force_feedback_cycle_ns",
+        "four_channel_cycle_ns",
         "safety_cycle_ns",
         "sim_realtime_factor_logged",
         "sim_realtime_factor_unlogged",

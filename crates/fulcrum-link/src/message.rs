@@ -11,7 +11,7 @@
 //!
 //! Encoding, version 7, little-endian, fixed layout (`docs/link.md`):
 //!
-//! | bytes | command (`servo_cp`, 176 bytes) | feedback (320 bytes) |
+//! | bytes | command (`servo_cp`, 176 bytes) | feedback (448 bytes) |
 //! |---|---|---|
 //! | 0 | magic `0xF1` | magic |
 //! | 1 | version `7` | version |
@@ -24,7 +24,7 @@
 //! | 124..132 | session (u64, drawn when the master side starts) | 32..128: `measured_cp`, 128..224: `setpoint_cp` (as the handle pose) |
 //! | 132..144 | 132: operator's request (0 none, 1 enable, 2 disable, 3 pause, 4 resume, 5 home, 6 unhome, 7 emergency stop); 133..136 zero; 136..144: its number (u64) | 224..232: the last request number applied (u64) |
 //! | 144.. | 144..152: the master's estimate of the slave's clock less its own (f64, s; [`crate::clock`]) | 232..240: the send time of the last authentic command, accepted or not, as it carried it; 240..248: when the slave took it, on its clock (f64, s; both 0 before any) |
-//! | 152.. | 152..176: the wave `u` (3 f64, sqrt(W)) under flag 1, the hand's force on the handle (3 f64, N, master base frame) under flag 2; zero under neither | 248..296: `measured_cf` (6 f64: N, N m); 296..320: the wave `v` (3 f64) |
+//! | 152.. | 152..176: the wave `u` (3 f64, sqrt(W)) under flag 1, the hand's force on the handle (3 f64, N, master base frame) under flag 2; zero under neither | 248..296: `measured_cf` (6 f64: N, N m); 296..320: the wave `v` (3 f64); 320..448: the tactile array (16 f64, Pa, row by row) |
 //!
 //! The slave also publishes, for other tools, three CRTK reports (sealed as the feedback, on the
 //! slave's sequence numbers):
@@ -66,9 +66,9 @@ pub const OPERATING_STATE_LEN: usize = 24;
 /// Length of an encoded command.
 pub const COMMAND_LEN: usize = 176;
 /// Length of an encoded feedback.
-pub const FEEDBACK_LEN: usize = 320;
+pub const FEEDBACK_LEN: usize = 448;
 /// The longest frame: a feedback frame sealed ([`crate::auth::OVERHEAD`] more), with room.
-pub const FRAME_MAX: usize = 376;
+pub const FRAME_MAX: usize = 504;
 /// How far from a rotation a decoded `R` may be (`|R^T R - I|`, largest entry).
 pub const ROTATION_TOL: f64 = 1e-6;
 
@@ -200,7 +200,13 @@ pub struct Feedback {
     /// Wave variables: the wave `v` the slave sends back (fulcrum frame F, sqrt(W)); zero under
     /// the other architectures.
     pub wave: [f64; 3],
+    /// The tactile array at the jaws' tip: each taxel's pressure, row by row (Pa;
+    /// `fulcrum_plant::tactile`), zero out of contact; what the console's tactile display shows.
+    pub tactile: [f64; TAXELS],
 }
+
+/// Taxels of the tactile array the feedback carries (four by four).
+pub const TAXELS: usize = 16;
 
 /// CRTK `measured_js` of the slave: its joints as its own sensors measure them.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
@@ -245,6 +251,9 @@ pub struct OperatingStateReport {
 }
 
 /// A decoded frame.
+// The feedback, with its tactile array, is the largest by far; it is decoded on the stack at the
+// servo rate, where a box would allocate once a frame.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Message {
     /// From the master side.
@@ -451,6 +460,9 @@ impl Feedback {
         for (k, x) in self.wave.iter().enumerate() {
             put_f64(&mut b, 296 + 8 * k, *x);
         }
+        for (k, x) in self.tactile.iter().enumerate() {
+            put_f64(&mut b, 320 + 8 * k, *x);
+        }
         b
     }
 }
@@ -539,6 +551,13 @@ impl Message {
                         w
                     },
                     wave: [f64_at(b, 296)?, f64_at(b, 304)?, f64_at(b, 312)?],
+                    tactile: {
+                        let mut p = [0.0; TAXELS];
+                        for (k, x) in p.iter_mut().enumerate() {
+                            *x = f64_at(b, 320 + 8 * k)?;
+                        }
+                        p
+                    },
                 }))
             }
             KIND_MEASURED_JS => {

@@ -46,6 +46,7 @@ fn feedback() -> Feedback {
         acknowledged_received: 1.375,
         measured_cf: [0.5, -0.25, -1.0, 0.0, 0.01, 0.0],
         wave: [0.125, -0.5, 2.0],
+        tactile: std::array::from_fn(|k| 1000.0 * k as f64),
     }
 }
 
@@ -87,6 +88,8 @@ fn messages_round_trip_bit_for_bit_in_their_documented_sizes() {
     assert_eq!((b[2], b[3], b[28], b[29]), (2, 0b001, 2, 3));
     assert_eq!(f64::from_le_bytes(b[264..272].try_into().unwrap()), -1.0);
     assert_eq!(f64::from_le_bytes(b[304..312].try_into().unwrap()), -0.5);
+    // The tactile array from byte 320, taxel by taxel.
+    assert_eq!(f64::from_le_bytes(b[440..448].try_into().unwrap()), 15_000.0);
     assert_eq!(Message::decode(&b), Ok(Message::Feedback(f)));
 }
 

@@ -31,6 +31,9 @@ pub struct PlantDescription {
     pub hand: crate::master_device::HandDescription,
     /// Tissue, needle and trocar.
     pub environment: crate::tissue::EnvironmentDescription,
+    /// The tactile array at the jaws' tip (optional: the default array where it is not given).
+    #[serde(default)]
+    pub tactile: crate::tactile::TactileDescription,
 }
 
 /// A joint moved by an antagonistic pair of water bladders, each at the end of its own line.
@@ -302,6 +305,8 @@ impl PlantDescription {
         }
         within("plant.environment.trocar.stiffness", env.trocar.stiffness, 0.0, 1e7)?;
         within("plant.environment.trocar.damping", env.trocar.damping, 0.0, 1e5)?;
+        // From a MEMS array's tenths of a millimetre to a jaw's centimetre.
+        within("plant.tactile.pitch", self.tactile.pitch, 1e-5, 0.01)?;
         let se = &self.sensors;
         for (name, e) in [
             ("linear_encoder", se.linear_encoder),

@@ -10,6 +10,7 @@
 //! - [`sensors`]: encoders, the analog sensors of the hydraulic joints, their calibration.
 //! - [`master_device`]: the master's dynamics and the surgeon's hand.
 //! - [`tissue`]: contact laws, needle insertion, a tissue block with an inclusion, the trocar.
+//! - [`tactile`]: the tactile array at the jaws' tip, reading the block's pressure.
 //! - [`literature`]: the cited tissue moduli and needle insertion sets the contact laws come from.
 //! - [`analysis`] and [`experiments`]: bench measurements and the paper's open-loop experiments.
 //! - [`description`]: the `[plant]` section of the robot description.
@@ -25,6 +26,7 @@ pub mod line_theory;
 pub mod literature;
 pub mod master_device;
 pub mod sensors;
+pub mod tactile;
 pub mod tissue;
 
 use fulcrum_kinematics::RobotDescription;

@@ -365,16 +365,23 @@ impl TissueDescription {
         let rate = -v.dot(&n);
         let mut f = self.contact.force(depth, rate);
         // The inclusion: under the tool, its top is at the depth where the tool's line meets it.
+        if let Some(top) = self.inclusion_top(p)
+            && depth > top
+        {
+            f += self.inclusion_stiffness * (depth - top);
+        }
+        n * f
+    }
+
+    /// The depth under the surface of the inclusion's top on the normal through `p` (m), `None`
+    /// where that line misses it.
+    pub fn inclusion_top(&self, p: &Vector3<f64>) -> Option<f64> {
+        let n = Vector3::from(self.surface_normal).normalize();
         let c = Vector3::from(self.inclusion_centre);
         let below = (Vector3::from(self.surface_point) - c).dot(&n); // centre depth
         let lateral = ((p - c) - n * (p - c).dot(&n)).norm();
-        if lateral < self.inclusion_radius {
-            let top = below - (self.inclusion_radius * self.inclusion_radius - lateral * lateral).sqrt();
-            if depth > top {
-                f += self.inclusion_stiffness * (depth - top);
-            }
-        }
-        n * f
+        (lateral < self.inclusion_radius)
+            .then(|| below - (self.inclusion_radius * self.inclusion_radius - lateral * lateral).sqrt())
     }
 }
 

@@ -28,6 +28,18 @@ fn non_finite_values_are_refused() {
 }
 
 #[test]
+fn a_bad_tactile_pitch_is_refused_and_a_missing_array_is_the_default() {
+    let e = plant_error(&with("pitch = 6.0e-4", "pitch = 0.0"));
+    assert!(e.contains("plant.tactile.pitch") && e.contains('0'), "{e}");
+    let e = plant_error(&with("pitch = 6.0e-4", "pitch = nan"));
+    assert!(e.contains("plant.tactile.pitch") && e.contains("NaN"), "{e}");
+    let text = with("[plant.tactile]\npitch = 6.0e-4", "");
+    let robot = RobotDescription::from_toml_str(&text, "no tactile").unwrap();
+    let plant = fulcrum_plant::Plant::new(&robot).expect("the plant without its array");
+    assert_eq!(plant.description.tactile, fulcrum_plant::tactile::TactileDescription::default());
+}
+
+#[test]
 fn zero_wall_modulus_and_bad_efficiency_are_refused() {
     let e = plant_error(&with("youngs_modulus = 3.447e6", "youngs_modulus = 0.0"));
     assert!(e.contains("plant.hydraulic.sections[0].youngs_modulus"), "{e}");

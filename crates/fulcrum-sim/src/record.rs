@@ -14,7 +14,10 @@
 //! `/master/servo_cf` (the wrench the master applies to the hand, same frame and point),
 //! `/slave/measured_cv` (the tool tip's twist, fulcrum frame) and `/slave/measured_cf` (the
 //! wrench the tissue applies to the tool, fulcrum frame, about the tip), in the layout of ROS
-//! `geometry_msgs/TwistStamped` and `WrenchStamped` (SI units). Poses use
+//! `geometry_msgs/TwistStamped` and `WrenchStamped` (SI units). From the first cycle the tool
+//! touches tissue, every cycle: `/slave/tactile` (`fulcrum.TactileArray`, the tactile array's
+//! pressures) and `/master/tactile_display` (`foxglove.RawImage`, the console's display of the
+//! array the last feedback carried). Poses use
 //! the well-known `foxglove.PoseInFrame` schema, events `foxglove.Log`; joint states mirror the
 //! fields of ROS `sensor_msgs/JointState`.
 //!
@@ -114,6 +117,58 @@ struct WrenchBody {
 
 fn xyz(v: &[f64]) -> Vector {
     Vector { x: v[0], y: v[1], z: v[2] }
+}
+
+/// `fulcrum.TactileArray`: the tactile array's pressures, row by row.
+fn tactile_schema() -> String {
+    format!(
+        r#"{{"title":"fulcrum.TactileArray","description":"the tactile array at the jaws' tip (docs/plant.md): rows along v, columns along u of the tissue's plane; pressure in Pa, row by row; force the array's total in N","type":"object","properties":{{"header":{{"type":"object","properties":{{"stamp":{TIME},"frame_id":{{"type":"string"}}}}}},"rows":{{"type":"integer"}},"cols":{{"type":"integer"}},"pitch":{{"type":"number","description":"m between taxels"}},"pressure":{{"type":"array","items":{{"type":"number"}}}},"force":{{"type":"number"}}}}}}"#
+    )
+}
+
+/// `foxglove.RawImage`, as Foxglove's image panel shows it.
+fn raw_image_schema() -> String {
+    format!(
+        r#"{{"title":"foxglove.RawImage","type":"object","properties":{{"timestamp":{TIME},"frame_id":{{"type":"string"}},"width":{{"type":"integer"}},"height":{{"type":"integer"}},"encoding":{{"type":"string"}},"step":{{"type":"integer"}},"data":{{"type":"string","contentEncoding":"base64"}}}}}}"#
+    )
+}
+
+#[derive(Serialize)]
+struct TactileMsg<'a> {
+    header: Header<'a>,
+    rows: usize,
+    cols: usize,
+    pitch: f64,
+    pressure: &'a [f64],
+    force: f64,
+}
+
+#[derive(Serialize)]
+struct RawImageMsg<'a> {
+    timestamp: Time,
+    frame_id: &'a str,
+    width: usize,
+    height: usize,
+    encoding: &'a str,
+    step: usize,
+    data: String,
+}
+
+/// The console's tactile display as an image: one pixel a taxel, its pressure in kPa as a
+/// little-endian 32-bit float (`32FC1`), row by row.
+fn tactile_image(t: Time, pressures: &[f64]) -> RawImageMsg<'static> {
+    use base64::Engine as _;
+    let side = fulcrum_plant::tactile::SIDE;
+    let bytes: Vec<u8> = pressures.iter().flat_map(|p| ((p / 1e3) as f32).to_le_bytes()).collect();
+    RawImageMsg {
+        timestamp: t,
+        frame_id: "tactile_display",
+        width: side,
+        height: side,
+        encoding: "32FC1",
+        step: 4 * side,
+        data: base64::engine::general_purpose::STANDARD.encode(bytes),
+    }
 }
 
 fn log_schema() -> String {
@@ -561,6 +616,9 @@ struct ArmLog {
     /// The force feedback's channels (`/master/measured_cv`, `/master/servo_cf`,
     /// `/slave/measured_cv`, `/slave/measured_cf`), added at the first cycle of a run with it.
     ports: Option<[u16; 4]>,
+    /// The tactile channels (`/slave/tactile`, `/master/tactile_display`), added at the first
+    /// cycle in which either reads a pressure.
+    tactile: Option<[u16; 2]>,
     /// Where the arm's frames sit in a setup's shared frames ([`McapRecorder::place_arm`]).
     placement: Option<(Se3, Se3)>,
     /// The 3D frames' prefix: empty for a one-arm log, `arm1/` in a setup's.
@@ -628,7 +686,7 @@ impl<W: Write + Seek + Send + 'static> McapRecorder<W> {
                 scene: add(scene_id, "/scene")?,
             };
             let frames = if name.is_empty() { String::new() } else { format!("{name}/") };
-            arms.push(ArmLog { prefix, ch, previous: None, ports: None, placement: None, frames });
+            arms.push(ArmLog { prefix, ch, previous: None, ports: None, tactile: None, placement: None, frames });
         }
         writer.write_metadata(&mcap::records::Metadata { name: "fulcrum.run".into(), metadata: metadata.clone() })?;
         let writer = LogWriter::spawn(writer, QueueFull::Wait)?;
@@ -695,6 +753,25 @@ impl<W: Write + Seek + Send + 'static> McapRecorder<W> {
         self.port_schemas = Some((twist, wrench));
         self.arms[k].ports = Some(p);
         Ok(p)
+    }
+
+    /// Arm `k`'s tactile channels, added the first time (with their schemas, once).
+    fn tactile_channels(&mut self, k: usize) -> Result<[u16; 2], RecordError> {
+        if let Some(c) = self.arms[k].tactile {
+            return Ok(c);
+        }
+        let prefix = self.arms[k].prefix.clone();
+        let c = self.writer.call(move |w| -> Result<_, mcap::McapError> {
+            let none = BTreeMap::new();
+            let array = w.add_schema("fulcrum.TactileArray", "jsonschema", tactile_schema().as_bytes())?;
+            let image = w.add_schema("foxglove.RawImage", "jsonschema", raw_image_schema().as_bytes())?;
+            Ok([
+                w.add_channel(array, &format!("{prefix}/slave/tactile"), "json", &none)?,
+                w.add_channel(image, &format!("{prefix}/master/tactile_display"), "json", &none)?,
+            ])
+        })??;
+        self.arms[k].tactile = Some(c);
+        Ok(c)
     }
 
     fn put<T: Serialize>(&mut self, channel_id: u16, ns: u64, msg: &T) -> Result<(), RecordError> {
@@ -821,6 +898,22 @@ impl<W: Write + Seek + Send + 'static> Recorder for ArmRecorder<'_, W> {
             log_.put(scf, ns, &wrench("master_base", &s.master.servo_cf))?;
             log_.put(scv, ns, &twist("fulcrum", &s.slave.measured_cv))?;
             log_.put(mcf, ns, &wrench("fulcrum", &s.slave.measured_cf))?;
+        }
+        let touched = |p: &[f64]| p.iter().any(|x| *x != 0.0);
+        if log_.arms[arm].tactile.is_some() || touched(&s.slave.tactile) || touched(&s.master.tactile_display) {
+            let [array, display] = log_.tactile_channels(arm)?;
+            let side = fulcrum_plant::tactile::SIDE;
+            let pitch = ws.plant.description.tactile.pitch;
+            let msg = TactileMsg {
+                header: Header { stamp: t, frame_id: "tissue" },
+                rows: side,
+                cols: side,
+                pitch,
+                pressure: &s.slave.tactile,
+                force: ws.plant.description.tactile.total(&s.slave.tactile),
+            };
+            log_.put(array, ns, &msg)?;
+            log_.put(display, ns, &tactile_image(t, &s.master.tactile_display))?;
         }
         for e in events {
             let ens = (e.time_s * 1e9).round() as u64;

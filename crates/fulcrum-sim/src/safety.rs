@@ -960,5 +960,16 @@ impl SlaveStage for SafeWorkstation {
         if self.ws.control.force_feedback.on() {
             s.ws.slave.measured_cv = self.tip_twist(s);
         }
+        // The tactile array, read at the cycle's end as the force sensor is: the block pressing
+        // on the jaws' tip. A held needle keeps the tip off the array: it reads nothing.
+        s.ws.slave.tactile = match (&self.tissue, &self.needle) {
+            (Some(tissue), None) if s.contact_force > 0.0 => {
+                let n = Vector3::from(tissue.surface_normal).normalize();
+                let v = self.tip_twist(s);
+                let rate = -Vector3::new(v[0], v[1], v[2]).dot(&n);
+                self.ws.plant.description.tactile.read(tissue, &s.tip, rate)
+            }
+            _ => [0.0; fulcrum_plant::tactile::TAXELS],
+        };
     }
 }

@@ -29,6 +29,10 @@ use fulcrum_kinematics::se3::Se3;
 use fulcrum_kinematics::slave::NewtonOptions;
 use fulcrum_kinematics::{KinematicsError, Robot, SlaveJoints};
 use fulcrum_link::auth::Key;
+use fulcrum_link::message::TAXELS;
+
+// The array the plant reads is the one the feedback carries.
+const _: () = assert!(fulcrum_plant::tactile::TAXELS == TAXELS);
 use fulcrum_link::clock::ClockSync;
 use fulcrum_link::sim::{SimLink, SimLinkState, SimTransport};
 use fulcrum_link::{
@@ -288,6 +292,9 @@ pub struct MasterSideState {
     /// did. A cycle with none takes a zero wave, not the last one again: a wave used twice
     /// would carry its energy twice.
     pub wave_arrived: Option<[f64; 3]>,
+    /// The console's tactile display: the slave's tactile array as the last feedback carried it
+    /// (Pa, row by row).
+    pub tactile_display: [f64; TAXELS],
     /// The last command's sequence number.
     pub seq: u64,
     /// This run of the master side (a restarted master draws a new one).
@@ -396,6 +403,9 @@ pub struct SlaveSideState {
     pub wave_out: [f64; 3],
     /// Wave variables: the tool position the waves have moved it to while engaged (F, m).
     pub wave_position: Option<Vector3<f64>>,
+    /// The tactile array at the jaws' tip as read at the end of the last cycle: each taxel's
+    /// pressure, row by row (Pa; `fulcrum_plant::tactile`); zero without tissue or contact.
+    pub tactile: [f64; TAXELS],
     /// Four channels: the hand's force on the handle that the last command carried (master base
     /// frame, N; `None` when the master does not send it).
     pub hand_force: Option<[f64; 3]>,
@@ -662,6 +672,7 @@ impl Workstation {
                 wave_out: [0.0; 3],
                 wave_filtered: Vector3::zeros(),
                 wave_arrived: None,
+                tactile_display: [0.0; TAXELS],
                 seq: 0,
                 session: seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x5E55_1011,
                 receiver: Receiver::default(),
@@ -695,6 +706,7 @@ impl Workstation {
                 wave_position: None,
                 hand_force: None,
                 force_offset: Vector3::zeros(),
+                tactile: [0.0; TAXELS],
                 measured_pose_failed: false,
                 theta_f,
                 command: [0.0; 7],
@@ -1197,6 +1209,7 @@ impl Workstation {
             if let Ok(Message::Feedback(fb)) = taken {
                 m.feedback = Some(fb);
                 m.wave_arrived = Some(fb.wave);
+                m.tactile_display = fb.tactile;
             }
         }
     }
@@ -1237,6 +1250,7 @@ impl Workstation {
             acknowledged_received: echo.1,
             measured_cf: sl.measured_cf,
             wave: sl.wave_out,
+            tactile: sl.tactile,
         };
         let frame = self.seal(Frame::new(&fb.encode()).expect("a feedback fits a frame"));
         self.transport(s).send(Direction::Feedback, &frame, t);

@@ -452,3 +452,82 @@ fn four_channels_press_the_tool_as_the_hand_pushes_and_show_the_hand_more_of_the
     assert_eq!(fc.safety_stops, 0);
     assert!(fc.ratio > pf.ratio + 0.1 && fc.phase_rad.abs() < pf.phase_rad.abs(), "{pf:?}\n{fc:?}");
 }
+
+#[test]
+fn the_tactile_array_reads_the_press_shows_the_vessel_and_reaches_the_console_s_display_in_the_log() {
+    use fulcrum_plant::tactile::{SIDE, TAXELS};
+    // Every cycle: the slave's array, the console's display, the tissue's force, the true tip.
+    #[derive(Default)]
+    struct Arrays {
+        slave: Vec<[f64; TAXELS]>,
+        display: Vec<[f64; TAXELS]>,
+        force: Vec<f64>,
+        tip_x: Vec<f64>,
+    }
+    impl Recorder for Arrays {
+        fn record(&mut self, w: &Workstation, s: &WorkstationState, _: &[TimedEvent]) -> Result<(), RecordError> {
+            self.slave.push(s.slave.tactile);
+            self.display.push(s.master.tactile_display);
+            self.force.push(norm3(&s.slave.measured_cf));
+            let joints = fulcrum_kinematics::SlaveJoints::from_array(std::array::from_fn(|k| s.slave.actual[k]));
+            let tip = w.robot.slave.fk(&joints, None, &w.newton).map_or(f64::NAN, |fk| w.robot.slave.tip(&fk.g_ft).x);
+            self.tip_x.push(tip);
+            Ok(())
+        }
+    }
+    let robot = Robot::berkeley_ucsf_1999();
+    let mut a = Arrays::default();
+    palpate(&robot, Architecture::PositionForce, &mut a);
+    let tactile = fulcrum_plant::Plant::new(&robot.description).unwrap().description.tactile;
+    let pressed: Vec<usize> = (0..a.force.len()).filter(|&k| a.force[k] > 0.15).collect();
+    assert!(pressed.len() > 3000, "{} cycles pressed", pressed.len());
+    // In contact the array reads the tissue's force (the contact circle within the array), to a
+    // fifth where the vessel adds what the point law does not see; out of contact, nothing.
+    let mut ratios: Vec<f64> = pressed.iter().map(|&k| tactile.total(&a.slave[k]) / a.force[k]).collect();
+    ratios.sort_by(f64::total_cmp);
+    let median = ratios[ratios.len() / 2];
+    assert!((median - 1.0).abs() < 0.2, "the array reads {median} of the force sensor (median)");
+    assert!(a.force.iter().zip(&a.slave).all(|(f, p)| *f > 0.0 || p.iter().all(|x| *x == 0.0)));
+    // The console displays the array the last feedback carried: read at the end of one cycle,
+    // sent with the next one's feedback, which the master takes in the cycle after.
+    for k in 2..a.slave.len() {
+        assert_eq!(a.display[k], a.slave[k - 2], "cycle {k}");
+    }
+    // Where the vessel lies beside the tip, the taxels on its side read more: the array's centre
+    // of pressure along x of F (its columns) leans towards the vessel's centre, and not at all
+    // far from it.
+    let ws = Workstation::new(robot.clone()).unwrap();
+    let block = fulcrum_sim::campaign::scenario_tissue(&ws, &palpation().tissue().unwrap());
+    let lean = |k: usize| {
+        let p = &a.slave[k];
+        let total: f64 = p.iter().sum();
+        (0..TAXELS).map(|i| p[i] * tactile.centre(i / SIDE, i % SIDE).0).sum::<f64>() / total
+    };
+    let (mut towards, mut away, mut far) = (0, 0, 0.0_f64);
+    for &k in &pressed {
+        let dx = block.inclusion_centre[0] - a.tip_x[k];
+        let l = lean(k);
+        if dx.abs() > 4e-3 {
+            far = far.max(l.abs());
+        } else if l.abs() > 2e-5 {
+            if l * dx > 0.0 { towards += 1 } else { away += 1 }
+        }
+    }
+    assert!(towards > 200 && away * 20 < towards, "{towards} cycles lean towards the vessel, {away} away");
+    assert!(far < 1e-9, "far from the vessel the array is symmetric: {far} m");
+    // The log carries both, at the servo rate.
+    let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &Default::default()).unwrap();
+    let out = palpate(&robot, Architecture::PositionForce, &mut rec);
+    let topics = read_topics(&rec.finish().unwrap().into_inner()).unwrap();
+    let array = &topics["/slave/tactile"];
+    match &array.fields["pressure"] {
+        Column::Numbers { width, values } => {
+            assert_eq!(*width, TAXELS);
+            assert!(values.iter().any(|x| *x > 1e3), "kilopascals somewhere");
+        }
+        c => panic!("{c:?}"),
+    }
+    let display = &topics["/master/tactile_display"];
+    assert!(matches!(&display.fields["encoding"], Column::Text(t) if t.iter().all(|e| e.as_deref() == Some("32FC1"))));
+    assert!(array.log_time.len() as u64 > out.summary.cycles / 2, "{} of {}", array.log_time.len(), out.summary.cycles);
+}
