@@ -72,13 +72,10 @@ pub fn run(robot: &Robot, cmd: SafetyCommand) -> Result<(), String> {
 
 fn run_campaign(robot: &Robot, a: &CampaignArgs) -> Result<(), String> {
     let sw = SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?;
-    // The scenarios that touch tissue with the jaws: the campaign places its tissue block, and
-    // does not yet model a needle in it (docs/safety.md).
-    let scenarios: Vec<Scenario> = fulcrum_sim::scenario::BUILT_IN
-        .iter()
-        .map(|(n, _)| Scenario::built_in(n).expect("built in"))
-        .filter(|sc| sc.tissue().is_none_or(|t| t.contact == fulcrum_sim::scenario::Contact::Block))
-        .collect();
+    // Every built-in one-arm scenario, each on its own tissue or on a block under its reach
+    // (`campaign::placed_for`).
+    let scenarios: Vec<Scenario> =
+        fulcrum_sim::scenario::BUILT_IN.iter().map(|(n, _)| Scenario::built_in(n).expect("built in")).collect();
     let mut recordings = Vec::new();
     for p in &a.recording {
         recordings.push(
@@ -110,8 +107,7 @@ fn run_campaign(robot: &Robot, a: &CampaignArgs) -> Result<(), String> {
         .filter_map(|k| summary.results.iter().find(|r| r.fault.kind == *k))
         .map(|r| {
             let sc = scenarios.iter().find(|s| s.name == r.scenario).unwrap_or(&scenarios[0]);
-            let mut w = sw.clone();
-            w.tissue = Some(campaign::tissue_for(&sw, sc));
+            let w = campaign::placed_for(&sw, sc);
             let mut tr = campaign::SafetyTrace::default();
             campaign::run_one(&w, sc, Some(r.fault), Some(r.fault.at + 0.3), 1, Some(&mut tr));
             (r.fault.kind, tr, r.fault.at)
@@ -137,13 +133,15 @@ fn report(s: &CampaignSummary) -> String {
         s.fault_free.len()
     );
     r += &format!(
-        "| quantity | worst | target |\n|---|---|---|\n| detection latency | {:.1} ms | - |\n| time to a safe state | {:.1} ms | - |\n| power cut after the heartbeat timeout | {:.2} ms | <= 2 servo periods (2 ms) |\n| excursion past a boundary | {:.2} mm | <= 2 mm |\n| contact force | {:.2} N | <= {:.2} N (bound + 10 %) |\n| motion of the slave by an attack on the link | {:.3} mm | 0 (refused frames move nothing) |\n\n",
+        "| quantity | worst | target |\n|---|---|---|\n| detection latency | {:.1} ms | - |\n| time to a safe state | {:.1} ms | - |\n| power cut after the heartbeat timeout | {:.2} ms | <= 2 servo periods (2 ms) |\n| excursion past a boundary | {:.2} mm | <= 2 mm |\n| contact force on the tissue | {:.2} N | <= {:.2} N (bound + 10 %) |\n| force on a needle | {:.2} N | <= {:.2} N (bound + 10 %) |\n| motion of the slave by an attack on the link | {:.3} mm | 0 (refused frames move nothing) |\n\n",
         s.worst_detection_ms,
         s.worst_time_to_safe_ms,
         s.worst_cut_after_timeout_ms,
         s.worst_excursion_mm,
         s.worst_contact_force_n,
         1.1 * s.contact_force_bound_n,
+        s.worst_needle_force_n,
+        1.1 * s.needle_force_bound_n,
         s.worst_attack_deviation_mm
     );
     r += "| fault class | injected | detected | worst detection (ms) | worst time to safe (ms) | worst excursion (mm) | answered by |\n|---|---|---|---|---|---|---|\n";

@@ -544,10 +544,19 @@ fn the_fault_campaign_detects_every_fault_without_false_alarms() {
         "worst_time_to_safe_ms",
         "worst_excursion_mm",
         "worst_contact_force_n",
+        "worst_needle_force_n",
+        "needle_force_bound_n",
         "by_class",
     ] {
         assert!(!v[k].is_null(), "{k}");
     }
+    // The needle scenario runs too, its needle through the capsule without a fault, and no
+    // fault pushes it past the limiter's needle bound.
+    let free = v["fault_free"].as_array().unwrap();
+    let needle = free.iter().find(|f| f["scenario"] == "needle").expect("the needle scenario runs fault-free");
+    assert!(needle["contact_force_n"].as_f64().unwrap() > 2.0, "{needle}");
+    let (worst, bound) = (v["worst_needle_force_n"].as_f64().unwrap(), v["needle_force_bound_n"].as_f64().unwrap());
+    assert!(worst < 1.1 * bound, "{worst} N on the needle against its {bound} N bound");
     assert_eq!(v["injected"], 21);
     assert_eq!(v["missed"], 0, "{}", serde_json::to_string_pretty(&v["results"]).unwrap());
     assert_eq!(v["false_alarms"], 0);

@@ -102,10 +102,14 @@ pub struct CampaignSummary {
     pub worst_time_to_safe_ms: f64,
     /// Worst excursion past a boundary (mm).
     pub worst_excursion_mm: f64,
-    /// Worst contact force (N).
+    /// Worst contact force on the tissue block (N).
     pub worst_contact_force_n: f64,
     /// The tissue's force bound (N).
     pub contact_force_bound_n: f64,
+    /// Worst force on a needle driven into tissue (N; 0 when no scenario drives one).
+    pub worst_needle_force_n: f64,
+    /// The force limiter's bound on a needle (N).
+    pub needle_force_bound_n: f64,
     /// Worst time from a heartbeat timeout to the power cut (ms).
     pub worst_cut_after_timeout_ms: f64,
     /// The farthest any attack on the link moved the slave (mm; 0 when no attack was injected).
@@ -168,13 +172,18 @@ pub fn tissue_at_depth(ws: &crate::Workstation, depth: f64) -> TissueDescription
     t
 }
 
-/// The tissue a campaign puts under a scenario: the scenario's own where it places one (palpation
-/// presses on it), else 3 mm beyond its deepest reach ([`tissue_below`], a fault-free run).
-pub fn tissue_for(sw: &SafeWorkstation, sc: &Scenario) -> TissueDescription {
+/// The workstation a campaign runs a scenario on: with the scenario's own tissue where it places
+/// one, the block or a needle in it, and the force limiter's bound for that contact
+/// ([`SafeWorkstation::place`]: palpation presses on its block, the needle scenario drives its
+/// needle); else with the robot file's block 3 mm beyond the scenario's deepest reach
+/// ([`tissue_below`], a fault-free run).
+pub fn placed_for(base: &SafeWorkstation, sc: &Scenario) -> SafeWorkstation {
+    let mut sw = base.clone();
     match sc.tissue() {
-        Some(t) => scenario_tissue(&sw.ws, &t),
-        None => tissue_below(sw, sc, 3e-3),
+        Some(t) => sw.place(Some(t)),
+        None => sw.tissue = Some(tissue_below(base, sc, 3e-3)),
     }
+    sw
 }
 
 /// A scenario's tissue ([`crate::scenario::ScenarioTissue`]): the robot file's block with its
@@ -356,8 +365,7 @@ pub fn campaign(
     let setups: Vec<(SafeWorkstation, &Scenario)> = scenarios
         .par_iter()
         .map(|sc| {
-            let mut sw = base.clone();
-            sw.tissue = Some(tissue_for(base, sc));
+            let sw = placed_for(base, sc);
             tick();
             (sw, sc)
         })
@@ -429,6 +437,14 @@ pub fn campaign(
     }
     let worst = |f: &dyn Fn(&FaultResult) -> f64| results.iter().map(f).fold(0.0, f64::max);
     let detected = results.iter().filter(|r| r.detected).count();
+    // The contact forces by contact: a needle's against its own bound.
+    let needles: Vec<&str> =
+        setups.iter().filter(|(sw, _)| sw.needle.is_some()).map(|(_, sc)| sc.name.as_str()).collect();
+    let largest = |needle: bool| {
+        let faulted = results.iter().filter(|r| needles.contains(&r.scenario.as_str()) == needle);
+        let free_ = free.iter().filter(|f| needles.contains(&f.scenario.as_str()) == needle);
+        faulted.map(|r| r.contact_force_n).chain(free_.map(|f| f.contact_force_n)).fold(0.0, f64::max)
+    };
     CampaignSummary {
         injected: results.len(),
         detected,
@@ -437,9 +453,10 @@ pub fn campaign(
         worst_detection_ms: worst(&|r| r.detection_ms.unwrap_or(0.0)),
         worst_time_to_safe_ms: worst(&|r| r.time_to_safe_ms.unwrap_or(0.0)),
         worst_excursion_mm: worst(&|r| r.excursion_mm),
-        worst_contact_force_n: worst(&|r| r.contact_force_n)
-            .max(free.iter().map(|f| f.contact_force_n).fold(0.0, f64::max)),
+        worst_contact_force_n: largest(false),
         contact_force_bound_n: base.ws.control.force_limit.tissue_bound,
+        worst_needle_force_n: largest(true),
+        needle_force_bound_n: base.ws.control.force_limit.needle_bound,
         worst_cut_after_timeout_ms: worst(&|r| r.cut_after_timeout_ms.unwrap_or(0.0)),
         worst_attack_deviation_mm: worst(&|r| r.deviation_mm.unwrap_or(0.0)),
         by_class,

@@ -409,3 +409,21 @@ fn the_emergency_stop_over_the_link_goes_ahead_of_waiting_presses_and_cuts_the_p
     assert!(!s.powered);
     assert_eq!(s.ws.slave.machine.state, OperatingState::Fault);
 }
+
+#[test]
+fn the_campaign_places_each_scenario_s_own_contact_and_its_bound() {
+    use fulcrum_sim::campaign::placed_for;
+    let base = sw();
+    let fl = base.ws.control.force_limit;
+    // The needle scenario drives its needle, under the limiter's needle bound.
+    let needle = placed_for(&base, &Scenario::built_in("needle").unwrap());
+    assert!(needle.tissue.is_some() && needle.needle.is_some());
+    assert_eq!(needle.limiter.map(|l| l.bound), Some(fl.needle_bound));
+    // Palpation presses on its block; suturing gets a block under its deepest reach; neither
+    // holds a needle, and both are limited at the tissue bound.
+    for name in ["palpation", "suturing"] {
+        let w = placed_for(&base, &Scenario::built_in(name).unwrap());
+        assert!(w.tissue.is_some() && w.needle.is_none(), "{name}");
+        assert_eq!(w.limiter.map(|l| l.bound), Some(fl.tissue_bound), "{name}");
+    }
+}
