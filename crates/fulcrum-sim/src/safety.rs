@@ -957,15 +957,17 @@ impl SlaveStage for SafeWorkstation {
         // contact: no torque about the tip).
         let f = s.contact_vector;
         s.ws.slave.measured_cf = [f.x, f.y, f.z, 0.0, 0.0, 0.0];
+        // The tip's twist, once, for force feedback and for the tactile array's rate.
+        let touching = self.tissue.is_some() && self.needle.is_none() && s.contact_force > 0.0;
+        let twist = (self.ws.control.force_feedback.on() || touching).then(|| self.tip_twist(s));
         if self.ws.control.force_feedback.on() {
-            s.ws.slave.measured_cv = self.tip_twist(s);
+            s.ws.slave.measured_cv = twist.unwrap_or_default();
         }
         // The tactile array, read at the cycle's end as the force sensor is: the block pressing
         // on the jaws' tip. A held needle keeps the tip off the array: it reads nothing.
-        s.ws.slave.tactile = match (&self.tissue, &self.needle) {
-            (Some(tissue), None) if s.contact_force > 0.0 => {
+        s.ws.slave.tactile = match (&self.tissue, twist) {
+            (Some(tissue), Some(v)) if touching => {
                 let n = Vector3::from(tissue.surface_normal).normalize();
-                let v = self.tip_twist(s);
                 let rate = -Vector3::new(v[0], v[1], v[2]).dot(&n);
                 self.ws.plant.description.tactile.read(tissue, &s.tip, rate)
             }

@@ -29,11 +29,8 @@ use fulcrum_kinematics::se3::Se3;
 use fulcrum_kinematics::slave::NewtonOptions;
 use fulcrum_kinematics::{KinematicsError, Robot, SlaveJoints};
 use fulcrum_link::auth::Key;
-use fulcrum_link::message::TAXELS;
-
-// The array the plant reads is the one the feedback carries.
-const _: () = assert!(fulcrum_plant::tactile::TAXELS == TAXELS);
 use fulcrum_link::clock::ClockSync;
+use fulcrum_link::message::TAXELS;
 use fulcrum_link::sim::{SimLink, SimLinkState, SimTransport};
 use fulcrum_link::{
     Direction, Feedback, Frame, LinkDescription, LinkDescriptionError, MasterCommand, Message, Receiver, Rejection,
@@ -45,6 +42,9 @@ use fulcrum_plant::sensors::Calibration;
 use fulcrum_plant::{Plant, PlantError, PlantInput, PlantReadings, PlantState};
 use nalgebra::{Matrix3, Vector3, Vector6};
 use serde::Serialize;
+
+// The array the plant reads is the one the feedback carries.
+const _: () = assert!(fulcrum_plant::tactile::TAXELS == TAXELS);
 
 /// A spell of refused frames of one kind ends after this long without one (s).
 pub const REJECTION_QUIET_S: f64 = 1.0;
@@ -1402,7 +1402,7 @@ impl Workstation {
             let position = self.wave_position(s).or_else(|| self.four_channel_position(s));
             if let Some(out) = self.teleop.step_at(&mut s.slave.teleop, &self.robot.slave, &s.slave.master_cp, position)
             {
-                if position.is_some() && s.slave.wave_position.is_some() {
+                if s.slave.wave_position.is_some() {
                     // What the tool was sent to, not past it: a clamped setpoint holds the waves'
                     // position where it is reachable.
                     s.slave.wave_position = Some(out.g_ft.p);
