@@ -419,7 +419,7 @@ class Workstation:
         """Runs a scenario from the initial state as ``fulcrum sim`` does, with this workstation's
         robot, seed and safety system, and returns the summary (the document of ``fulcrum sim
         --json``); ``log`` writes the run's MCAP log; ``architecture`` ("none", "position-error",
-        "pp", "pf", "tdpa", "wave", "four-channel") is the force feedback's in place of the robot file's, as ``fulcrum sim
+        "pp", "pf", "tdpa", "wave", "four-channel", "supervisory") is the force feedback's in place of the robot file's, as ``fulcrum sim
         --architecture`` (docs/teleoperation.md). The GIL is released while it runs."""
         if duration is not None:
             duration = float(duration)

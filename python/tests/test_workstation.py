@@ -179,6 +179,23 @@ def test_force_feedback_run_matches_the_cli_and_its_log_gives_the_port_energy(cl
         fulcrum.run(duration=0.1, architecture="telepathy")
 
 
+def test_the_supervisory_mode_logs_its_prediction_beside_the_confirmed_pose(tmp_path):
+    log = tmp_path / "supervisory.mcap"
+    got = fulcrum.run(scenario="palpation", architecture="supervisory", log=log)
+    assert got["architecture"] == "supervisory" and got["max_hand_force_n"] == 0.0
+    sv = got["supervisory"]
+    assert sv["goals_sent"] > 50 and sv["prediction_max_mm"] < 1e-6
+    # The lead of the prediction over the confirmed pose, from the log, is the summary's.
+    t = fulcrum.read_log(log)
+
+    def position(topic):
+        return np.stack([t[topic][f"pose.position.{c}"] for c in "xyz"], axis=1)
+
+    lead = np.linalg.norm(position("/master/predicted_cp") - position("/master/confirmed_cp"), axis=1)
+    assert np.sqrt(np.mean(lead**2)) * 1e3 == pytest.approx(sv["lead_rms_mm"], rel=1e-9)
+    assert lead.max() * 1e3 == pytest.approx(sv["lead_max_mm"], rel=1e-9)
+
+
 def test_a_setup_runs_as_fulcrum_sim_setup_runs_it(cli, tmp_path):
     args = ["sim", "--setup", "bimanual", "--scenario", "bimanual-knot-tying", "--duration", "1", "--seed", "4"]
     (expected,) = cli(*args, "--no-log", "--json", "--out", str(tmp_path / "cli"))

@@ -17,10 +17,12 @@ use fulcrum_sim::metrics::unit;
 
 use crate::plot;
 
-/// One colour per architecture with force feedback, in `delay_sweep::ARCHITECTURES` order.
-const ARCHITECTURE_COLOURS: [RGBColor; 6] = [RED, BLUE, GREEN, MAGENTA, CYAN, ORANGE];
+/// One colour per architecture with force feedback, in `delay_sweep::SWEPT` order.
+const ARCHITECTURE_COLOURS: [RGBColor; 7] = [RED, BLUE, GREEN, MAGENTA, CYAN, ORANGE, BROWN];
 /// The sixth colour.
 const ORANGE: RGBColor = RGBColor(255, 127, 14);
+/// The seventh colour.
+const BROWN: RGBColor = RGBColor(140, 86, 75);
 
 #[derive(Subcommand)]
 pub enum ExperimentCommand {
@@ -611,8 +613,8 @@ fn delay_sweep(robot: &Robot, name: &str, args: &ScenarioArgs) -> Result<(), Str
     let c = &args.common;
     let sc = args.scenario(robot, fulcrum_sim::delay_sweep::SCENARIO)?;
     let trips: &[f64] = if c.quick { &[0.0, 70.0, 700.0] } else { &ds::ROUND_TRIPS_MS };
-    let bar = experiment_bar(ds::ARCHITECTURES.len() * ds::TISSUES.len() * trips.len(), c.json);
-    let rows = ds::delay_sweep(robot, &sc, &ds::ARCHITECTURES, trips, |d, _| bar.set_position(d as u64))?;
+    let bar = experiment_bar(ds::SWEPT.len() * ds::TISSUES.len() * trips.len(), c.json);
+    let rows = ds::delay_sweep(robot, &sc, &ds::SWEPT, trips, |d, _| bar.set_position(d as u64))?;
     bar.finish_and_clear();
     let doc = json!({ "robot": name, "scenario": sc.name, "rows": rows });
     let mut files = write(c, "delay-sweep", &doc, Some(&DelaySweepFigure(&rows)))?;

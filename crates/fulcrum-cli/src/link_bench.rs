@@ -167,6 +167,7 @@ fn command(seq: u64) -> Frame {
         clock_offset: 0.0,
         wave: None,
         hand_force: None,
+        goal: None,
     };
     Frame::new(&c.encode()).expect("a command fits a frame")
 }
@@ -189,6 +190,7 @@ fn feedback(seq: u64, acknowledged: u64) -> Frame {
         measured_cf: [0.0; 6],
         wave: [0.0; 3],
         tactile: [0.0; 16],
+        goal_reached: false,
     };
     Frame::new(&f.encode()).expect("a feedback fits a frame")
 }

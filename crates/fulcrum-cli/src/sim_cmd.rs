@@ -48,8 +48,9 @@ pub struct SimArgs {
     /// Fig. 11), pp (position-position: the slave's pose against the master's now), pf
     /// (position-force: the tool's force sensor), tdpa (pf with the time-domain
     /// passivity observer and controller at the hand's port), wave (wave variables) or
-    /// four-channel (Lawrence's: pf and pp to the master, the hand's force to the slave).
-    /// docs/teleoperation.md.
+    /// four-channel (Lawrence's: pf and pp to the master, the hand's force to the slave), or
+    /// supervisory (the supervisory mode for long delays: goals to the slave, the slave's pose
+    /// predicted at the console, nothing rendered). docs/teleoperation.md.
     #[arg(long, value_name = "NAME", value_parser = parse_architecture)]
     architecture: Option<Architecture>,
     /// Length of the motion (s); default: the scenario's own.
@@ -285,6 +286,14 @@ pub fn run(robot: &Robot, robot_given: bool, a: &SimArgs) -> Result<(), String> 
             &a.out.join("forces"),
             (1400, 900),
             &ForceFigure { time: &out.trace.time, ports, title: &format!("{}, {}", sc.name, ff.architecture) },
+        )
+        .map_err(|e| format!("{e} (summary.json, report.md and the log were written to {})", a.out.display()))?;
+    }
+    if let Some(prediction) = &out.trace.prediction {
+        plot::png_and_svg(
+            &a.out.join("supervisory"),
+            (1400, 1200),
+            &PredictionFigure { time: &out.trace.time, prediction, title: &sc.name },
         )
         .map_err(|e| format!("{e} (summary.json, report.md and the log were written to {})", a.out.display()))?;
     }
@@ -578,6 +587,12 @@ fn report(s: &Summary, sc: &Scenario, log: Option<&Path>) -> String {
             ff.passivity_dissipated_j
         );
     }
+    if let Some(sv) = &s.supervisory {
+        r += &format!(
+            "## Supervisory mode (Sec. VI-A)\n\nThe console sent {} goals (`move_cp`); the slave moved to each on its own within its bounds, under the force limiter. The setpoint each command brought the slave to was {:.4} mm RMS ({:.4} mm at most) from where the console had predicted it; the prediction was {:.2} mm RMS ({:.2} mm at most) ahead of the pose the slave had confirmed (`docs/teleoperation.md`).\n\n![Predicted, confirmed and setpoint positions of the tool](supervisory.svg)\n\n",
+            sv.goals_sent, sv.prediction_rms_mm, sv.prediction_max_mm, sv.lead_rms_mm, sv.lead_max_mm
+        );
+    }
     let phases = sc.phases();
     if !phases.is_empty() {
         r += "## Phases\n\n| start (s) | duration (s) | phase | what |\n|---|---|---|---|\n";
@@ -730,6 +745,56 @@ impl plot::Figure for ForceFigure<'_> {
         )?;
         for run in plot::finite_runs(&energy) {
             chart.draw_series(LineSeries::new(run.iter().copied(), BLACK.stroke_width(2))).map_err(plot::err)?;
+        }
+        Ok(())
+    }
+}
+
+/// The supervisory mode: the tool's position per axis as the console predicted it, as the slave
+/// confirmed it, and the slave's setpoint.
+pub struct PredictionFigure<'a> {
+    /// Time of each cycle (s).
+    pub time: &'a [f64],
+    /// The positions.
+    pub prediction: &'a fulcrum_sim::metrics::PredictionTrace,
+    /// Title.
+    pub title: &'a str,
+}
+
+impl plot::Figure for PredictionFigure<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        let root = root.titled(&format!("Supervisory mode: {}", self.title), ("sans-serif", 26)).map_err(plot::err)?;
+        let panels = root.split_evenly((3, 1));
+        let p = &self.prediction.positions;
+        let n = self.time.len().min(p.len());
+        let step = (n / 3000).max(1);
+        let (t0, t1) = (self.time.first().copied().unwrap_or(0.0), self.time.last().copied().unwrap_or(1.0).max(1e-3));
+        for (axis, panel) in ["x", "y", "z"].iter().zip(panels.iter()) {
+            let k = usize::from(axis.as_bytes()[0] - b'x');
+            let series = |which: usize| -> Vec<(f64, f64)> {
+                (0..n).step_by(step).map(|i| (self.time[i], p[i][which][k] * 1e3)).collect()
+            };
+            let (predicted, confirmed, setpoint) = (series(0), series(1), series(2));
+            let (lo, hi) = predicted
+                .iter()
+                .chain(&confirmed)
+                .chain(&setpoint)
+                .map(|x| x.1)
+                .filter(|x| x.is_finite())
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| (l.min(x), h.max(x)));
+            let (lo, hi) = if lo <= hi { (lo, hi) } else { (0.0, 1.0) };
+            let pad = ((hi - lo) * 0.08).max(1e-3);
+            let caption = format!(
+                "tool {axis} in F (mm): predicted by the console (red), confirmed by the slave (blue), setpoint (black)"
+            );
+            let mut chart = plot::time_panel(panel, caption, t0..t1, (lo - pad)..(hi + pad))?;
+            for (data, colour, width) in [(&setpoint, BLACK, 1), (&confirmed, BLUE, 2), (&predicted, RED, 1)] {
+                for run in plot::finite_runs(data) {
+                    chart
+                        .draw_series(LineSeries::new(run.iter().copied(), colour.stroke_width(width)))
+                        .map_err(plot::err)?;
+                }
+            }
         }
         Ok(())
     }

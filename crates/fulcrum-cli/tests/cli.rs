@@ -341,6 +341,15 @@ fn sim_palpates_with_force_feedback_and_refuses_an_unknown_architecture() {
     assert!(t["min_master_port_energy_j"].as_f64().unwrap() >= -1e-9, "{t}");
     let p = delayed("pf");
     assert!(p["min_master_port_energy_j"].as_f64().unwrap() < -1e-4, "{p}");
+    // The supervisory mode sends goals, renders nothing, and says how well it predicted.
+    let s = delayed("supervisory");
+    assert_eq!(s["architecture"], "supervisory");
+    assert_eq!(s["max_hand_force_n"].as_f64(), Some(0.0), "{s}");
+    let sup = &s["supervisory"];
+    assert!(sup["goals_sent"].as_u64().unwrap() > 50, "{s}");
+    for k in ["prediction_rms_mm", "prediction_max_mm", "lead_rms_mm", "lead_max_mm"] {
+        assert!(sup[k].as_f64().is_some_and(|x| x >= 0.0), "{k}: {s}");
+    }
     for f in ["forces.png", "forces.svg", "report.md", "run.mcap"] {
         assert!(dir.join(f).exists(), "{f}");
     }
@@ -367,7 +376,7 @@ fn the_delay_sweep_experiment_writes_its_rows_and_plot() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     let rows = v["rows"].as_array().unwrap();
-    assert_eq!(rows.len(), 36, "six architectures, two tissues, three round trips");
+    assert_eq!(rows.len(), 42, "six architectures and the supervisory mode, two tissues, three round trips");
     for r in rows {
         for k in [
             "position_rms_mm",

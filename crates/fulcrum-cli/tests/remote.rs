@@ -466,6 +466,7 @@ fn forged(seq: u64, time: f64) -> fulcrum_link::Frame {
         clock_offset: 0.0,
         wave: None,
         hand_force: None,
+        goal: None,
     };
     fulcrum_link::Frame::new(&c.encode()).unwrap()
 }

@@ -60,11 +60,17 @@ pub enum Architecture {
     /// the local force feedback of Hashtrudi-Zaad and Salcudean 2002; [`ForceAdmittance`]).
     #[serde(rename = "four-channel")]
     FourChannel,
+    /// The supervisory mode for long delays (Sec. VI-A; [`crate::supervisory`]): the master sends
+    /// goals (CRTK `move_cp`: the handle's pose every `supervisory_period`), the slave moves to
+    /// each on its own at bounded speeds under its force limiter, and the master predicts the
+    /// tool's pose beside the one the slave confirms. Nothing is rendered on the hand.
+    #[serde(rename = "supervisory")]
+    Supervisory,
 }
 
 impl Architecture {
     /// Every architecture, by its name in the robot file and on the command line.
-    pub const ALL: [(&'static str, Architecture); 7] = [
+    pub const ALL: [(&'static str, Architecture); 8] = [
         ("none", Self::None),
         ("position-error", Self::PositionError),
         ("pp", Self::PositionPosition),
@@ -72,11 +78,18 @@ impl Architecture {
         ("tdpa", Self::Tdpa),
         ("wave", Self::Wave),
         ("four-channel", Self::FourChannel),
+        ("supervisory", Self::Supervisory),
     ];
 
     /// Its name in the robot file and on the command line.
     pub fn name(self) -> &'static str {
         Self::ALL.iter().find(|(_, a)| *a == self).map_or("none", |(n, _)| n)
+    }
+
+    /// Whether the master renders a force on the hand: every architecture but `none` and the
+    /// supervisory mode, whose hand is out of the loop.
+    pub fn renders(self) -> bool {
+        !matches!(self, Self::None | Self::Supervisory)
     }
 
     /// The architecture of a name; `None` when there is no such name.
@@ -134,6 +147,28 @@ pub struct ForceFeedbackDescription {
     /// time constant `b_c / k_c` in free motion.
     #[serde(default = "default_four_channel_damping")]
     pub four_channel_damping: f64,
+    /// `supervisory`: the time between the goals the master sends (s): the handle's pose is
+    /// taken as the next goal this often while the clutch is pressed.
+    #[serde(default = "default_supervisory_period")]
+    pub supervisory_period: f64,
+    /// `supervisory`: the slave's largest tool-tip speed on the way to a goal (m/s, slave side).
+    #[serde(default = "default_supervisory_speed")]
+    pub supervisory_speed: f64,
+    /// `supervisory`: the slave's largest rate of turn on the way to a goal (rad/s).
+    #[serde(default = "default_supervisory_turn_rate")]
+    pub supervisory_turn_rate: f64,
+}
+
+fn default_supervisory_period() -> f64 {
+    0.1
+}
+
+fn default_supervisory_speed() -> f64 {
+    0.05
+}
+
+fn default_supervisory_turn_rate() -> f64 {
+    3.0
 }
 
 fn default_four_channel_stiffness() -> f64 {
@@ -173,6 +208,9 @@ impl Default for ForceFeedbackDescription {
             wave_drift_gain: 0.0,
             four_channel_stiffness: default_four_channel_stiffness(),
             four_channel_damping: default_four_channel_damping(),
+            supervisory_period: default_supervisory_period(),
+            supervisory_speed: default_supervisory_speed(),
+            supervisory_turn_rate: default_supervisory_turn_rate(),
         }
     }
 }
@@ -204,6 +242,9 @@ impl ForceFeedbackDescription {
             ("wave_drift_gain", self.wave_drift_gain, true),
             ("four_channel_stiffness", self.four_channel_stiffness, false),
             ("four_channel_damping", self.four_channel_damping, false),
+            ("supervisory_period", self.supervisory_period, false),
+            ("supervisory_speed", self.supervisory_speed, false),
+            ("supervisory_turn_rate", self.supervisory_turn_rate, false),
         ] {
             let ok = value.is_finite() && (value > 0.0 || (zero_ok && value == 0.0));
             if !ok {
@@ -229,8 +270,9 @@ impl ForceFeedbackDescription {
     /// A pose or reading that is not finite gives no wrench.
     pub fn slave_wrench(&self, measured: &Se3, setpoint: &Se3, sensed: &Wrench6) -> Wrench6 {
         let w = match self.architecture {
-            // Wave variables render from the waves ([`WaveTransform`]), not from a wrench.
-            Architecture::None | Architecture::Wave => [0.0; 6],
+            // Wave variables render from the waves ([`WaveTransform`]), not from a wrench; the
+            // supervisory mode renders nothing.
+            Architecture::None | Architecture::Wave | Architecture::Supervisory => [0.0; 6],
             Architecture::PositionForce | Architecture::Tdpa => *sensed,
             Architecture::PositionError | Architecture::PositionPosition => self.spring(measured, setpoint),
             Architecture::FourChannel => {

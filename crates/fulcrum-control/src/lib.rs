@@ -12,6 +12,8 @@
 //!   the linear joints).
 //! - [`state`]: the operating states of CRTK (DISABLED, ENABLED, PAUSED, FAULT), homing, and the
 //!   refusals of commands that do not apply.
+//! - [`supervisory`]: the supervisory mode's motion to a goal (`move_cp`), the slave's and the
+//!   master's phantom's.
 //! - [`teleop`]: the master-to-slave mapping: alignment, motion scaling, clutch, orientation
 //!   alignment before engaging, and the clamping of unreachable setpoints.
 
@@ -21,6 +23,7 @@ pub mod force_limit;
 pub mod pid;
 pub mod servo;
 pub mod state;
+pub mod supervisory;
 pub mod teleop;
 
 pub use description::{ControlDescription, ControlDescriptionError};

@@ -130,9 +130,24 @@ impl TeleopConfig {
         handle: &Se3,
         position: Option<Vector3<f64>>,
     ) -> Option<TeleopOutput> {
-        let (last_pose, last_joints) = s.last?;
         let p = position.or_else(|| self.mapped_position(s, handle))?;
         let target = Se3::new(self.desired_orientation(handle) * s.orientation_offset, p);
+        self.servo_to(s, slave, &target)
+    }
+
+    /// The tool pose the handle maps to (fulcrum frame), while engaged: the mapped position and
+    /// the handle's orientation with the offset accepted at engagement.
+    pub fn mapped_pose(&self, s: &TeleopState, handle: &Se3) -> Option<Se3> {
+        let p = self.mapped_position(s, handle)?;
+        Some(Se3::new(self.desired_orientation(handle) * s.orientation_offset, p))
+    }
+
+    /// The setpoint for a tool pose `target` (fulcrum frame), while engaged: its joints, or the
+    /// farthest reachable pose on the way to it from the last setpoint, reported as clamped.
+    pub fn servo_to(&self, s: &mut TeleopState, slave: &SlaveModel, target: &Se3) -> Option<TeleopOutput> {
+        s.anchors?;
+        let (last_pose, last_joints) = s.last?;
+        let target = *target;
         match slave.ik(&target, Some(&last_joints)) {
             Ok(ik) => {
                 s.last = Some((target, ik.joints));

@@ -9,14 +9,14 @@
 //! repeats until the feedback says it was applied: a lost message delays a press, never loses it
 //! or applies it twice.
 //!
-//! Encoding, version 7, little-endian, fixed layout (`docs/link.md`):
+//! Encoding, version 8, little-endian, fixed layout (`docs/link.md`):
 //!
 //! | bytes | command (`servo_cp`, 176 bytes) | feedback (448 bytes) |
 //! |---|---|---|
 //! | 0 | magic `0xF1` | magic |
-//! | 1 | version `7` | version |
+//! | 1 | version `8` | version |
 //! | 2 | kind `1` | kind `2` |
-//! | 3 | flags: bit 0 clutch engaged, 1 wave variables, 2 four channels (not with bit 1) | flags: bit 0 homed, 1 busy, 2 teleoperation engaged |
+//! | 3 | flags: bit 0 clutch engaged, 1 wave variables, 2 four channels, 3 the pose is a `move_cp` goal (at most one of 1, 2, 3) | flags: bit 0 homed, 1 busy, 2 teleoperation engaged, 3 the goal of the last command taken reached |
 //! | 4..12 | sequence number (u64) | sequence number |
 //! | 12..20 | send time (f64, s) | send time |
 //! | 20..116 | handle pose: `p` (3 f64, m), then `R` row by row (9 f64) | 20..28: last command sequence received (u64) |
@@ -24,7 +24,7 @@
 //! | 124..132 | session (u64, drawn when the master side starts) | 32..128: `measured_cp`, 128..224: `setpoint_cp` (as the handle pose) |
 //! | 132..144 | 132: operator's request (0 none, 1 enable, 2 disable, 3 pause, 4 resume, 5 home, 6 unhome, 7 emergency stop); 133..136 zero; 136..144: its number (u64) | 224..232: the last request number applied (u64) |
 //! | 144.. | 144..152: the master's estimate of the slave's clock less its own (f64, s; [`crate::clock`]) | 232..240: the send time of the last authentic command, accepted or not, as it carried it; 240..248: when the slave took it, on its clock (f64, s; both 0 before any) |
-//! | 152.. | 152..176: the wave `u` (3 f64, sqrt(W)) under flag 1, the hand's force on the handle (3 f64, N, master base frame) under flag 2; zero under neither | 248..296: `measured_cf` (6 f64: N, N m); 296..320: the wave `v` (3 f64); 320..448: the tactile array (16 f64, Pa, row by row) |
+//! | 152.. | 152..176: the wave `u` (3 f64, sqrt(W)) under flag 1, the hand's force on the handle (3 f64, N, master base frame) under flag 2; under flag 3 152..160 the goal's number (u64, from 1) and 160..176 zero; zero under none | 248..296: `measured_cf` (6 f64: N, N m); 296..320: the wave `v` (3 f64); 320..448: the tactile array (16 f64, Pa, row by row) |
 //!
 //! The slave also publishes, for other tools, three CRTK reports (sealed as the feedback, on the
 //! slave's sequence numbers):
@@ -46,7 +46,7 @@ use nalgebra::{Matrix3, Vector3};
 /// The first byte of every frame.
 pub const MAGIC: u8 = 0xF1;
 /// The encoding's version.
-pub const VERSION: u8 = 7;
+pub const VERSION: u8 = 8;
 /// The kind byte of a `servo_cp` command.
 pub const KIND_SERVO_CP: u8 = 1;
 /// The kind byte of the slave's feedback.
@@ -104,6 +104,11 @@ pub struct MasterCommand {
     /// four channels (flag bit 2 clear). Shares its bytes with the wave: a command carries at
     /// most one of them.
     pub hand_force: Option<[f64; 3]>,
+    /// The supervisory mode: `Some(n)` when `servo_cp` is not a pose to follow but goal number
+    /// `n` (from 1) of a CRTK `move_cp`, which the slave moves to on its own
+    /// (`fulcrum_control::supervisory`); `None` otherwise (flag bit 3 clear). Shares its bytes
+    /// with the wave and the hand's force.
+    pub goal: Option<u64>,
 }
 
 /// An operator's button on the console: a CRTK `state_command`.
@@ -203,6 +208,9 @@ pub struct Feedback {
     /// The tactile array at the jaws' tip: each taxel's pressure, row by row (Pa;
     /// `fulcrum_plant::tactile`), zero out of contact; what the console's tactile display shows.
     pub tactile: [f64; TAXELS],
+    /// The supervisory mode: the slave's setpoint has reached the goal of the last command it
+    /// took (flag bit 3).
+    pub goal_reached: bool,
 }
 
 /// Taxels of the tactile array the feedback carries (four by four).
@@ -424,7 +432,11 @@ impl MasterCommand {
         // A command of both kinds is not made by this side; the wave wins, as the decoder would
         // refuse the two flags together.
         let hand = self.hand_force.filter(|_| self.wave.is_none());
-        let flags = u8::from(self.engage) | (u8::from(self.wave.is_some()) << 1) | (u8::from(hand.is_some()) << 2);
+        let goal = self.goal.filter(|_| self.wave.is_none() && hand.is_none());
+        let flags = u8::from(self.engage)
+            | (u8::from(self.wave.is_some()) << 1)
+            | (u8::from(hand.is_some()) << 2)
+            | (u8::from(goal.is_some()) << 3);
         head(&mut b, KIND_SERVO_CP, flags, self.seq, self.time);
         put_pose(&mut b, 20, &self.servo_cp);
         put_f64(&mut b, 116, self.grip);
@@ -437,6 +449,9 @@ impl MasterCommand {
         for (k, x) in self.wave.or(hand).unwrap_or_default().iter().enumerate() {
             put_f64(&mut b, 152 + 8 * k, *x);
         }
+        if let Some(n) = goal {
+            b[152..160].copy_from_slice(&n.to_le_bytes());
+        }
         b
     }
 }
@@ -445,7 +460,8 @@ impl Feedback {
     /// The feedback's frame.
     pub fn encode(&self) -> [u8; FEEDBACK_LEN] {
         let mut b = [0; FEEDBACK_LEN];
-        head(&mut b, KIND_FEEDBACK, state_flags(self.is_homed, self.is_busy, self.teleop_engaged), self.seq, self.time);
+        let flags = state_flags(self.is_homed, self.is_busy, self.teleop_engaged) | u8::from(self.goal_reached) << 3;
+        head(&mut b, KIND_FEEDBACK, flags, self.seq, self.time);
         b[20..28].copy_from_slice(&self.acknowledged.to_le_bytes());
         b[28] = state_code(self.state);
         b[29] = self.engage_refusals;
@@ -485,12 +501,21 @@ impl Message {
         match b[2] {
             KIND_SERVO_CP => {
                 head(COMMAND_LEN, "servo_cp")?;
-                if b[3] > 7 || b[3] & 6 == 6 {
+                // At most one of the wave, the hand's force and the goal.
+                if b[3] > 15 || (b[3] >> 1).count_ones() > 1 {
                     return Err(DecodeError::Reserved(3));
                 }
-                if b[3] & 6 == 0 && b[152..176] != [0; 24] {
+                if b[3] & 14 == 0 && b[152..176] != [0; 24] {
                     return Err(DecodeError::Reserved(152));
                 }
+                let goal = if b[3] & 8 != 0 {
+                    if b[160..176] != [0; 16] {
+                        return Err(DecodeError::Reserved(160));
+                    }
+                    Some(Some(u64_at(b, 152)).filter(|n| *n > 0).ok_or(DecodeError::Reserved(152))?)
+                } else {
+                    None
+                };
                 if b[133..136] != [0; 3] {
                     return Err(DecodeError::Reserved(133));
                 }
@@ -518,11 +543,12 @@ impl Message {
                     } else {
                         None
                     },
+                    goal,
                 }))
             }
             KIND_FEEDBACK => {
                 head(FEEDBACK_LEN, "feedback")?;
-                if b[3] > 7 {
+                if b[3] > 15 {
                     return Err(DecodeError::Reserved(3));
                 }
                 let state = state_of(b[28], 28)?;
@@ -558,6 +584,7 @@ impl Message {
                         }
                         p
                     },
+                    goal_reached: b[3] & 8 != 0,
                 }))
             }
             KIND_MEASURED_JS => {

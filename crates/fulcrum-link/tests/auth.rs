@@ -18,6 +18,7 @@ fn frame(seq: u64, time: f64) -> Frame {
         clock_offset: 0.0,
         wave: None,
         hand_force: None,
+        goal: None,
     };
     Frame::new(&c.encode()).unwrap()
 }

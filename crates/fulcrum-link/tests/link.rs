@@ -26,6 +26,7 @@ fn command(seq: u64, time: f64) -> MasterCommand {
         clock_offset: 0.0,
         wave: None,
         hand_force: None,
+        goal: None,
     }
 }
 
@@ -47,6 +48,7 @@ fn feedback() -> Feedback {
         measured_cf: [0.5, -0.25, -1.0, 0.0, 0.01, 0.0],
         wave: [0.125, -0.5, 2.0],
         tactile: std::array::from_fn(|k| 1000.0 * k as f64),
+        goal_reached: true,
     }
 }
 
@@ -55,7 +57,7 @@ fn messages_round_trip_bit_for_bit_in_their_documented_sizes() {
     let c = MasterCommand { clock_offset: -0.25, ..command(42, 0.123) };
     let b = c.encode();
     assert_eq!(b.len(), COMMAND_LEN);
-    assert_eq!(&b[..4], &[0xF1, 7, 1, 1]);
+    assert_eq!(&b[..4], &[0xF1, 8, 1, 1]);
     assert_eq!(f64::from_le_bytes(b[144..152].try_into().unwrap()), -0.25);
     assert_eq!(&b[152..176], &[0; 24], "no wave but under wave variables");
     assert_eq!(u64::from_le_bytes(b[4..12].try_into().unwrap()), 42);
@@ -79,13 +81,28 @@ fn messages_round_trip_bit_for_bit_in_their_documented_sizes() {
     let mut bad = bh;
     bad[3] = 0b111;
     assert_eq!(Message::decode(&bad), Err(DecodeError::Reserved(3)));
+    // A supervisory master's goal: its number in the same bytes under flag bit 3, the rest zero;
+    // goal 0, a goal with another channel's flag, and bytes past the number are refused.
+    let g = MasterCommand { goal: Some(17), ..c };
+    let bg = g.encode();
+    assert_eq!(bg[3], 0b1001);
+    assert_eq!(u64::from_le_bytes(bg[152..160].try_into().unwrap()), 17);
+    assert_eq!(Message::decode(&bg), Ok(Message::Command(g)));
     let mut bad = b;
     bad[3] = 0b1001;
-    assert!(Message::decode(&bad).is_err());
+    assert_eq!(Message::decode(&bad), Err(DecodeError::Reserved(152)), "goal 0");
+    for flags in [0b1011, 0b1101, 0b1_0001] {
+        let mut bad = bg;
+        bad[3] = flags;
+        assert_eq!(Message::decode(&bad), Err(DecodeError::Reserved(3)), "flags {flags:#b}");
+    }
+    let mut bad = bg;
+    bad[170] = 1;
+    assert_eq!(Message::decode(&bad), Err(DecodeError::Reserved(160)));
     let f = feedback();
     let b = f.encode();
     assert_eq!(b.len(), FEEDBACK_LEN);
-    assert_eq!((b[2], b[3], b[28], b[29]), (2, 0b001, 2, 3));
+    assert_eq!((b[2], b[3], b[28], b[29]), (2, 0b1001, 2, 3), "homed, the goal reached");
     assert_eq!(f64::from_le_bytes(b[264..272].try_into().unwrap()), -1.0);
     assert_eq!(f64::from_le_bytes(b[304..312].try_into().unwrap()), -0.5);
     // The tactile array from byte 320, taxel by taxel.
@@ -158,7 +175,7 @@ fn a_bad_frame_is_refused_with_its_reason() {
     x[2] = 9;
     assert_eq!(Message::decode(&x), Err(DecodeError::Kind(9)));
     let mut x = b;
-    x[3] = 8;
+    x[3] = 16;
     assert_eq!(Message::decode(&x), Err(DecodeError::Reserved(3)));
     let mut x = b;
     x[3] = 6;
@@ -210,7 +227,7 @@ proptest! {
         use fulcrum_link::{StateCommand as B, StateRequest};
         let buttons = [B::Enable, B::Disable, B::Pause, B::Resume, B::Home, B::Unhome];
         let request = buttons.get(button).map(|&command| StateRequest { command, number });
-        let c = MasterCommand { seq, time, servo_cp: pose(a), grip, engage, session: seq ^ 5, request, clock_offset: a, wave: engage.then_some([a, -a, 2.0 * a]), hand_force: (!engage).then_some([2.0 * a, a, -a]) };
+        let c = MasterCommand { seq, time, servo_cp: pose(a), grip, engage, session: seq ^ 5, request, clock_offset: a, wave: engage.then_some([a, -a, 2.0 * a]), hand_force: (!engage).then_some([2.0 * a, a, -a]), goal: None };
         prop_assert_eq!(Message::decode(&c.encode()), Ok(Message::Command(c)));
     }
 }

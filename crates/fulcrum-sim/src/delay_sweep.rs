@@ -15,7 +15,8 @@ use crate::scenario::Scenario;
 /// The round trips of the sweep (ms).
 pub const ROUND_TRIPS_MS: [f64; 8] = [0.0, 10.0, 35.0, 70.0, 150.0, 300.0, 500.0, 700.0];
 
-/// The architectures swept: every one with force feedback.
+/// Every architecture that renders a force on the hand: what the palpation, needle and
+/// transparency experiments compare.
 pub const ARCHITECTURES: [Architecture; 6] = [
     Architecture::PositionError,
     Architecture::PositionPosition,
@@ -23,6 +24,18 @@ pub const ARCHITECTURES: [Architecture; 6] = [
     Architecture::Tdpa,
     Architecture::Wave,
     Architecture::FourChannel,
+];
+
+/// The architectures the delay sweep runs: those of [`ARCHITECTURES`] and the supervisory mode,
+/// which renders nothing but is what Sec. VI-A proposes for long delays.
+pub const SWEPT: [Architecture; 7] = [
+    Architecture::PositionError,
+    Architecture::PositionPosition,
+    Architecture::PositionForce,
+    Architecture::Tdpa,
+    Architecture::Wave,
+    Architecture::FourChannel,
+    Architecture::Supervisory,
 ];
 
 /// The tissues: a name and the cited set of `plant.environment.tissue.contact.material` (the

@@ -29,6 +29,61 @@ pub struct Trace {
     pub engaged: Vec<bool>,
     /// Force feedback's signals, in a run with force feedback.
     pub ports: Option<PortTrace>,
+    /// The supervisory mode's prediction, in a run of it.
+    pub prediction: Option<PredictionTrace>,
+}
+
+/// What a run of the supervisory mode measures of the console's prediction
+/// (`fulcrum_control::supervisory`): when the slave takes a command, how far its new setpoint is
+/// from the pose the console predicted for it when it sent that command; and every cycle, how far
+/// the prediction is ahead of the pose the slave last confirmed (its `measured_cp` in the feedback).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PredictionTrace {
+    /// The console's prediction as each of its recent commands was sent: (sequence, tool position).
+    pub predicted: std::collections::VecDeque<(u64, nalgebra::Vector3<f64>)>,
+    /// The last command the slave had taken.
+    pub taken: Option<u64>,
+    /// The prediction's error (m), once per command the slave took while engaged with a
+    /// prediction for it.
+    pub errors: Vec<f64>,
+    /// The prediction's lead over the confirmed pose (m), each cycle with both.
+    pub leads: Vec<f64>,
+    /// Each cycle: the predicted position, the confirmed one and the slave's setpoint (F, m;
+    /// NaN where there is none), for the plot.
+    pub positions: Vec<[[f64; 3]; 3]>,
+}
+
+impl PredictionTrace {
+    /// Commands remembered: two seconds at 1 kHz, as the master side remembers them.
+    pub const REMEMBERED: usize = 2048;
+
+    /// One cycle: the console's last command `sent` with its prediction and the pose confirmed,
+    /// and the slave's last command taken with its setpoint while it moves to a goal.
+    pub fn push(
+        &mut self,
+        sent: (u64, Option<nalgebra::Vector3<f64>>, Option<nalgebra::Vector3<f64>>),
+        taken: (Option<u64>, Option<nalgebra::Vector3<f64>>),
+    ) {
+        let (seq, predicted, confirmed) = sent;
+        let xyz = |v: Option<nalgebra::Vector3<f64>>| v.map_or([f64::NAN; 3], |v| [v.x, v.y, v.z]);
+        self.positions.push([xyz(predicted), xyz(confirmed), xyz(taken.1)]);
+        if let Some(p) = predicted {
+            if self.predicted.len() == Self::REMEMBERED {
+                self.predicted.pop_front();
+            }
+            self.predicted.push_back((seq, p));
+            if let Some(c) = confirmed {
+                self.leads.push((p - c).norm());
+            }
+        }
+        if let (Some(k), Some(setpoint)) = taken
+            && self.taken != Some(k)
+            && let Some((_, p)) = self.predicted.iter().rev().find(|(s, _)| *s == k)
+        {
+            self.errors.push((p - setpoint).norm());
+        }
+        self.taken = taken.0;
+    }
 }
 
 /// What a force-feedback run measures every cycle: the force on the hand and on the tissue, and

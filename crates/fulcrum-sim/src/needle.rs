@@ -198,8 +198,11 @@ pub fn insert(
     delay_ms: f64,
 ) -> Result<NeedleRow, String> {
     let session = crate::delay_sweep::round_trip_session(architecture, delay_ms)?;
-    if architecture == Architecture::None {
-        return Err("the needle experiment needs force feedback: architecture `none` renders nothing to feel".into());
+    if !architecture.renders() {
+        return Err(format!(
+            "the needle experiment needs force feedback: architecture `{}` renders nothing to feel",
+            architecture.name()
+        ));
     }
     let placed = scenario.tissue().filter(|t| t.contact == Contact::Needle).ok_or_else(|| {
         format!("scenario `{}` drives no needle: its `[tissue]` needs `contact = \"needle\"`", scenario.name)

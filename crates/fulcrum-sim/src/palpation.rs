@@ -216,8 +216,11 @@ pub fn palpate(
     delay_ms: f64,
 ) -> Result<PalpationRow, String> {
     let session = crate::delay_sweep::round_trip_session(architecture, delay_ms)?;
-    if architecture == Architecture::None {
-        return Err("palpation needs force feedback: architecture `none` renders nothing to feel".into());
+    if !architecture.renders() {
+        return Err(format!(
+            "palpation needs force feedback: architecture `{}` renders nothing to feel",
+            architecture.name()
+        ));
     }
     let tissue =
         scenario.tissue().ok_or_else(|| format!("scenario `{}` places no tissue to palpate", scenario.name))?;

@@ -619,6 +619,9 @@ struct ArmLog {
     /// The tactile channels (`/slave/tactile`, `/master/tactile_display`), added at the first
     /// cycle in which either reads a pressure.
     tactile: Option<[u16; 2]>,
+    /// The supervisory mode's channels (`/master/predicted_cp`, `/master/confirmed_cp`), added
+    /// at the first cycle with a prediction.
+    supervisory: Option<[u16; 2]>,
     /// Where the arm's frames sit in a setup's shared frames ([`McapRecorder::place_arm`]).
     placement: Option<(Se3, Se3)>,
     /// The 3D frames' prefix: empty for a one-arm log, `arm1/` in a setup's.
@@ -635,6 +638,8 @@ pub struct McapRecorder<W: Write + Seek + Send + 'static> {
     sequence: u32,
     /// The twist and wrench schemas, added with the first force-feedback channels.
     port_schemas: Option<(u16, u16)>,
+    /// The pose schema (`foxglove.PoseInFrame`).
+    pose_schema: u16,
 }
 
 /// One arm's recorder in a log of several ([`McapRecorder::arm`]).
@@ -686,11 +691,20 @@ impl<W: Write + Seek + Send + 'static> McapRecorder<W> {
                 scene: add(scene_id, "/scene")?,
             };
             let frames = if name.is_empty() { String::new() } else { format!("{name}/") };
-            arms.push(ArmLog { prefix, ch, previous: None, ports: None, tactile: None, placement: None, frames });
+            arms.push(ArmLog {
+                prefix,
+                ch,
+                previous: None,
+                ports: None,
+                tactile: None,
+                supervisory: None,
+                placement: None,
+                frames,
+            });
         }
         writer.write_metadata(&mcap::records::Metadata { name: "fulcrum.run".into(), metadata: metadata.clone() })?;
         let writer = LogWriter::spawn(writer, QueueFull::Wait)?;
-        Ok(Self { writer, arms, sequence: 0, port_schemas: None })
+        Ok(Self { writer, arms, sequence: 0, port_schemas: None, pose_schema: pose_id })
     }
 
     /// What the loop does when the writer's queue is full: wait (the default, a simulation's
@@ -771,6 +785,23 @@ impl<W: Write + Seek + Send + 'static> McapRecorder<W> {
             ])
         })??;
         self.arms[k].tactile = Some(c);
+        Ok(c)
+    }
+
+    /// Arm `k`'s supervisory channels, added the first time.
+    fn supervisory_channels(&mut self, k: usize) -> Result<[u16; 2], RecordError> {
+        if let Some(c) = self.arms[k].supervisory {
+            return Ok(c);
+        }
+        let (prefix, pose) = (self.arms[k].prefix.clone(), self.pose_schema);
+        let c = self.writer.call(move |w| -> Result<_, mcap::McapError> {
+            let none = BTreeMap::new();
+            Ok([
+                w.add_channel(pose, &format!("{prefix}/master/predicted_cp"), "json", &none)?,
+                w.add_channel(pose, &format!("{prefix}/master/confirmed_cp"), "json", &none)?,
+            ])
+        })??;
+        self.arms[k].supervisory = Some(c);
         Ok(c)
     }
 
@@ -898,6 +929,11 @@ impl<W: Write + Seek + Send + 'static> Recorder for ArmRecorder<'_, W> {
             log_.put(scf, ns, &wrench("master_base", &s.master.servo_cf))?;
             log_.put(scv, ns, &twist("fulcrum", &s.slave.measured_cv))?;
             log_.put(mcf, ns, &wrench("fulcrum", &s.slave.measured_cf))?;
+        }
+        if let (Some(predicted), Some(fb)) = (s.master.predicted_cp, &s.master.feedback) {
+            let [p, c] = log_.supervisory_channels(arm)?;
+            log_.put(p, ns, &PoseMsg { timestamp: t, frame_id: "fulcrum", pose: pose(&predicted) })?;
+            log_.put(c, ns, &PoseMsg { timestamp: t, frame_id: "fulcrum", pose: pose(&fb.measured_cp) })?;
         }
         let touched = |p: &[f64]| p.iter().any(|x| *x != 0.0);
         if log_.arms[arm].tactile.is_some() || touched(&s.slave.tactile) || touched(&s.master.tactile_display) {

@@ -132,6 +132,26 @@ pub struct Summary {
     /// Force feedback, in a run with it: its fields sit at the summary's top level.
     #[serde(flatten, skip_serializing_if = "Option::is_none")]
     pub force_feedback: Option<ForceFeedbackSummary>,
+    /// The supervisory mode, in a run of it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub supervisory: Option<SupervisorySummary>,
+}
+
+/// A run of the supervisory mode in the summary (`docs/teleoperation.md`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct SupervisorySummary {
+    /// Goals the console sent (`move_cp`).
+    pub goals_sent: u64,
+    /// RMS over the commands the slave took while engaged of the distance between the setpoint
+    /// it reached and the position the console had predicted for it (mm).
+    pub prediction_rms_mm: f64,
+    /// The largest such distance (mm).
+    pub prediction_max_mm: f64,
+    /// RMS over the cycles of the distance by which the predicted position was ahead of the
+    /// position the slave had confirmed (mm): what the prediction shows that the delay hides.
+    pub lead_rms_mm: f64,
+    /// The largest such distance (mm).
+    pub lead_max_mm: f64,
 }
 
 impl Summary {
@@ -486,6 +506,9 @@ pub(crate) fn new_trace(ws: &Workstation) -> Trace {
     if ff.on() {
         trace.ports = Some(crate::metrics::PortTrace::new(ws.control.teleop.position_scale, ff.force_scale));
     }
+    if ff.architecture == fulcrum_control::force_feedback::Architecture::Supervisory {
+        trace.prediction = Some(Default::default());
+    }
     trace
 }
 
@@ -495,6 +518,14 @@ pub(crate) fn trace_cycle(ws: &Workstation, w: &WorkstationState, t: f64, trace:
     if let Some(p) = &mut trace.ports {
         let kinetic = (ws.plant.master.kinetic_energy(&w.master.device), ws.plant.kinetic_energy(&w.slave.plant));
         p.push(&w.master.servo_cf, &w.master.measured_cv, &w.slave.measured_cf, &w.slave.measured_cv, ws.dt, kinetic);
+    }
+    if let Some(p) = &mut trace.prediction {
+        let (m, sl) = (&w.master, &w.slave);
+        let confirmed = m.feedback.as_ref().map(|fb| fb.measured_cp.p);
+        p.push(
+            (m.seq, m.predicted_cp.map(|g| g.p), confirmed),
+            (sl.receiver.last_seq, sl.move_cp.map(|_| sl.setpoint_cp.p)),
+        );
     }
 }
 
@@ -562,6 +593,17 @@ pub fn summarise(
         safety: false,
         safety_events: None,
         fault: None,
+        supervisory: trace.prediction.as_ref().map(|p| {
+            let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt() * 1e3;
+            let max = |v: &[f64]| v.iter().fold(0.0f64, |m, x| if *x > m || x.is_nan() { *x } else { m }) * 1e3;
+            SupervisorySummary {
+                goals_sent: s.master.goals_sent,
+                prediction_rms_mm: rms(&p.errors),
+                prediction_max_mm: max(&p.errors),
+                lead_rms_mm: rms(&p.leads),
+                lead_max_mm: max(&p.leads),
+            }
+        }),
         force_feedback: trace.ports.as_ref().map(|p| {
             // NaN (a signal that failed) wins: the summary does not hide it.
             let max = |k: usize| p.forces.iter().fold(0.0f64, |m, f| if f[k] > m || f[k].is_nan() { f[k] } else { m });

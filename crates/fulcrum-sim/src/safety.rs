@@ -534,6 +534,7 @@ impl SafeWorkstation {
                 clock_offset: m.clock.offset(),
                 wave: None,
                 hand_force: None,
+                goal: None,
             };
             Frame::new(&cmd.encode()).expect("a command fits a frame")
         };

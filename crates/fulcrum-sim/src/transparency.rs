@@ -337,8 +337,8 @@ pub fn transparency(
     frequencies_hz: &[f64],
     progress: impl Fn(usize, usize) + Sync,
 ) -> Result<Transparency, String> {
-    if architectures.contains(&Architecture::None) {
-        return Err("transparency needs force feedback: architecture `none` renders nothing".into());
+    if let Some(a) = architectures.iter().find(|a| !a.renders()) {
+        return Err(format!("transparency needs force feedback: architecture `{}` renders nothing", a.name()));
     }
     let ws = Workstation::new(robot.clone()).map_err(|e| e.to_string())?;
     let press = Scenario::built_in(PRESS.0).expect("palpation is built in");

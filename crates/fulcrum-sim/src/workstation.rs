@@ -20,7 +20,8 @@
 use fulcrum_control::force_feedback::{
     Architecture, ForceAdmittance, PassivityController, WaveTransform, moved_setpoint,
 };
-use fulcrum_control::teleop::{TeleopConfig, TeleopState};
+use fulcrum_control::supervisory::GoalMotion;
+use fulcrum_control::teleop::{TeleopConfig, TeleopOutput, TeleopState};
 use fulcrum_control::{
     Command, ControlDescription, ControlDescriptionError, OperatingState, Refusal, ServoBank, ServoBankState,
     StateMachine,
@@ -295,6 +296,19 @@ pub struct MasterSideState {
     /// The console's tactile display: the slave's tactile array as the last feedback carried it
     /// (Pa, row by row).
     pub tactile_display: [f64; TAXELS],
+    /// The supervisory mode: the goal the commands carry, its number and the handle's pose it
+    /// was taken at (`None` with the clutch released).
+    pub goal: Option<(u64, Se3)>,
+    /// The supervisory mode: cycles since that goal was taken.
+    pub goal_age: u64,
+    /// The supervisory mode: goals taken in this session (the last one's number).
+    pub goals_sent: u64,
+    /// The supervisory mode: the phantom handle, moving to each goal as the slave's tool moves
+    /// to its image ([`fulcrum_control::supervisory`]; `None` with the clutch released).
+    pub phantom: Option<Se3>,
+    /// The supervisory mode: the tool's pose the console predicts (fulcrum frame): the slave's
+    /// last reported setpoint moved by the phantom's motion since the command it answered.
+    pub predicted_cp: Option<Se3>,
     /// The last command's sequence number.
     pub seq: u64,
     /// This run of the master side (a restarted master draws a new one).
@@ -340,15 +354,16 @@ pub struct SentCommand {
     pub handle: Se3,
     /// Whether it asked for the slave to follow (the clutch pressed).
     pub engage: bool,
+    /// The supervisory mode's phantom handle when it was sent (the handle pose otherwise).
+    pub phantom: Se3,
 }
 
-/// The handle pose of the command `seq` among those `sent` (consecutive, oldest first), if it is
-/// still remembered and asked the slave to follow: a command sent with the clutch released moved
-/// no setpoint.
-pub fn answered_handle(sent: &std::collections::VecDeque<SentCommand>, seq: u64) -> Option<Se3> {
+/// The command `seq` among those `sent` (consecutive, oldest first), if it is still remembered
+/// and asked the slave to follow: a command sent with the clutch released moved no setpoint.
+pub fn answered(sent: &std::collections::VecDeque<SentCommand>, seq: u64) -> Option<&SentCommand> {
     let first = sent.front()?.seq;
     let c = sent.get(usize::try_from(seq.checked_sub(first)?).ok()?)?;
-    (c.seq == seq && c.engage).then_some(c.handle)
+    (c.seq == seq && c.engage).then_some(c)
 }
 
 /// How many of its commands the master side remembers: two seconds at 1 kHz, longer
@@ -412,6 +427,13 @@ pub struct SlaveSideState {
     /// Four channels: the offset of the tool's position setpoint from the master's mapped
     /// position that the admittance on the force error has reached (F, m; zero disengaged).
     pub force_offset: Vector3<f64>,
+    /// The supervisory mode: the goal number the last command carried (`None`: a pose to follow).
+    pub goal: Option<u64>,
+    /// The supervisory mode: the pose the tool is being moved through to the goal, while
+    /// engaged (fulcrum frame).
+    pub move_cp: Option<Se3>,
+    /// The supervisory mode: the setpoint reached the goal of the last command taken.
+    pub goal_reached: bool,
     /// Whether the last cycle's forward kinematics of the measurements failed.
     pub measured_pose_failed: bool,
     /// Warm start of the gross-stage Newton.
@@ -673,6 +695,11 @@ impl Workstation {
                 wave_filtered: Vector3::zeros(),
                 wave_arrived: None,
                 tactile_display: [0.0; TAXELS],
+                goal: None,
+                goal_age: 0,
+                goals_sent: 0,
+                phantom: None,
+                predicted_cp: None,
                 seq: 0,
                 session: seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x5E55_1011,
                 receiver: Receiver::default(),
@@ -707,6 +734,9 @@ impl Workstation {
                 hand_force: None,
                 force_offset: Vector3::zeros(),
                 tactile: [0.0; TAXELS],
+                goal: None,
+                move_cp: None,
+                goal_reached: false,
                 measured_pose_failed: false,
                 theta_f,
                 command: [0.0; 7],
@@ -1013,7 +1043,7 @@ impl Workstation {
         let ff = &self.control.force_feedback;
         let (wave_out, filtered, arrived) = wave;
         *wave_out = [0.0; 3];
-        let Some(fb) = fb.filter(|fb| ff.on() && input.engage && fb.teleop_engaged) else {
+        let Some(fb) = fb.filter(|fb| ff.architecture.renders() && input.engage && fb.teleop_engaged) else {
             *filtered = Vector3::zeros();
             return None;
         };
@@ -1145,9 +1175,9 @@ impl Workstation {
         let m = &mut s.master;
         let pc = (self.control.force_feedback.architecture == Architecture::Tdpa).then_some(&mut m.passivity);
         let wave = (&mut m.wave_out, &mut m.wave_filtered, m.wave_arrived.take());
-        let answered = m.feedback.as_ref().and_then(|fb| answered_handle(&m.sent, fb.acknowledged));
+        let then = m.feedback.as_ref().and_then(|fb| answered(&m.sent, fb.acknowledged)).map(|c| c.handle);
         let out = self.master_torques(&m.device.q, &m.device.qd, pc, |g, v| {
-            self.feedback_wrench(m.feedback.as_ref(), input, g, v, wave, answered)
+            self.feedback_wrench(m.feedback.as_ref(), input, g, v, wave, then)
         });
         let handle = out.handle;
         m.master_cp = handle;
@@ -1171,10 +1201,15 @@ impl Workstation {
             m.requests_sent += 1;
             m.request = Some(StateRequest { command: c, number: m.requests_sent });
         }
+        let supervisory = self.control.force_feedback.architecture == Architecture::Supervisory;
+        if supervisory {
+            self.next_goal(&mut s.master, &handle, input.engage);
+        }
+        let goal = s.master.goal.filter(|_| supervisory);
         let cmd = MasterCommand {
             seq: s.master.seq,
             time: t,
-            servo_cp: handle,
+            servo_cp: goal.map_or(handle, |(_, g)| g),
             grip: input.grip,
             engage: input.engage,
             session: s.master.session,
@@ -1186,6 +1221,7 @@ impl Workstation {
                 let w = &s.master.device.hand_wrench;
                 [w[0], w[1], w[2]]
             }),
+            goal: goal.map(|(n, _)| n),
         };
         let frame = self.seal(Frame::new(&cmd.encode()).expect("a command fits a frame"));
         self.transport(s).send(Direction::Command, &frame, t);
@@ -1193,7 +1229,8 @@ impl Workstation {
         if m.sent.len() == SENT_TIMES {
             m.sent.pop_front();
         }
-        m.sent.push_back(SentCommand { time: t, seq: m.seq, handle, engage: input.engage });
+        let phantom = m.phantom.unwrap_or(cmd.servo_cp);
+        m.sent.push_back(SentCommand { time: t, seq: m.seq, handle: cmd.servo_cp, engage: input.engage, phantom });
         while let Some(f) = self.transport(s).receive(Direction::Feedback, t) {
             let m = &mut s.master;
             let taken = self.take(&mut m.receiver, &f, Direction::Feedback, t + m.clock.offset());
@@ -1212,6 +1249,43 @@ impl Workstation {
                 m.tactile_display = fb.tactile;
             }
         }
+        if supervisory {
+            let m = &mut s.master;
+            let (r_fm, scale) = (&self.teleop.r_fm, self.teleop.position_scale);
+            m.predicted_cp = match (&m.feedback, m.phantom) {
+                (Some(fb), Some(now)) if fb.teleop_engaged => answered(&m.sent, fb.acknowledged)
+                    .map(|c| moved_setpoint(&fb.setpoint_cp, &c.phantom, &now, r_fm, scale)),
+                _ => None,
+            };
+        }
+    }
+
+    /// The supervisory mode's motion to a goal, the slave's bounds.
+    pub fn goal_motion(&self) -> GoalMotion {
+        let ff = &self.control.force_feedback;
+        GoalMotion { speed: ff.supervisory_speed, turn_rate: ff.supervisory_turn_rate }
+    }
+
+    /// The supervisory mode on the master side, each cycle: with the clutch pressed, the handle's
+    /// pose is the next goal every `supervisory_period` (the first at the press, where the slave
+    /// engages), and the phantom handle moves to the goal at the slave's bounds over the motion
+    /// scale; with it released, no goal and no phantom.
+    fn next_goal(&self, m: &mut MasterSideState, handle: &Se3, engage: bool) {
+        if !engage {
+            (m.goal, m.phantom, m.predicted_cp) = (None, None, None);
+            return;
+        }
+        let period = (self.control.force_feedback.supervisory_period / self.dt).round().max(1.0) as u64;
+        m.goal_age += 1;
+        if m.goal.is_none() || m.goal_age >= period {
+            m.goals_sent += 1;
+            m.goal = Some((m.goals_sent, *handle));
+            m.goal_age = 0;
+        }
+        let goal = m.goal.map(|(_, g)| g).unwrap_or(*handle);
+        let from = m.phantom.unwrap_or(*handle);
+        let motion = self.goal_motion().on_master(self.teleop.position_scale);
+        m.phantom = Some(motion.step(&from, &goal, self.dt).0);
     }
 
     /// The master device and the hand for the cycle's `substeps` steps, under the master side's
@@ -1251,6 +1325,7 @@ impl Workstation {
             measured_cf: sl.measured_cf,
             wave: sl.wave_out,
             tactile: sl.tactile,
+            goal_reached: sl.goal_reached,
         };
         let frame = self.seal(Frame::new(&fb.encode()).expect("a feedback fits a frame"));
         self.transport(s).send(Direction::Feedback, &frame, t);
@@ -1291,6 +1366,7 @@ impl Workstation {
             s.slave.wave_arrived = c.wave;
             s.slave.master_waves = Some(c.wave.is_some());
             s.slave.hand_force = c.hand_force;
+            s.slave.goal = c.goal;
             // The operator's press, once per number; a new session numbers its presses anew.
             if s.slave.request_session != Some(c.session) {
                 s.slave.request_session = Some(c.session);
@@ -1386,6 +1462,8 @@ impl Workstation {
             // The waves move the tool only while engaged; they start again from the mapped pose.
             s.slave.wave_position = None;
             s.slave.force_offset = Vector3::zeros();
+            s.slave.move_cp = None;
+            s.slave.goal_reached = false;
             s.slave.wave_out = [0.0; 3];
             s.slave.wave_filtered = Vector3::zeros();
         }
@@ -1399,9 +1477,13 @@ impl Workstation {
             }
             s.slave.clamped = false;
         } else if s.slave.machine.teleop_engaged {
-            let position = self.wave_position(s).or_else(|| self.four_channel_position(s));
-            if let Some(out) = self.teleop.step_at(&mut s.slave.teleop, &self.robot.slave, &s.slave.master_cp, position)
-            {
+            let out = if self.control.force_feedback.architecture == Architecture::Supervisory {
+                self.move_to_goal(s)
+            } else {
+                let position = self.wave_position(s).or_else(|| self.four_channel_position(s));
+                self.teleop.step_at(&mut s.slave.teleop, &self.robot.slave, &s.slave.master_cp, position)
+            };
+            if let Some(out) = out {
                 if s.slave.wave_position.is_some() {
                     // What the tool was sent to, not past it: a clamped setpoint holds the waves'
                     // position where it is reachable.
@@ -1499,6 +1581,21 @@ impl Workstation {
         Some(mapped + sl.force_offset)
     }
 
+    /// The supervisory mode on the slave side, while engaged: the tool's setpoint one servo
+    /// period further on its way to the goal, the pose the last command's handle maps to (a
+    /// command of a master that sends poses is a goal as well: the slave moves to it within its
+    /// bounds); a clamped setpoint holds the way where it is reachable.
+    fn move_to_goal(&self, s: &mut WorkstationState) -> Option<TeleopOutput> {
+        let sl = &mut s.slave;
+        let goal = self.teleop.mapped_pose(&sl.teleop, &sl.master_cp)?;
+        let from = sl.move_cp.or(sl.teleop.last.map(|(g, _)| g))?;
+        let (next, reached) = self.goal_motion().step(&from, &goal, self.dt);
+        let out = self.teleop.servo_to(&mut sl.teleop, &self.robot.slave, &next)?;
+        sl.goal_reached = reached && out.clamped.is_none();
+        sl.move_cp = Some(out.g_ft);
+        Some(out)
+    }
+
     /// Steps 6 and 7: the joint servos on the current setpoints (zero commands and reset servos
     /// without power), and the plant's input for the cycle.
     #[inline]
@@ -1533,16 +1630,17 @@ mod tests {
                 seq,
                 handle: Se3::from_translation(Vector3::new(seq as f64, 0.0, 0.0)),
                 engage: seq != 7,
+                phantom: Se3::from_translation(Vector3::new(-(seq as f64), 0.0, 0.0)),
             })
             .collect();
-        assert_eq!(answered_handle(&sent, 6).map(|g| g.p.x), Some(6.0));
-        assert_eq!(answered_handle(&sent, 9).map(|g| g.p.x), Some(9.0));
+        assert_eq!(answered(&sent, 6).map(|c| c.handle.p.x), Some(6.0));
+        assert_eq!(answered(&sent, 9).map(|c| (c.handle.p.x, c.phantom.p.x)), Some((9.0, -9.0)));
         // Sent with the clutch released: it moved no setpoint.
-        assert_eq!(answered_handle(&sent, 7), None);
+        assert_eq!(answered(&sent, 7), None);
         // Forgotten, not yet sent, or none answered yet.
         for seq in [0, 4, 10, u64::MAX] {
-            assert_eq!(answered_handle(&sent, seq), None, "{seq}");
+            assert_eq!(answered(&sent, seq), None, "{seq}");
         }
-        assert_eq!(answered_handle(&Default::default(), 6), None);
+        assert_eq!(answered(&Default::default(), 6), None);
     }
 }

@@ -531,3 +531,91 @@ fn the_tactile_array_reads_the_press_shows_the_vessel_and_reaches_the_console_s_
     assert!(matches!(&display.fields["encoding"], Column::Text(t) if t.iter().all(|e| e.as_deref() == Some("32FC1"))));
     assert!(array.log_time.len() as u64 > out.summary.cycles / 2, "{} of {}", array.log_time.len(), out.summary.cycles);
 }
+
+#[test]
+fn the_supervisory_mode_moves_to_its_goals_at_its_bounds_under_the_force_limiter_and_predicts_the_slave() {
+    use fulcrum_sim::delay_sweep::{delay_sweep, round_trip_session};
+    let robot = Robot::berkeley_ucsf_1999();
+    let ws = Workstation::new(robot.clone()).unwrap();
+    let (ff, bound) = (ws.control.force_feedback, ws.control.force_limit.tissue_bound);
+    // On both tissues, with no delay and with the sweep's longest: one contact, no stop, the
+    // tissue's force under the force limiter's bound, the hand given nothing.
+    let rows = delay_sweep(&robot, &palpation(), &[Architecture::Supervisory], &[0.0, 700.0], |_, _| {}).unwrap();
+    assert_eq!(rows.len(), 4);
+    for r in &rows {
+        assert!(r.stable && r.contacts == 1 && r.safety_stops == 0, "{r:?}");
+        assert!(r.max_contact_force_n > 0.5 * bound && r.max_contact_force_n <= bound, "{r:?}");
+    }
+    // Every cycle: engaged or not, the setpoint's pose, the console's prediction and the pose it
+    // has confirmed.
+    #[derive(Default)]
+    struct Poses {
+        engaged: Vec<bool>,
+        setpoint: Vec<nalgebra::Vector3<f64>>,
+        predicted: Vec<Option<nalgebra::Vector3<f64>>>,
+        confirmed: Vec<Option<nalgebra::Vector3<f64>>>,
+        rendered: f64,
+    }
+    impl Recorder for Poses {
+        fn record(&mut self, _: &Workstation, s: &WorkstationState, _: &[TimedEvent]) -> Result<(), RecordError> {
+            self.engaged.push(s.slave.machine.teleop_engaged);
+            self.setpoint.push(s.slave.setpoint_cp.p);
+            self.predicted.push(s.master.predicted_cp.map(|g| g.p));
+            self.confirmed.push(s.master.feedback.map(|fb| fb.measured_cp.p));
+            self.rendered = self.rendered.max(norm3(&s.master.servo_cf));
+            Ok(())
+        }
+    }
+    let run = |round_trip_ms: f64, rec: &mut Poses| {
+        let session = round_trip_session(Architecture::Supervisory, round_trip_ms).unwrap();
+        simulate(&robot, &palpation(), &RunOptions::default(), &session, rec, |_, _| {}).unwrap()
+    };
+    let mut p = Poses::default();
+    let out = run(700.0, &mut p);
+    assert_eq!(p.rendered, 0.0, "the hand is out of the loop");
+    // The slave moves to each goal on its own: never faster than its bound.
+    let step = ff.supervisory_speed * ws.dt;
+    for k in 1..p.setpoint.len() {
+        if p.engaged[k] && p.engaged[k - 1] {
+            let moved = (p.setpoint[k] - p.setpoint[k - 1]).norm();
+            assert!(moved <= step * (1.0 + 1e-9), "cycle {k}: {moved} m in a cycle, bound {step} m");
+        }
+    }
+    // A goal every period while the clutch is pressed.
+    let sup = out.summary.supervisory.expect("a supervisory run has its summary");
+    let goals = out.summary.engaged_s / ff.supervisory_period;
+    assert!(
+        (sup.goals_sent as f64 - goals).abs() < 10.0,
+        "{} goals in {} s engaged",
+        sup.goals_sent,
+        out.summary.engaged_s
+    );
+    // The console predicted, within one step, the setpoint each command brought the slave to, 0.7 s
+    // before the slave confirmed it; what it confirmed lags the prediction by the round trip.
+    assert!(sup.prediction_rms_mm < 0.1 * step * 1e3 && sup.prediction_max_mm <= step * 1e3 * (1.0 + 1e-6), "{sup:?}");
+    assert!(sup.lead_rms_mm > 1.0, "{sup:?}");
+    let lag_error = |lag: usize| {
+        let e: Vec<f64> =
+            (lag..p.predicted.len()).filter_map(|k| Some((p.predicted[k - lag]? - p.confirmed[k]?).norm())).collect();
+        (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt()
+    };
+    let best = (0..1000).step_by(5).min_by(|a, b| lag_error(*a).total_cmp(&lag_error(*b))).unwrap();
+    assert!((700..=760).contains(&best), "the confirmed pose follows the prediction by {best} cycles");
+    assert!(lag_error(best) < 0.1 * sup.lead_rms_mm * 1e-3, "{} m", lag_error(best));
+    // Without delay the prediction is the slave's setpoint exactly.
+    let out = run(0.0, &mut Poses::default());
+    let sup = out.summary.supervisory.unwrap();
+    assert!(sup.prediction_max_mm < 1e-9 && sup.lead_rms_mm < 0.2, "{sup:?}");
+    // The log carries the prediction and the confirmed pose.
+    let mut rec = McapRecorder::new(Cursor::new(Vec::new()), &Default::default()).unwrap();
+    let session = round_trip_session(Architecture::Supervisory, 150.0).unwrap();
+    let out = simulate(&robot, &palpation(), &RunOptions::default(), &session, &mut rec, |_, _| {}).unwrap();
+    let topics = read_topics(&rec.finish().unwrap().into_inner()).unwrap();
+    for topic in ["/master/predicted_cp", "/master/confirmed_cp"] {
+        let n = topics[topic].log_time.len() as f64;
+        assert!(n > 0.9 * out.summary.engaged_s / ws.dt, "{topic}: {n} messages");
+        assert!(
+            matches!(&topics[topic].fields["frame_id"], Column::Text(t) if t.iter().all(|f| f.as_deref() == Some("fulcrum")))
+        );
+    }
+}

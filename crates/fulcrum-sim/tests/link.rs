@@ -178,6 +178,7 @@ fn forged_tampered_replayed_and_flooding_frames_never_move_the_slave() {
                     clock_offset: 0.0,
                     wave: None,
                     hand_force: None,
+                    goal: None,
                 };
                 let plain = Frame::new(&far.encode()).unwrap();
                 let inject = |s: &mut fulcrum_sim::WorkstationState, f: &Frame| s.link.inject(Direction::Command, t, f);
@@ -212,6 +213,7 @@ fn forged_tampered_replayed_and_flooding_frames_never_move_the_slave() {
                             clock_offset: s.master.clock.offset(),
                             wave: None,
                             hand_force: None,
+                            goal: None,
                         }
                         .encode(),
                     )
