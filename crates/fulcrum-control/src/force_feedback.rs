@@ -843,6 +843,20 @@ mod tests {
         assert!(e.to_string().contains("control.force_feedback.position_gain"));
         dd.position_gain = 0.0;
         assert!(dd.validate().is_ok());
+        // The supervisory mode's goal period and bounds must be positive: a zero speed would
+        // never reach a goal.
+        for key in ["supervisory_period", "supervisory_speed", "supervisory_turn_rate"] {
+            let mut bad = dd;
+            match key {
+                "supervisory_period" => bad.supervisory_period = 0.0,
+                "supervisory_speed" => bad.supervisory_speed = -0.05,
+                _ => bad.supervisory_turn_rate = f64::INFINITY,
+            }
+            let e = bad.validate().unwrap_err();
+            assert_eq!(e.key, key);
+            assert!(e.to_string().contains(&format!("control.force_feedback.{key}")), "{e}");
+        }
+        assert!(Architecture::PositionForce.renders() && !Architecture::Supervisory.renders());
         for (name, a) in Architecture::ALL {
             assert_eq!(Architecture::from_name(name), Some(a));
             assert_eq!(a.name(), name);
