@@ -26,8 +26,10 @@ interface Exposed {
   messages: string[];
   /** Other arms the 3D view draws (a setup's replay). */
   otherArms: number;
+  /** Whether the 3D view draws the supervisory mode's predicted and confirmed tips. */
+  predicting: boolean;
 }
-const exposed: Exposed = { hello: null, last: null, connected: false, connects: 0, reconnects: 0, wsRttMs: null, messages: [], otherArms: 0 };
+const exposed: Exposed = { hello: null, last: null, connected: false, connects: 0, reconnects: 0, wsRttMs: null, messages: [], otherArms: 0, predicting: false };
 (window as unknown as { fulcrum: Exposed }).fulcrum = exposed;
 
 const $ = <T extends HTMLElement>(id: string) => document.getElementById(id) as T;
@@ -124,6 +126,14 @@ function onState(s: StateFrame) {
   $("clutch").classList.toggle("held", s.clutch);
   scene.update(s);
   exposed.otherArms = scene.otherArms;
+  exposed.predicting = scene.predicting;
+  const pr = $("prediction");
+  pr.hidden = s.prediction === null;
+  if (s.prediction) {
+    const [p, c] = [s.prediction.predicted_tip, s.prediction.confirmed_tip];
+    const ahead = Math.hypot(p[0] - c[0], p[1] - c[1], p[2] - c[2]) * 1e3;
+    pr.textContent = `supervisory: predicted tip (red) ${ahead.toFixed(1)} mm ahead of the confirmed (blue)`;
+  }
   if (s.playing !== null) {
     const tl = $<HTMLInputElement>("timeline");
     if (!scrubbing) tl.value = String(s.t);

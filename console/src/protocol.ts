@@ -85,6 +85,8 @@ export interface StateFrame {
   playing: boolean | null;
   /** A setup's replay: the other arms, in this arm's fulcrum frame. */
   others: { name: string; bodies: Bodies }[];
+  /** The supervisory mode: the tip the console predicts and the tip the slave confirmed (F, m). */
+  prediction: { predicted_tip: Vec3; confirmed_tip: Vec3 } | null;
 }
 
 export interface Bodies {

@@ -53,6 +53,9 @@ export class Scene {
   private readonly tip: THREE.Mesh;
   private readonly target: THREE.Mesh;
   private readonly toolForce: THREE.ArrowHelper;
+  /** The supervisory mode: the predicted tip (red) and the confirmed one (blue). */
+  private readonly predicted: THREE.Mesh;
+  private readonly confirmed: THREE.Mesh;
   private readonly handle: THREE.Mesh;
   private readonly hand: THREE.Mesh;
   private readonly handForce: THREE.ArrowHelper;
@@ -100,6 +103,14 @@ export class Scene {
       new THREE.MeshBasicMaterial({ color: 0x9ece6a, wireframe: true }),
     );
     this.f.add(this.target);
+    const ghost = (color: number) => {
+      const m = new THREE.Mesh(new THREE.SphereGeometry(0.0035, 12, 6), new THREE.MeshBasicMaterial({ color, wireframe: true }));
+      m.visible = false;
+      this.f.add(m);
+      return m;
+    };
+    this.predicted = ghost(0xff5555);
+    this.confirmed = ghost(0x5b8def);
     this.toolForce = new THREE.ArrowHelper(new THREE.Vector3(0, 0, -1), new THREE.Vector3(), 0.001, 0xff5555, 0.006, 0.004);
     this.f.add(this.toolForce);
     // The master's handle and the hand.
@@ -218,6 +229,11 @@ export class Scene {
     return this.others.size;
   }
 
+  /** Whether the supervisory mode's two tips are drawn. */
+  get predicting(): boolean {
+    return this.predicted.visible && this.confirmed.visible;
+  }
+
   /** Moves everything to a state frame. */
   update(s: StateFrame) {
     for (const o of s.others ?? []) {
@@ -237,6 +253,11 @@ export class Scene {
     this.jaws.set(v3(b.jaws[0]), v3(b.jaws[1]));
     this.tip.position.copy(v3(s.tip));
     this.target.position.copy(v3(s.setpoint_tip));
+    this.predicted.visible = this.confirmed.visible = s.prediction !== null;
+    if (s.prediction) {
+      this.predicted.position.copy(v3(s.prediction.predicted_tip));
+      this.confirmed.position.copy(v3(s.prediction.confirmed_tip));
+    }
     arrow(this.toolForce, v3(s.tip), v3(s.contact_force));
     this.place(this.handle, s.handle);
     this.place(this.hand, s.hand);

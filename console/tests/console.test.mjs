@@ -276,3 +276,41 @@ test("a setup's log plays back one arm with the other arm drawn beside it", asyn
     fs.rmSync(dir, { recursive: true, force: true });
   }
 });
+
+test("under the supervisory mode the 3D view shows the predicted tip ahead of the confirmed one", async () => {
+  // A 600 ms round trip on the in-process link: the prediction runs ahead of what is confirmed.
+  const c = await startConsole(["--port", "0", "--architecture", "supervisory", "--round-trip-ms", "600"]);
+  const page = await browser.newPage({ viewport: { width: 1280, height: 800 } });
+  try {
+    await page.goto(c.url);
+    await until(page, () => window.fulcrum.hello && window.fulcrum.last, "the first state");
+    assert.equal(await page.evaluate(() => window.fulcrum.last.prediction), null, "no prediction before engaging");
+    assert.ok(await page.locator("#prediction").isHidden());
+    await page.click("#enable");
+    await until(page, () => window.fulcrum.last.state === "ENABLED", "enabled");
+    await page.click("#home");
+    await until(page, () => window.fulcrum.last.homed && !window.fulcrum.last.busy, "homed");
+    await page.click("#engage");
+    await until(page, () => window.fulcrum.last.engaged && window.fulcrum.last.prediction !== null && window.fulcrum.predicting, "predicting");
+    // While the hand moves, the predicted tip leads the confirmed one by the motion of a round
+    // trip; after it stops, the slave catches up and the two meet.
+    await page.keyboard.down("ArrowRight");
+    await page.waitForTimeout(1000);
+    const moving = await page.evaluate(() => window.fulcrum.last.prediction);
+    await page.keyboard.up("ArrowRight");
+    const gap = (p) => distance(p.predicted_tip, p.confirmed_tip);
+    assert.ok(gap(moving) > 1e-3, `the prediction leads by ${gap(moving)} m while the hand moves`);
+    assert.match(await page.textContent("#prediction"), /mm ahead of the confirmed/);
+    await page.screenshot({ path: path.join(shots, "supervisory.png") });
+    await until(page, () => {
+      const p = window.fulcrum.last.prediction;
+      return p && Math.hypot(...p.predicted_tip.map((x, k) => x - p.confirmed_tip[k])) < 3e-4;
+    }, "the confirmed tip reaches the predicted one");
+    // The confirmed tip is where the slave's tool is.
+    const last = await page.evaluate(() => window.fulcrum.last);
+    assert.ok(distance(last.prediction.confirmed_tip, last.tip) < 1e-3, JSON.stringify(last.prediction));
+  } finally {
+    await page.close();
+    await stop(c);
+  }
+});

@@ -390,6 +390,7 @@ impl Live {
             hand_force: [s.ws.master.servo_cf[0], s.ws.master.servo_cf[1], s.ws.master.servo_cf[2]],
             contact_force: v3(&s.contact_vector),
             link_rtt_ms: round_trip_ms(&s.ws.master),
+            prediction: Prediction::of_master(slave, &s.ws.master),
             events,
             safety,
             notes: std::mem::take(&mut self.notes),
@@ -624,6 +625,36 @@ pub struct StateFrame {
     pub playing: Option<bool>,
     /// A setup's replay: the other arms' bodies, in this arm's fulcrum frame.
     pub others: Vec<OtherArm>,
+    /// The supervisory mode: the tip where the console predicts the tool, and where the slave
+    /// last confirmed it (none under the other architectures, or disengaged).
+    pub prediction: Option<Prediction>,
+}
+
+/// The supervisory mode's display (`docs/teleoperation.md`): the predicted and the confirmed
+/// tool tip, in F.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Prediction {
+    /// The tip of the console's predicted pose (F, m).
+    pub predicted_tip: [f64; 3],
+    /// The tip of the pose the slave last confirmed, its `measured_cp` in the feedback (F, m).
+    pub confirmed_tip: [f64; 3],
+}
+
+impl Prediction {
+    /// The display of a predicted and a confirmed pose, each's jaws' tip.
+    pub fn of(slave: &fulcrum_kinematics::SlaveModel, predicted: &Se3, confirmed: &Se3) -> Self {
+        let v3 = |x: Vector3<f64>| [x.x, x.y, x.z];
+        Self { predicted_tip: v3(slave.tip(predicted)), confirmed_tip: v3(slave.tip(confirmed)) }
+    }
+
+    /// The master side's: its prediction and its last feedback's pose, while it predicts.
+    pub fn of_master(
+        slave: &fulcrum_kinematics::SlaveModel,
+        m: &fulcrum_sim::workstation::MasterSideState,
+    ) -> Option<Self> {
+        let (predicted, fb) = (m.predicted_cp?, m.feedback.as_ref()?);
+        Some(Self::of(slave, &predicted, &fb.measured_cp))
+    }
 }
 
 /// Another arm of a setup, as the page draws it beside the arm played back.

@@ -60,6 +60,16 @@ pub struct ConsoleArgs {
     /// Seed of the sensors' noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Force feedback, or the supervisory mode, in place of the robot file's
+    /// (`control.force_feedback.architecture`), as `fulcrum sim --architecture`; under
+    /// `supervisory` the 3D view shows the console's prediction of the tool's tip (red) beside
+    /// the tip the slave confirmed (blue).
+    #[arg(long, value_name = "NAME", value_parser = crate::sim_cmd::parse_architecture, conflicts_with = "replay")]
+    architecture: Option<fulcrum_control::force_feedback::Architecture>,
+    /// The in-process link's round trip (ms), split evenly between the two directions, as `fulcrum
+    /// sim --round-trip-ms` (with `--slave` the network's own delay applies).
+    #[arg(long, value_name = "MS", conflicts_with_all = ["replay", "slave"])]
+    round_trip_ms: Option<f64>,
     /// Stop after this many seconds (default: run until Ctrl-C).
     #[arg(long, value_name = "S")]
     duration: Option<f64>,
@@ -179,6 +189,22 @@ pub fn run(robot: &Robot, a: &ConsoleArgs) -> Result<(), String> {
     // A setup's log is drawn with its arm's own robot.
     let robot = replay.as_ref().and_then(|r| r.robot.as_ref()).unwrap_or(robot);
     let mut sw = SafeWorkstation::new(robot.clone(), None).map_err(|e| e.to_string())?;
+    if let Some(a) = a.architecture {
+        sw.ws.control.force_feedback.architecture = a;
+    }
+    if let Some(rt) = a.round_trip_ms {
+        let session = fulcrum_sim::delay_sweep::round_trip_session(sw.ws.control.force_feedback.architecture, rt)
+            .map_err(|e| format!("--round-trip-ms: {e}"))?;
+        let staleness = sw.ws.link_description.staleness;
+        if session.link.command.delay >= staleness {
+            return Err(format!(
+                "--round-trip-ms {rt}: a frame would arrive {:.0} ms old, past the robot file's link.staleness of {:.0} ms",
+                session.link.command.delay * 1e3,
+                staleness * 1e3
+            ));
+        }
+        sw.ws.link = session.link;
+    }
     if let Some(r) = &replay {
         // The tissue of the log's scenario, where it is a built-in one that places tissue.
         let t = r.scenario.as_deref().and_then(fulcrum_sim::Scenario::built_in).and_then(|sc| sc.tissue());
@@ -196,7 +222,7 @@ pub fn run(robot: &Robot, a: &ConsoleArgs) -> Result<(), String> {
             let secret = a.secret.as_deref().ok_or_else(|| {
                 format!("--slave {endpoint}: give --secret FILE, the pairing secret the slave was given")
             })?;
-            Some(remote::Remote::open(robot, endpoint, &a.arm, secret, a.seed)?)
+            Some(remote::Remote::open(robot, endpoint, &a.arm, secret, a.seed, a.architecture)?)
         }
         None => None,
     };

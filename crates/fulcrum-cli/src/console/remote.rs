@@ -7,6 +7,7 @@
 use std::time::Instant;
 
 use fulcrum_control::OperatingState;
+use fulcrum_control::force_feedback::Architecture;
 use fulcrum_kinematics::Robot;
 use fulcrum_kinematics::se3::Se3;
 use fulcrum_link::auth::Key;
@@ -33,14 +34,24 @@ pub struct Remote {
 
 impl Remote {
     /// Joins the slave at `endpoint` as arm `arm`'s master, the frames sealed under `secret`.
-    pub fn open(robot: &Robot, endpoint: &str, arm: &str, secret: &std::path::Path, seed: u64) -> Result<Self, String> {
+    pub fn open(
+        robot: &Robot,
+        endpoint: &str,
+        arm: &str,
+        secret: &std::path::Path,
+        seed: u64,
+        architecture: Option<Architecture>,
+    ) -> Result<Self, String> {
         let key = Key::load(secret)?;
         let net = NetOptions { listen: Vec::new(), connect: vec![endpoint.to_string()], config_file: None };
-        let ws = Workstation {
+        let mut ws = Workstation {
             link: SimLink { command: Impairment::default(), feedback: Impairment::default() },
             link_key: Some(key),
             ..Workstation::new(robot.clone()).map_err(|e| e.to_string())?
         };
+        if let Some(a) = architecture {
+            ws.control.force_feedback.architecture = a;
+        }
         let link = NetLink::open(&net, arm, Direction::Command).map_err(|e| format!("--slave {endpoint}: {e}"))?;
         let mut s = ws.initial_state(seed);
         // A new session for every start of the console: a restarted master is a new one.
@@ -159,6 +170,7 @@ impl super::Session for Remote {
             hand_force: [f[0], f[1], f[2]],
             contact_force: fb.map_or([0.0; 3], |f| [f.measured_cf[0], f.measured_cf[1], f.measured_cf[2]]),
             link_rtt_ms: round_trip_ms(&self.s.master),
+            prediction: super::live::Prediction::of_master(slave, &self.s.master),
             events: Vec::new(),
             safety: Vec::new(),
             notes: std::mem::take(&mut self.notes),

@@ -40,6 +40,8 @@ pub struct Replay {
     logs: Vec<(f64, String, bool)>,
     contact: Option<(Vec<f64>, Vec<[f64; 3]>)>,
     hand_force: Option<(Vec<f64>, Vec<[f64; 3]>)>,
+    /// The supervisory mode's predicted and confirmed poses, where the log has them.
+    prediction: Option<[(Vec<f64>, Vec<Se3>); 2]>,
 }
 
 /// The joint window the page's plots show after a seek, sampled at the frame rate.
@@ -85,6 +87,21 @@ fn vectors(topic: &Topic, prefix: &str) -> Option<(Vec<f64>, Vec<[f64; 3]>)> {
 }
 
 /// The index of the last sample at or before `t` (the first when `t` is before all).
+/// A topic of `foxglove.PoseInFrame`s: its times and poses.
+fn poses(t: &Topic) -> Option<(Vec<f64>, Vec<Se3>)> {
+    let (times, p) = vectors(t, "pose.position")?;
+    let q = ["w", "x", "y", "z"].map(|c| numbers(t, &format!("pose.orientation.{c}")));
+    let (w, x, y, z) = (q[0]?, q[1]?, q[2]?, q[3]?);
+    let poses = (0..times.len())
+        .map(|k| {
+            let r: Matrix3<f64> =
+                UnitQuaternion::from_quaternion(Quaternion::new(w[k], x[k], y[k], z[k])).to_rotation_matrix().into();
+            Se3::new(r, Vector3::from(p[k]))
+        })
+        .collect();
+    Some((times, poses))
+}
+
 fn at(times: &[f64], t: f64) -> usize {
     times.partition_point(|&x| x <= t).saturating_sub(1)
 }
@@ -135,20 +152,12 @@ impl Replay {
             return Err(format!("--replay {name}: the log has no cycle with setpoint, measured and true joints"));
         }
         let topics = read_topics(&bytes).map_err(|e| format!("--replay {name}: {e}"))?;
-        let handle = topics.get(&topic("/master/measured_cp")).and_then(|t| {
-            let (times, p) = vectors(t, "pose.position")?;
-            let q = ["w", "x", "y", "z"].map(|c| numbers(t, &format!("pose.orientation.{c}")));
-            let (w, x, y, z) = (q[0]?, q[1]?, q[2]?, q[3]?);
-            let poses = (0..times.len())
-                .map(|k| {
-                    let r: Matrix3<f64> = UnitQuaternion::from_quaternion(Quaternion::new(w[k], x[k], y[k], z[k]))
-                        .to_rotation_matrix()
-                        .into();
-                    Se3::new(r, Vector3::from(p[k]))
-                })
-                .collect();
-            Some((times, poses))
-        });
+        let handle = topics.get(&topic("/master/measured_cp")).and_then(poses);
+        let prediction = match (topics.get(&topic("/master/predicted_cp")), topics.get(&topic("/master/confirmed_cp")))
+        {
+            (Some(p), Some(c)) => poses(p).zip(poses(c)).map(|(p, c)| [p, c]),
+            _ => None,
+        };
         let states: Vec<(f64, String, bool, bool, bool)> = topics
             .get(&topic("/slave/operating_state"))
             .and_then(|t| {
@@ -185,6 +194,7 @@ impl Replay {
             logs,
             contact,
             hand_force,
+            prediction,
         })
     }
 
@@ -249,6 +259,14 @@ impl Replay {
             handle: pose(&handle),
             hand: pose(&handle),
             hand_force: sample(&self.hand_force),
+            // Where the run predicted at this time: none before the first prediction or in a gap.
+            prediction: self.prediction.as_ref().and_then(|[p, c]| {
+                let recent = |(ts, ps): &(Vec<f64>, Vec<Se3>)| {
+                    let k = at(ts, t);
+                    (ts[k] <= t && t - ts[k] < 0.05).then_some(ps[k])
+                };
+                Some(super::live::Prediction::of(slave, &recent(p)?, &recent(c)?))
+            }),
             contact_force: sample(&self.contact),
             link_rtt_ms: None,
             events: Vec::new(),
@@ -303,4 +321,39 @@ pub struct ReplayInfo {
     pub start_s: f64,
     /// Last cycle time (s).
     pub end_s: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fulcrum_control::force_feedback::Architecture;
+    use fulcrum_sim::record::McapRecorder;
+    use fulcrum_sim::run::{RunOptions, simulate};
+
+    #[test]
+    fn a_supervisory_run_s_log_plays_back_with_its_prediction_and_another_without() {
+        let robot = fulcrum_kinematics::Robot::berkeley_ucsf_1999();
+        let sc = fulcrum_sim::Scenario::built_in("palpation").unwrap();
+        let dir = std::env::temp_dir().join(format!("fulcrum-replay-prediction-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let logged = |architecture: Architecture, name: &str| {
+            let path = dir.join(name);
+            let file = std::fs::File::create(&path).unwrap();
+            let mut rec = McapRecorder::new(std::io::BufWriter::new(file), &Default::default()).unwrap();
+            let session = fulcrum_sim::delay_sweep::round_trip_session(architecture, 300.0).unwrap();
+            simulate(&robot, &sc, &RunOptions { duration: Some(3.0), seed: 1 }, &session, &mut rec, |_, _| {}).unwrap();
+            rec.finish().unwrap();
+            Replay::open(&path, "arm1").unwrap()
+        };
+        let sw = SafeWorkstation::new(robot.clone(), None).unwrap();
+        let stats = Stats::default();
+        let r = logged(Architecture::Supervisory, "supervisory.mcap");
+        let [t0, t1] = r.span();
+        assert!(r.frame(&sw, t0, t0, stats, 1).prediction.is_none(), "nothing predicted before engaging");
+        let p = r.frame(&sw, t1, t1, stats, 1).prediction.expect("the prediction at the end of the run");
+        assert!(p.predicted_tip.iter().chain(&p.confirmed_tip).all(|x| x.is_finite()));
+        let r = logged(Architecture::PositionForce, "pf.mcap");
+        assert!(r.frame(&sw, r.span()[1], 0.0, stats, 1).prediction.is_none());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
