@@ -28,8 +28,10 @@ interface Exposed {
   otherArms: number;
   /** Whether the 3D view draws the supervisory mode's predicted and confirmed tips. */
   predicting: boolean;
+  /** The tactile display's largest pressure drawn (kPa). */
+  tactilePeakKpa: number;
 }
-const exposed: Exposed = { hello: null, last: null, connected: false, connects: 0, reconnects: 0, wsRttMs: null, messages: [], otherArms: 0, predicting: false };
+const exposed: Exposed = { hello: null, last: null, connected: false, connects: 0, reconnects: 0, wsRttMs: null, messages: [], otherArms: 0, predicting: false, tactilePeakKpa: 0 };
 (window as unknown as { fulcrum: Exposed }).fulcrum = exposed;
 
 const $ = <T extends HTMLElement>(id: string) => document.getElementById(id) as T;
@@ -127,6 +129,7 @@ function onState(s: StateFrame) {
   scene.update(s);
   exposed.otherArms = scene.otherArms;
   exposed.predicting = scene.predicting;
+  drawTactile(s.tactile ?? []);
   const pr = $("prediction");
   pr.hidden = s.prediction === null;
   if (s.prediction) {
@@ -151,6 +154,23 @@ function onState(s: StateFrame) {
   const c = s.stats;
   const stop = s.stop ? ` · last stop applied ${s.stop.cycles_after_arrival} cycle(s), ${s.stop.latency_ms.toFixed(2)} ms after it arrived` : "";
   $("counts").textContent = `t ${s.t.toFixed(1)} s · pages ${s.clients} · requests ${c.accepted} applied, ${c.malformed} malformed, ${c.oversized} oversized, ${c.refused} refused${stop}`;
+}
+
+/** The tactile display: each taxel a cell, its shade the pressure over the largest one now (the
+ * finger feels where the tissue presses, not the scale); the largest in kPa beside it. */
+function drawTactile(p: number[]) {
+  const canvas = $<HTMLCanvasElement>("tactile");
+  const ctx = canvas.getContext("2d");
+  if (!ctx || p.length !== 16) return;
+  const peak = Math.max(0, ...p);
+  exposed.tactilePeakKpa = peak / 1e3;
+  const cell = canvas.width / 4;
+  for (let i = 0; i < 16; i++) {
+    const level = peak > 0 ? Math.round(255 * Math.min(1, p[i] / peak)) : 0;
+    ctx.fillStyle = `rgb(${level}, ${Math.round(level * 0.45)}, ${Math.round(40 + level * 0.2)})`;
+    ctx.fillRect((i % 4) * cell, Math.floor(i / 4) * cell, cell - 1, cell - 1);
+  }
+  $("tactile-peak").textContent = peak > 0 ? `peak ${(peak / 1e3).toFixed(1)} kPa` : "no contact";
 }
 
 function describe(e: { event: string; [k: string]: unknown }): string {

@@ -87,6 +87,8 @@ export interface StateFrame {
   others: { name: string; bodies: Bodies }[];
   /** The supervisory mode: the tip the console predicts and the tip the slave confirmed (F, m). */
   prediction: { predicted_tip: Vec3; confirmed_tip: Vec3 } | null;
+  /** The tactile display: the array at the jaws' tip, 4 x 4, row by row (Pa). */
+  tactile: number[];
 }
 
 export interface Bodies {

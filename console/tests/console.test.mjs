@@ -314,3 +314,38 @@ test("under the supervisory mode the 3D view shows the predicted tip ahead of th
     await stop(c);
   }
 });
+
+test("pressing the tool into the tissue lights the tactile display", async () => {
+  const c = await startConsole(["--port", "0"]);
+  const page = await browser.newPage({ viewport: { width: 1280, height: 800 } });
+  try {
+    await page.goto(c.url);
+    await until(page, () => window.fulcrum.hello && window.fulcrum.last, "the first state");
+    assert.equal(await page.textContent("#tactile-peak"), "no contact");
+    await page.click("#enable");
+    await until(page, () => window.fulcrum.last.state === "ENABLED", "enabled");
+    await page.click("#home");
+    await until(page, () => window.fulcrum.last.homed && !window.fulcrum.last.busy, "homed");
+    await page.click("#engage");
+    await until(page, () => window.fulcrum.last.engaged, "engaged");
+    // Into the tissue (the master's y maps to F's z, into the body) until it pushes back.
+    await page.keyboard.down("ArrowUp");
+    try {
+      await until(page, () => Math.hypot(...window.fulcrum.last.contact_force) > 0.1, "in contact", 30000);
+    } finally {
+      await page.keyboard.up("ArrowUp");
+    }
+    await until(page, () => window.fulcrum.tactilePeakKpa > 1, "the display lit");
+    assert.match(await page.textContent("#tactile-peak"), /peak [\d.]+ kPa/);
+    const shot = await page.locator("#tactile").screenshot({ path: path.join(shots, "tactile.png") });
+    assert.ok((await colours(page, shot)) > 1, "the display is one colour");
+    // The display is the array the feedback carried, read while the tool is in contact.
+    const { tactile, contact_force } = await page.evaluate(() => window.fulcrum.last);
+    assert.equal(tactile.length, 16);
+    assert.ok(tactile.some((p) => p > 0), JSON.stringify(tactile));
+    assert.ok(Math.hypot(...contact_force) > 0, "still in contact");
+  } finally {
+    await page.close();
+    await stop(c);
+  }
+});

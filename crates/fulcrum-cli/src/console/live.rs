@@ -391,6 +391,7 @@ impl Live {
             contact_force: v3(&s.contact_vector),
             link_rtt_ms: round_trip_ms(&s.ws.master),
             prediction: Prediction::of_master(slave, &s.ws.master),
+            tactile: s.ws.master.tactile_display,
             events,
             safety,
             notes: std::mem::take(&mut self.notes),
@@ -628,6 +629,9 @@ pub struct StateFrame {
     /// The supervisory mode: the tip where the console predicts the tool, and where the slave
     /// last confirmed it (none under the other architectures, or disengaged).
     pub prediction: Option<Prediction>,
+    /// The console's tactile display: the tactile array at the jaws' tip as the last feedback
+    /// carried it, row by row (Pa; zero out of contact; `docs/plant.md`).
+    pub tactile: [f64; fulcrum_link::message::TAXELS],
 }
 
 /// The supervisory mode's display (`docs/teleoperation.md`): the predicted and the confirmed

@@ -171,6 +171,7 @@ impl super::Session for Remote {
             contact_force: fb.map_or([0.0; 3], |f| [f.measured_cf[0], f.measured_cf[1], f.measured_cf[2]]),
             link_rtt_ms: round_trip_ms(&self.s.master),
             prediction: super::live::Prediction::of_master(slave, &self.s.master),
+            tactile: self.s.master.tactile_display,
             events: Vec::new(),
             safety: Vec::new(),
             notes: std::mem::take(&mut self.notes),

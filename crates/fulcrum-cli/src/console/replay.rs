@@ -7,6 +7,7 @@ use std::path::Path;
 
 use fulcrum_kinematics::SlaveJoints;
 use fulcrum_kinematics::se3::Se3;
+use fulcrum_link::message::TAXELS;
 use fulcrum_sim::metrics::Trace;
 use fulcrum_sim::record::{Column, Topic, log_arms, read_arm_tracking, read_metadata, read_topics};
 use fulcrum_sim::safety::SafeWorkstation;
@@ -42,6 +43,8 @@ pub struct Replay {
     hand_force: Option<(Vec<f64>, Vec<[f64; 3]>)>,
     /// The supervisory mode's predicted and confirmed poses, where the log has them.
     prediction: Option<[(Vec<f64>, Vec<Se3>); 2]>,
+    /// The tactile array as the log carries it (`/slave/tactile`, from the first touch on).
+    tactile: Option<(Vec<f64>, Vec<[f64; TAXELS]>)>,
 }
 
 /// The joint window the page's plots show after a seek, sampled at the frame rate.
@@ -181,6 +184,12 @@ impl Replay {
         logs.sort_by(|a, b| a.0.total_cmp(&b.0));
         let contact = topics.get(&topic("/slave/measured_cf")).and_then(|t| vectors(t, "wrench.force"));
         let hand_force = topics.get(&topic("/master/servo_cf")).and_then(|t| vectors(t, "wrench.force"));
+        let tactile = topics.get(&topic("/slave/tactile")).and_then(|t| match t.fields.get("pressure") {
+            Some(Column::Numbers { width, values }) if *width == TAXELS => {
+                Some((t.log_time.clone(), values.chunks_exact(TAXELS).map(|c| std::array::from_fn(|k| c[k])).collect()))
+            }
+            _ => None,
+        });
         Ok(Self {
             file: path.file_name().map_or_else(|| name.to_string(), |f| f.to_string_lossy().into_owned())
                 + &if arm.is_empty() { String::new() } else { format!(" ({arm})") },
@@ -195,6 +204,7 @@ impl Replay {
             contact,
             hand_force,
             prediction,
+            tactile,
         })
     }
 
@@ -260,6 +270,11 @@ impl Replay {
             hand: pose(&handle),
             hand_force: sample(&self.hand_force),
             // Where the run predicted at this time: none before the first prediction or in a gap.
+            // The array the console showed: the slave's, as logged (zero before the first touch).
+            tactile: self.tactile.as_ref().map_or([0.0; TAXELS], |(ts, v)| {
+                let k = at(ts, t);
+                if ts[k] <= t { v[k] } else { [0.0; TAXELS] }
+            }),
             prediction: self.prediction.as_ref().and_then(|[p, c]| {
                 let recent = |(ts, ps): &(Vec<f64>, Vec<Se3>)| {
                     let k = at(ts, t);
