@@ -79,6 +79,15 @@ async function colours(page, png) {
 }
 
 const tip = (page) => page.evaluate(() => window.fulcrum.last.tip);
+
+/** Enables, homes and engages by the page's own buttons; the engagement is waited for by the caller. */
+async function enableHomeEngage(page) {
+  await page.click("#enable");
+  await until(page, () => window.fulcrum.last.state === "ENABLED", "enabled");
+  await page.click("#home");
+  await until(page, () => window.fulcrum.last.homed && !window.fulcrum.last.busy, "homed");
+  await page.click("#engage");
+}
 const distance = (a, b) => Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]);
 
 test("the page loads, renders the slave, and drives it through its own buttons and keys", async () => {
@@ -99,11 +108,7 @@ test("the page loads, renders the slave, and drives it through its own buttons a
     const n = await colours(page, shot);
     assert.ok(n > 50, `the 3D view has ${n} colours: blank`);
     // Enable, home, engage, through the page's own buttons.
-    await page.click("#enable");
-    await until(page, () => window.fulcrum.last.state === "ENABLED", "enabled");
-    await page.click("#home");
-    await until(page, () => window.fulcrum.last.homed && !window.fulcrum.last.busy, "homed");
-    await page.click("#engage");
+    await enableHomeEngage(page);
     await until(page, () => window.fulcrum.last.engaged, "engaged");
     // A held key moves the hand, and the slave follows it.
     const before = await tip(page);
@@ -286,11 +291,7 @@ test("under the supervisory mode the 3D view shows the predicted tip ahead of th
     await until(page, () => window.fulcrum.hello && window.fulcrum.last, "the first state");
     assert.equal(await page.evaluate(() => window.fulcrum.last.prediction), null, "no prediction before engaging");
     assert.ok(await page.locator("#prediction").isHidden());
-    await page.click("#enable");
-    await until(page, () => window.fulcrum.last.state === "ENABLED", "enabled");
-    await page.click("#home");
-    await until(page, () => window.fulcrum.last.homed && !window.fulcrum.last.busy, "homed");
-    await page.click("#engage");
+    await enableHomeEngage(page);
     await until(page, () => window.fulcrum.last.engaged && window.fulcrum.last.prediction !== null && window.fulcrum.predicting, "predicting");
     // While the hand moves, the predicted tip leads the confirmed one by the motion of a round
     // trip; after it stops, the slave catches up and the two meet.
@@ -322,11 +323,7 @@ test("pressing the tool into the tissue lights the tactile display", async () =>
     await page.goto(c.url);
     await until(page, () => window.fulcrum.hello && window.fulcrum.last, "the first state");
     assert.equal(await page.textContent("#tactile-peak"), "no contact");
-    await page.click("#enable");
-    await until(page, () => window.fulcrum.last.state === "ENABLED", "enabled");
-    await page.click("#home");
-    await until(page, () => window.fulcrum.last.homed && !window.fulcrum.last.busy, "homed");
-    await page.click("#engage");
+    await enableHomeEngage(page);
     await until(page, () => window.fulcrum.last.engaged, "engaged");
     // Into the tissue (the master's y maps to F's z, into the body) until it pushes back.
     await page.keyboard.down("ArrowUp");

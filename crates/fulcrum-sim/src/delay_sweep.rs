@@ -28,15 +28,15 @@ pub const ARCHITECTURES: [Architecture; 6] = [
 
 /// The architectures the delay sweep runs: those of [`ARCHITECTURES`] and the supervisory mode,
 /// which renders nothing but is what Sec. VI-A proposes for long delays.
-pub const SWEPT: [Architecture; 7] = [
-    Architecture::PositionError,
-    Architecture::PositionPosition,
-    Architecture::PositionForce,
-    Architecture::Tdpa,
-    Architecture::Wave,
-    Architecture::FourChannel,
-    Architecture::Supervisory,
-];
+pub const SWEPT: [Architecture; ARCHITECTURES.len() + 1] = {
+    let mut swept = [Architecture::Supervisory; ARCHITECTURES.len() + 1];
+    let mut k = 0;
+    while k < ARCHITECTURES.len() {
+        swept[k] = ARCHITECTURES[k];
+        k += 1;
+    }
+    swept
+};
 
 /// The tissues: a name and the cited set of `plant.environment.tissue.contact.material` (the
 /// contact law and tip of the robot file otherwise). Soft: the robot file's liver in vivo
