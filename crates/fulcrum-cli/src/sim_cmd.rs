@@ -769,8 +769,7 @@ impl plot::Figure for PredictionFigure<'_> {
         let n = self.time.len().min(p.len());
         let step = (n / 3000).max(1);
         let (t0, t1) = (self.time.first().copied().unwrap_or(0.0), self.time.last().copied().unwrap_or(1.0).max(1e-3));
-        for (axis, panel) in ["x", "y", "z"].iter().zip(panels.iter()) {
-            let k = usize::from(axis.as_bytes()[0] - b'x');
+        for (k, (axis, panel)) in ["x", "y", "z"].iter().zip(panels.iter()).enumerate() {
             let series = |which: usize| -> Vec<(f64, f64)> {
                 (0..n).step_by(step).map(|i| (self.time[i], p[i][which][k] * 1e3)).collect()
             };

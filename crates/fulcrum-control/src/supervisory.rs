@@ -13,8 +13,9 @@
 //! prediction is the slave's last reported setpoint moved by the phantom's motion since the
 //! command that setpoint answered. The block commutes with the mapping (a rotation and a uniform
 //! scale: `docs/teleoperation.md` derives it), so with no clamp and no limiter the prediction is
-//! exactly the setpoint the slave will reach when the commands in flight arrive; a clamp or the
-//! force limiter holding the tool shows in the prediction one round trip later.
+//! exactly the setpoint the slave will reach when the commands in flight arrive; a clamp shows in
+//! the prediction one round trip later, the force limiter's hold (which moves the joints'
+//! setpoint, not `setpoint_cp`) in the confirmed pose.
 
 use fulcrum_kinematics::se3::{Se3, exp3, log3};
 

@@ -78,9 +78,10 @@ impl PredictionTrace {
         }
         if let (Some(k), Some(setpoint)) = taken
             && self.taken != Some(k)
-            && let Some((_, p)) = self.predicted.iter().rev().find(|(s, _)| *s == k)
+            && let Ok(i) = self.predicted.binary_search_by_key(&k, |(s, _)| *s)
         {
-            self.errors.push((p - setpoint).norm());
+            // Pushed in the order sent: sorted by sequence number.
+            self.errors.push((self.predicted[i].1 - setpoint).norm());
         }
         self.taken = taken.0;
     }

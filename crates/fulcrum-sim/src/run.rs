@@ -143,7 +143,8 @@ pub struct SupervisorySummary {
     /// Goals the console sent (`move_cp`).
     pub goals_sent: u64,
     /// RMS over the commands the slave took while engaged of the distance between the setpoint
-    /// it reached and the position the console had predicted for it (mm).
+    /// it reached and the position the console had predicted for it (mm; this and the three
+    /// below NaN, `null` in the JSON, when the run gave no sample).
     pub prediction_rms_mm: f64,
     /// The largest such distance (mm).
     pub prediction_max_mm: f64,
@@ -524,7 +525,7 @@ pub(crate) fn trace_cycle(ws: &Workstation, w: &WorkstationState, t: f64, trace:
         let confirmed = m.feedback.as_ref().map(|fb| fb.measured_cp.p);
         p.push(
             (m.seq, m.predicted_cp.map(|g| g.p), confirmed),
-            (sl.receiver.last_seq, sl.move_cp.map(|_| sl.setpoint_cp.p)),
+            (sl.receiver.last_seq, sl.machine.teleop_engaged.then_some(sl.setpoint_cp.p)),
         );
     }
 }
@@ -594,8 +595,11 @@ pub fn summarise(
         safety_events: None,
         fault: None,
         supervisory: trace.prediction.as_ref().map(|p| {
-            let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt() * 1e3;
-            let max = |v: &[f64]| v.iter().fold(0.0f64, |m, x| if *x > m || x.is_nan() { *x } else { m }) * 1e3;
+            // No sample is no measure: NaN (null in the JSON), not a perfect 0.
+            let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt() * 1e3;
+            let max = |v: &[f64]| {
+                if v.is_empty() { f64::NAN } else { v.iter().copied().fold(0.0, crate::metrics::max_nan) * 1e3 }
+            };
             SupervisorySummary {
                 goals_sent: s.master.goals_sent,
                 prediction_rms_mm: rms(&p.errors),
@@ -606,7 +610,7 @@ pub fn summarise(
         }),
         force_feedback: trace.ports.as_ref().map(|p| {
             // NaN (a signal that failed) wins: the summary does not hide it.
-            let max = |k: usize| p.forces.iter().fold(0.0f64, |m, f| if f[k] > m || f[k].is_nan() { f[k] } else { m });
+            let max = |k: usize| p.forces.iter().map(|f| f[k]).fold(0.0, crate::metrics::max_nan);
             ForceFeedbackSummary {
                 architecture: ws.control.force_feedback.architecture.name(),
                 motion_scale: p.energy.motion_scale,

@@ -427,11 +427,6 @@ pub struct SlaveSideState {
     /// Four channels: the offset of the tool's position setpoint from the master's mapped
     /// position that the admittance on the force error has reached (F, m; zero disengaged).
     pub force_offset: Vector3<f64>,
-    /// The supervisory mode: the goal number the last command carried (`None`: a pose to follow).
-    pub goal: Option<u64>,
-    /// The supervisory mode: the pose the tool is being moved through to the goal, while
-    /// engaged (fulcrum frame).
-    pub move_cp: Option<Se3>,
     /// The supervisory mode: the setpoint reached the goal of the last command taken.
     pub goal_reached: bool,
     /// Whether the last cycle's forward kinematics of the measurements failed.
@@ -734,8 +729,6 @@ impl Workstation {
                 hand_force: None,
                 force_offset: Vector3::zeros(),
                 tactile: [0.0; TAXELS],
-                goal: None,
-                move_cp: None,
                 goal_reached: false,
                 measured_pose_failed: false,
                 theta_f,
@@ -1277,12 +1270,15 @@ impl Workstation {
         }
         let period = (self.control.force_feedback.supervisory_period / self.dt).round().max(1.0) as u64;
         m.goal_age += 1;
-        if m.goal.is_none() || m.goal_age >= period {
-            m.goals_sent += 1;
-            m.goal = Some((m.goals_sent, *handle));
-            m.goal_age = 0;
-        }
-        let goal = m.goal.map(|(_, g)| g).unwrap_or(*handle);
+        let goal = match m.goal {
+            Some((_, g)) if m.goal_age < period => g,
+            _ => {
+                m.goals_sent += 1;
+                m.goal = Some((m.goals_sent, *handle));
+                m.goal_age = 0;
+                *handle
+            }
+        };
         let from = m.phantom.unwrap_or(*handle);
         let motion = self.goal_motion().on_master(self.teleop.position_scale);
         m.phantom = Some(motion.step(&from, &goal, self.dt).0);
@@ -1366,7 +1362,6 @@ impl Workstation {
             s.slave.wave_arrived = c.wave;
             s.slave.master_waves = Some(c.wave.is_some());
             s.slave.hand_force = c.hand_force;
-            s.slave.goal = c.goal;
             // The operator's press, once per number; a new session numbers its presses anew.
             if s.slave.request_session != Some(c.session) {
                 s.slave.request_session = Some(c.session);
@@ -1462,7 +1457,6 @@ impl Workstation {
             // The waves move the tool only while engaged; they start again from the mapped pose.
             s.slave.wave_position = None;
             s.slave.force_offset = Vector3::zeros();
-            s.slave.move_cp = None;
             s.slave.goal_reached = false;
             s.slave.wave_out = [0.0; 3];
             s.slave.wave_filtered = Vector3::zeros();
@@ -1588,11 +1582,11 @@ impl Workstation {
     fn move_to_goal(&self, s: &mut WorkstationState) -> Option<TeleopOutput> {
         let sl = &mut s.slave;
         let goal = self.teleop.mapped_pose(&sl.teleop, &sl.master_cp)?;
-        let from = sl.move_cp.or(sl.teleop.last.map(|(g, _)| g))?;
+        // From the last setpoint: the pose at engagement, then the way so far.
+        let (from, _) = sl.teleop.last?;
         let (next, reached) = self.goal_motion().step(&from, &goal, self.dt);
         let out = self.teleop.servo_to(&mut sl.teleop, &self.robot.slave, &next)?;
         sl.goal_reached = reached && out.clamped.is_none();
-        sl.move_cp = Some(out.g_ft);
         Some(out)
     }
 
