@@ -194,20 +194,28 @@ impl ImpairmentArgs {
     /// Refuses a delay that makes every frame older than the robot file's staleness bound: the
     /// receiving side would wait for a frame it never accepts.
     pub fn check_staleness(&self, robot: &Robot, imp: &Impairment) -> Result<(), String> {
-        if let Ok(d) = fulcrum_link::LinkDescription::from_table(robot.description.link.as_ref()) {
-            let worst = imp.delay + imp.jitter;
-            if worst >= d.staleness {
-                return Err(format!(
-                    "--delay-ms {} (one way) with --jitter-ms {}: a frame can arrive {:.0} ms old, past the robot file's link.staleness of {:.0} ms, and would be dropped; raise link.staleness (and link.fault_after) in the robot file for such a link",
-                    imp.delay * 1e3,
-                    self.jitter_ms,
-                    worst * 1e3,
-                    d.staleness * 1e3
-                ));
-            }
+        match fulcrum_link::LinkDescription::from_table(robot.description.link.as_ref()) {
+            Ok(d) => refuse_stale(
+                &format!("--delay-ms {} (one way) with --jitter-ms {}", imp.delay * 1e3, self.jitter_ms),
+                imp.delay + imp.jitter,
+                d.staleness,
+            ),
+            Err(_) => Ok(()),
         }
-        Ok(())
     }
+}
+
+/// Refuses a link on which a frame can arrive `worst_s` old, at or past the robot file's
+/// staleness bound: the receiving side would drop it. `what` names the flags that ask for it.
+pub fn refuse_stale(what: &str, worst_s: f64, staleness: f64) -> Result<(), String> {
+    if worst_s >= staleness {
+        return Err(format!(
+            "{what}: a frame can arrive {:.0} ms old, past the robot file's link.staleness of {:.0} ms, and would be dropped; raise link.staleness (and link.fault_after) in the robot file for such a link",
+            worst_s * 1e3,
+            staleness * 1e3
+        ));
+    }
+    Ok(())
 }
 
 /// The in-process link the flags ask for (`--delay-ms` and the others, or `--round-trip-ms`),

@@ -837,6 +837,15 @@ fn sim_runs_through_an_impaired_link_and_refuses_one_every_command_would_be_stal
         !out.status.success() && err.contains("--delay-ms 600 (one way)") && err.contains("link.staleness"),
         "{err}"
     );
+    // The console refuses the same link in the same words, before it serves anything.
+    let out = fulcrum(&["console", "--port", "0", "--round-trip-ms", "1200"], "");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success()
+            && err.contains("--round-trip-ms 1200: a frame can arrive 600 ms old")
+            && err.contains("link.staleness"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

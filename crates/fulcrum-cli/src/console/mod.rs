@@ -195,14 +195,8 @@ pub fn run(robot: &Robot, a: &ConsoleArgs) -> Result<(), String> {
     if let Some(rt) = a.round_trip_ms {
         let session = fulcrum_sim::delay_sweep::round_trip_session(sw.ws.control.force_feedback.architecture, rt)
             .map_err(|e| format!("--round-trip-ms: {e}"))?;
-        let staleness = sw.ws.link_description.staleness;
-        if session.link.command.delay >= staleness {
-            return Err(format!(
-                "--round-trip-ms {rt}: a frame would arrive {:.0} ms old, past the robot file's link.staleness of {:.0} ms",
-                session.link.command.delay * 1e3,
-                staleness * 1e3
-            ));
-        }
+        let worst = session.link.command.delay + session.link.command.jitter;
+        crate::sim_cmd::refuse_stale(&format!("--round-trip-ms {rt}"), worst, sw.ws.link_description.staleness)?;
         sw.ws.link = session.link;
     }
     if let Some(r) = &replay {
