@@ -554,9 +554,9 @@ def sweep_file(path: PathLike, robot: Optional[PathLike] = None, jobs: Optional[
 def read_log(path: PathLike, frame: bool = False) -> dict:
     """The MCAP log of a run (``fulcrum sim``, ``fulcrum slave``, :meth:`Workstation.run`), each
     topic as ``{"log_time": (N,), field: array}``: fields by dotted name (``position``,
-    ``header.stamp.sec``, ``pose.orientation.w``), numbers as float arrays ``(N,)`` or ``(N, k)``
-    (a ``null`` reading is NaN), booleans as bool arrays, text as lists, anything else parsed from
-    its JSON. With ``frame=True`` each topic is a pandas DataFrame instead (pandas required), a
+    ``header.stamp.seconds``, ``pose.orientation.w``, as the log's protobuf schemas name them; enums
+    by name), numbers as float arrays ``(N,)`` or ``(N, k)`` (a NaN reading is NaN), booleans as
+    bool arrays, text as lists, anything else (lists of messages) parsed from its JSON. With ``frame=True`` each topic is a pandas DataFrame instead (pandas required), a
     ``(N, k)`` field split into columns ``field[0]`` ... ``field[k-1]``."""
     topics = _fulcrum.read_log(os.fspath(path))
     for fields in topics.values():

@@ -128,6 +128,42 @@ def test_read_log_gives_each_topic_as_arrays(tmp_path):
         fulcrum.read_log(tmp_path / "nothing.mcap")
 
 
+def test_a_log_decodes_in_the_mcap_projects_own_protobuf_reader_as_read_log_reads_it(tmp_path):
+    # The schemas a log carries are enough for a reader that knows nothing of fulcrum: the
+    # `mcap` package with its protobuf decoder, which builds the messages from each channel's
+    # file descriptor set, as Foxglove does.
+    reader_mod = pytest.importorskip("mcap.reader")
+    decoder = pytest.importorskip("mcap_protobuf.decoder")
+    log = tmp_path / "run.mcap"
+    fulcrum.run(scenario="palpation", architecture="pf", duration=3.0, seed=4, log=log)
+    ours = fulcrum.read_log(log)
+    theirs = {}
+    with open(log, "rb") as f:
+        reader = reader_mod.make_reader(f, decoder_factories=[decoder.DecoderFactory()])
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            assert (schema.encoding, channel.message_encoding) == ("protobuf", "protobuf")
+            theirs.setdefault(channel.topic, []).append((schema.name, decoded))
+    assert set(theirs) == set(ours)
+    names = {topic: {name for name, _ in msgs} for topic, msgs in theirs.items()}
+    assert names["/slave/measured_js"] == {"fulcrum.JointState"}
+    assert names["/slave/measured_cp"] == {"foxglove.PoseInFrame"}
+    assert names["/scene"] == {"foxglove.SceneUpdate"} and names["/tf"] == {"foxglove.FrameTransforms"}
+    assert names["/slave/measured_cf"] == {"fulcrum.WrenchStamped"}
+    js = np.array([list(m.position) for _, m in theirs["/slave/measured_js"]])
+    np.testing.assert_array_equal(js, ours["/slave/measured_js"]["position"])
+    assert list(theirs["/slave/measured_js"][0][1].name) == fulcrum.SERVO_JOINTS
+    force = np.array([[m.wrench.force.x, m.wrench.force.y, m.wrench.force.z] for _, m in theirs["/slave/measured_cf"]])
+    for k, c in enumerate("xyz"):
+        np.testing.assert_array_equal(force[:, k], ours["/slave/measured_cf"][f"wrench.force.{c}"])
+    assert np.linalg.norm(force, axis=1).max() > 0.1
+    stamps = [m.header.stamp.ToNanoseconds() for _, m in theirs["/slave/measured_js"]]
+    np.testing.assert_array_equal(np.array(stamps) * 1e-9, ours["/slave/measured_js"]["log_time"])
+    scene = theirs["/scene"][0][1]
+    assert scene.entities[0].frame_id == "fulcrum" and len(scene.entities[0].lines) == 3
+    states = {m.State.Name(m.state) for _, m in theirs["/slave/operating_state"]}
+    assert "ENABLED" in states
+
+
 def test_a_log_cut_short_is_read_to_its_last_complete_chunk_with_a_warning(tmp_path):
     # A run killed mid-write leaves a log without its summary: cut a finished one in half.
     log = tmp_path / "run.mcap"

@@ -113,7 +113,7 @@ pub fn read_log(bytes: &[u8]) -> Result<Log, IdentifyError> {
         let topic = m.channel.topic.as_str();
         match topic {
             "/slave/setpoint_js" | "/slave/measured_js" => {
-                let js: JointStateRead = serde_json::from_slice(&m.data).map_err(|e| err(&e))?;
+                let js: JointStateRead = crate::record::read_joint_state(&m).map_err(|e| err(&e))?;
                 if names_seen.as_ref() != Some(&js.name) {
                     if js.name.len() != 7 || js.name.iter().zip(JOINTS).any(|(a, b)| a != b) {
                         return Err(IdentifyError::OtherRobot(format!(
@@ -134,15 +134,14 @@ pub fn read_log(bytes: &[u8]) -> Result<Log, IdentifyError> {
                 map.insert(m.log_time, js.position);
             }
             "/slave/servo_jf" => {
-                let js: JointStateRead = serde_json::from_slice(&m.data).map_err(|e| err(&e))?;
+                let js: JointStateRead = crate::record::read_joint_state(&m).map_err(|e| err(&e))?;
                 if js.effort.len() == 7 {
                     command.insert(m.log_time, js.effort);
                 }
             }
             "/slave/operating_state" => {
-                let v: serde_json::Value = serde_json::from_slice(&m.data).map_err(|e| err(&e))?;
-                let enabled = v["state"].as_str().is_some_and(|s| s.eq_ignore_ascii_case("enabled"));
-                ready.insert(m.log_time, enabled && v["is_homed"].as_bool().unwrap_or(false));
+                let st = crate::record::read_operating_state(&m).map_err(|e| err(&e))?;
+                ready.insert(m.log_time, st.state.eq_ignore_ascii_case("enabled") && st.is_homed);
             }
             _ => {}
         }

@@ -28,6 +28,7 @@ pub mod remote;
 pub mod run;
 pub mod safety;
 pub mod scenario;
+pub mod schemas;
 pub mod setup;
 pub mod sweep;
 pub mod transparency;

@@ -1,6 +1,7 @@
-//! Recording a run as MCAP (<https://mcap.dev>), one message per topic per servo cycle, JSON
-//! encoded with a JSON Schema on every channel so that standard MCAP tools (the `mcap` CLI,
-//! Foxglove, the Python `mcap` reader) open it.
+//! Recording a run as MCAP (<https://mcap.dev>), one message per topic per servo cycle, in
+//! protobuf by MCAP's protobuf profile: every channel's schema is the file descriptor set of the
+//! log's messages ([`crate::schemas`]), so that standard MCAP tools (the `mcap` CLI, Foxglove,
+//! the Python `mcap` reader with `mcap-protobuf-support`) open it.
 //!
 //! Topics follow CRTK's names: `/master/measured_js`, `/master/measured_cp`, `/slave/setpoint_js`,
 //! `/slave/setpoint_cp`, `/slave/measured_js` (the compensated sensors), `/slave/measured_cp`,
@@ -13,19 +14,23 @@
 //! `/master/measured_cv` (the handle's twist, master base frame, about the handle point),
 //! `/master/servo_cf` (the wrench the master applies to the hand, same frame and point),
 //! `/slave/measured_cv` (the tool tip's twist, fulcrum frame) and `/slave/measured_cf` (the
-//! wrench the tissue applies to the tool, fulcrum frame, about the tip), in the layout of ROS
-//! `geometry_msgs/TwistStamped` and `WrenchStamped` (SI units). From the first cycle the tool
+//! wrench the tissue applies to the tool, fulcrum frame, about the tip), as `fulcrum.TwistStamped`
+//! and `fulcrum.WrenchStamped`, the fields of ROS `geometry_msgs/TwistStamped` and
+//! `WrenchStamped` (SI units). From the first cycle the tool
 //! touches tissue, every cycle: `/slave/tactile` (`fulcrum.TactileArray`, the tactile array's
 //! pressures) and `/master/tactile_display` (`foxglove.RawImage`, the console's display of the
 //! array the last feedback carried). Poses use
-//! the well-known `foxglove.PoseInFrame` schema, events `foxglove.Log`; joint states mirror the
-//! fields of ROS `sensor_msgs/JointState`.
+//! the well-known `foxglove.PoseInFrame` schema, events `foxglove.Log`; joint states
+//! (`fulcrum.JointState`) mirror the fields of ROS `sensor_msgs/JointState`.
 //!
-//! The writer compresses chunks with zstd on the calling thread and stamps messages with
-//! simulated time only, so the same run gives the same bytes.
+//! The loop only encodes; a thread of its own compresses the chunks with zstd and writes them
+//! (the crate's `log_writer`). Messages are stamped with simulated time only, so the same run gives
+//! the same bytes. The readers ([`read_topics`], [`read_tracking`], [`read_joint_state`]) also read
+//! the JSON-encoded logs of the project's earlier versions.
 
 use crate::log_writer::LogWriter;
 pub use crate::log_writer::QueueFull;
+use crate::schemas::{foxglove as fg, fulcrum as fm, timestamp};
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
 
@@ -33,10 +38,16 @@ use fulcrum_kinematics::master::MASTER_JOINT_NAMES;
 use fulcrum_kinematics::se3::Se3;
 use mcap::records::MessageHeader;
 use nalgebra::{Rotation3, UnitQuaternion};
-use serde::{Deserialize, Serialize};
+use serde::Deserialize;
 
 use crate::workstation::{TimedEvent, Workstation, WorkstationState};
 use fulcrum_control::SERVO_JOINTS;
+
+pub use crate::schemas::foxglove::{
+    Color, FrameTransform, FrameTransforms, LinePrimitive, Pose, Quaternion, SceneEntity, SceneUpdate, SpherePrimitive,
+    Vector3 as Vector,
+};
+pub use prost_types::Timestamp as Time;
 
 /// Why recording or reading a log failed.
 #[derive(Debug, thiserror::Error)]
@@ -44,9 +55,12 @@ pub enum RecordError {
     /// The MCAP library refused.
     #[error("MCAP: {0}")]
     Mcap(#[from] mcap::McapError),
-    /// A message could not be encoded or decoded.
+    /// A message (of an earlier version's JSON log) could not be encoded or decoded.
     #[error("JSON: {0}")]
     Json(#[from] serde_json::Error),
+    /// A protobuf message or schema could not be read.
+    #[error("protobuf: {0}")]
+    Protobuf(#[from] crate::schemas::SchemaError),
     /// File access.
     #[error("{path}: {source}")]
     Io {
@@ -60,299 +74,32 @@ pub enum RecordError {
     Content(String),
 }
 
-const TIME: &str =
-    r#"{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0}}}"#;
-
-fn pose_schema() -> String {
-    format!(
-        r#"{{"title":"foxglove.PoseInFrame","type":"object","properties":{{"timestamp":{TIME},"frame_id":{{"type":"string"}},"pose":{{"type":"object","properties":{{"position":{{"type":"object","properties":{{"x":{{"type":"number"}},"y":{{"type":"number"}},"z":{{"type":"number"}}}}}},"orientation":{{"type":"object","properties":{{"x":{{"type":"number"}},"y":{{"type":"number"}},"z":{{"type":"number"}},"w":{{"type":"number"}}}}}}}}}}}}}}"#
-    )
-}
-
-fn joint_state_schema() -> String {
-    format!(
-        r#"{{"title":"fulcrum.JointState","description":"the fields of ROS sensor_msgs/JointState; SI units (m, rad; effort in V or Pa for actuator commands)","type":"object","properties":{{"header":{{"type":"object","properties":{{"stamp":{TIME},"frame_id":{{"type":"string"}}}}}},"name":{{"type":"array","items":{{"type":"string"}}}},"position":{{"type":"array","items":{{"type":"number"}}}},"velocity":{{"type":"array","items":{{"type":"number"}}}},"effort":{{"type":"array","items":{{"type":"number"}}}}}}}}"#
-    )
-}
-
-fn state_schema() -> String {
-    format!(
-        r#"{{"title":"fulcrum.OperatingState","description":"CRTK operating state","type":"object","properties":{{"stamp":{TIME},"state":{{"type":"string","enum":["DISABLED","ENABLED","PAUSED","FAULT"]}},"is_homed":{{"type":"boolean"}},"is_busy":{{"type":"boolean"}},"teleop_engaged":{{"type":"boolean"}},"setpoint_clamped":{{"type":"boolean"}}}}}}"#
-    )
-}
-
-/// The schema of `fulcrum.<kind>`, the fields of `geometry_msgs/<kind>Stamped`: a header and
-/// `field`, which holds the two vectors `parts`.
-fn vector_schema(kind: &str, field: &str, parts: [&str; 2], units: &str) -> String {
-    let xyz = r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}}"#;
-    format!(
-        r#"{{"title":"fulcrum.{kind}","description":"the fields of ROS geometry_msgs/{kind}Stamped; {units}","type":"object","properties":{{"header":{{"type":"object","properties":{{"stamp":{TIME},"frame_id":{{"type":"string"}}}}}},"{field}":{{"type":"object","properties":{{"{}":{xyz},"{}":{xyz}}}}}}}}}"#,
-        parts[0], parts[1]
-    )
-}
-
-#[derive(Serialize)]
-struct TwistMsg<'a> {
-    header: Header<'a>,
-    twist: TwistBody,
-}
-
-#[derive(Serialize)]
-struct TwistBody {
-    linear: Vector,
-    angular: Vector,
-}
-
-#[derive(Serialize)]
-struct WrenchMsg<'a> {
-    header: Header<'a>,
-    wrench: WrenchBody,
-}
-
-#[derive(Serialize)]
-struct WrenchBody {
-    force: Vector,
-    torque: Vector,
-}
-
-fn xyz(v: &[f64]) -> Vector {
-    Vector { x: v[0], y: v[1], z: v[2] }
-}
-
-/// `fulcrum.TactileArray`: the tactile array's pressures, row by row.
-fn tactile_schema() -> String {
-    format!(
-        r#"{{"title":"fulcrum.TactileArray","description":"the tactile array at the jaws' tip (docs/plant.md): rows along v, columns along u of the tissue's plane; pressure in Pa, row by row; force the array's total in N","type":"object","properties":{{"header":{{"type":"object","properties":{{"stamp":{TIME},"frame_id":{{"type":"string"}}}}}},"rows":{{"type":"integer"}},"cols":{{"type":"integer"}},"pitch":{{"type":"number","description":"m between taxels"}},"pressure":{{"type":"array","items":{{"type":"number"}}}},"force":{{"type":"number"}}}}}}"#
-    )
-}
-
-/// `foxglove.RawImage`, as Foxglove's image panel shows it.
-fn raw_image_schema() -> String {
-    format!(
-        r#"{{"title":"foxglove.RawImage","type":"object","properties":{{"timestamp":{TIME},"frame_id":{{"type":"string"}},"width":{{"type":"integer"}},"height":{{"type":"integer"}},"encoding":{{"type":"string"}},"step":{{"type":"integer"}},"data":{{"type":"string","contentEncoding":"base64"}}}}}}"#
-    )
-}
-
-#[derive(Serialize)]
-struct TactileMsg<'a> {
-    header: Header<'a>,
-    rows: usize,
-    cols: usize,
-    pitch: f64,
-    pressure: &'a [f64],
-    force: f64,
-}
-
-#[derive(Serialize)]
-struct RawImageMsg<'a> {
-    timestamp: Time,
-    frame_id: &'a str,
-    width: usize,
-    height: usize,
-    encoding: &'a str,
-    step: usize,
-    data: String,
-}
-
-/// The console's tactile display as an image: one pixel a taxel, its pressure in kPa as a
-/// little-endian 32-bit float (`32FC1`), row by row.
-fn tactile_image(t: Time, pressures: &[f64]) -> RawImageMsg<'static> {
-    use base64::Engine as _;
-    let side = fulcrum_plant::tactile::SIDE;
-    let bytes: Vec<u8> = pressures.iter().flat_map(|p| ((p / 1e3) as f32).to_le_bytes()).collect();
-    RawImageMsg {
-        timestamp: t,
-        frame_id: "tactile_display",
-        width: side,
-        height: side,
-        encoding: "32FC1",
-        step: 4 * side,
-        data: base64::engine::general_purpose::STANDARD.encode(bytes),
-    }
-}
-
-fn log_schema() -> String {
-    format!(
-        r#"{{"title":"foxglove.Log","type":"object","properties":{{"timestamp":{TIME},"level":{{"type":"integer","description":"1 debug, 2 info, 3 warning, 4 error, 5 fatal"}},"message":{{"type":"string"}},"name":{{"type":"string"}},"file":{{"type":"string"}},"line":{{"type":"integer"}}}}}}"#
-    )
-}
-
-fn frame_transforms_schema() -> String {
-    let vec = r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}}"#;
-    let quat = r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}"#;
-    format!(
-        r#"{{"title":"foxglove.FrameTransforms","type":"object","properties":{{"transforms":{{"type":"array","items":{{"type":"object","properties":{{"timestamp":{TIME},"parent_frame_id":{{"type":"string"}},"child_frame_id":{{"type":"string"}},"translation":{vec},"rotation":{quat}}}}}}}}}}}"#
-    )
-}
-
-fn scene_update_schema() -> String {
-    let vec = r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}}"#;
-    let pose = format!(r#"{{"type":"object","properties":{{"position":{vec},"orientation":{{"type":"object"}}}}}}"#);
-    let color = r#"{"type":"object","properties":{"r":{"type":"number"},"g":{"type":"number"},"b":{"type":"number"},"a":{"type":"number"}}}"#;
-    let line = format!(
-        r#"{{"type":"object","properties":{{"type":{{"type":"integer","description":"0 line strip, 1 line loop, 2 line list"}},"pose":{pose},"thickness":{{"type":"number"}},"scale_invariant":{{"type":"boolean"}},"points":{{"type":"array","items":{vec}}},"color":{color},"colors":{{"type":"array"}},"indices":{{"type":"array"}}}}}}"#
-    );
-    let sphere = format!(r#"{{"type":"object","properties":{{"pose":{pose},"size":{vec},"color":{color}}}}}"#);
-    let list = r#"{"type":"array"}"#;
-    format!(
-        r#"{{"title":"foxglove.SceneUpdate","type":"object","properties":{{"deletions":{list},"entities":{{"type":"array","items":{{"type":"object","properties":{{"timestamp":{TIME},"frame_id":{{"type":"string"}},"id":{{"type":"string"}},"lifetime":{TIME},"frame_locked":{{"type":"boolean"}},"metadata":{list},"arrows":{list},"cubes":{list},"spheres":{{"type":"array","items":{sphere}}},"cylinders":{list},"lines":{{"type":"array","items":{line}}},"triangles":{list},"texts":{list},"models":{list}}}}}}}}}}}"#
-    )
-}
+/// The message encoding of every channel this recorder writes.
+const ENCODING: &str = "protobuf";
 
 /// Servo cycles between two messages of the 3D scene (`/tf`, `/scene`): 30 Hz at the 1 ms servo
 /// period, a viewer's rate.
 pub const SCENE_EVERY: u64 = 33;
 
-/// One transform of `foxglove.FrameTransforms`: the child frame's pose in the parent's.
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-pub struct FrameTransform {
-    /// When.
-    pub timestamp: Time,
-    /// The parent frame.
-    pub parent_frame_id: String,
-    /// The child frame.
-    pub child_frame_id: String,
-    /// The child's origin in the parent (m).
-    pub translation: Vector,
-    /// The child's orientation in the parent.
-    pub rotation: Quaternion,
-}
-
-/// `foxglove.FrameTransforms`.
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-pub struct FrameTransforms {
-    /// The transforms.
-    pub transforms: Vec<FrameTransform>,
-}
-
-/// `x y z` (m).
-#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
-pub struct Vector {
-    /// x.
-    pub x: f64,
-    /// y.
-    pub y: f64,
-    /// z.
-    pub z: f64,
-}
-
-/// A unit quaternion `x y z w`.
-#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
-pub struct Quaternion {
-    /// x.
-    pub x: f64,
-    /// y.
-    pub y: f64,
-    /// z.
-    pub z: f64,
-    /// w.
-    pub w: f64,
-}
-
-/// A pose, `foxglove.Pose`: of `/slave/measured_cp` and the others, and of the scene's primitives.
-#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
-pub struct Pose {
-    /// Position (m).
-    pub position: Vector,
-    /// Orientation.
-    pub orientation: Quaternion,
-}
-
-/// An RGBA colour, each in `[0, 1]`.
-#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
-pub struct Color {
-    /// Red.
-    pub r: f64,
-    /// Green.
-    pub g: f64,
-    /// Blue.
-    pub b: f64,
-    /// Opacity.
-    pub a: f64,
-}
-
-/// `foxglove.LinePrimitive`, as a line list: each pair of points a segment.
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-pub struct LinePrimitive {
-    /// 2: a line list.
-    #[serde(rename = "type")]
-    pub kind: u8,
-    /// Where the points are given.
-    pub pose: Pose,
-    /// Thickness (m).
-    pub thickness: f64,
-    /// Whether the thickness is in pixels.
-    pub scale_invariant: bool,
-    /// The points (m).
-    pub points: Vec<Vector>,
-    /// Colour.
-    pub color: Color,
-    /// Per-point colours (none).
-    pub colors: Vec<Color>,
-    /// Indices into the points (none: in order).
-    pub indices: Vec<u32>,
-}
-
-/// `foxglove.SpherePrimitive`.
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-pub struct SpherePrimitive {
-    /// Centre and orientation.
-    pub pose: Pose,
-    /// Diameters along x, y, z (m).
-    pub size: Vector,
-    /// Colour.
-    pub color: Color,
-}
-
-/// `foxglove.SceneEntity`, with the primitives this log draws.
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-pub struct SceneEntity {
-    /// When.
-    pub timestamp: Time,
-    /// The frame its primitives are in.
-    pub frame_id: String,
-    /// Its id: a later entity of the same id replaces it.
-    pub id: String,
-    /// How long it lasts (zero: until replaced).
-    pub lifetime: Time,
-    /// Whether it moves with its frame after it is drawn.
-    pub frame_locked: bool,
-    /// Key-value metadata (none).
-    pub metadata: Vec<serde_json::Value>,
-    /// Arrows (none).
-    pub arrows: Vec<serde_json::Value>,
-    /// Cubes (none).
-    pub cubes: Vec<serde_json::Value>,
-    /// Spheres.
-    pub spheres: Vec<SpherePrimitive>,
-    /// Cylinders (none).
-    pub cylinders: Vec<serde_json::Value>,
-    /// Line lists.
-    pub lines: Vec<LinePrimitive>,
-    /// Triangles (none).
-    pub triangles: Vec<serde_json::Value>,
-    /// Texts (none).
-    pub texts: Vec<serde_json::Value>,
-    /// Models (none).
-    pub models: Vec<serde_json::Value>,
-}
-
-/// `foxglove.SceneUpdate`.
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-pub struct SceneUpdate {
-    /// Deletions (none).
-    pub deletions: Vec<serde_json::Value>,
-    /// The entities.
-    pub entities: Vec<SceneEntity>,
-}
-
 fn vector(v: &nalgebra::Vector3<f64>) -> Vector {
     Vector { x: v.x, y: v.y, z: v.z }
+}
+
+fn point(v: &nalgebra::Vector3<f64>) -> fg::Point3 {
+    fg::Point3 { x: v.x, y: v.y, z: v.z }
+}
+
+fn xyz(v: &[f64]) -> Option<Vector> {
+    Some(Vector { x: v[0], y: v[1], z: v[2] })
 }
 
 fn quaternion(g: &Se3) -> Quaternion {
     let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(g.r));
     Quaternion { x: q.i, y: q.j, z: q.k, w: q.w }
+}
+
+fn pose(g: &Se3) -> Pose {
+    Pose { position: Some(vector(&g.p)), orientation: Some(quaternion(g)) }
 }
 
 /// The frames of one arm's 3D scene, under `prefix` (`""` or `arm1/`): the fulcrum frame F
@@ -362,11 +109,11 @@ fn quaternion(g: &Se3) -> Quaternion {
 /// `console`).
 pub fn scene_transforms(prefix: &str, t: Time, s: &WorkstationState, placed: Option<&(Se3, Se3)>) -> FrameTransforms {
     let tf = |parent: String, child: &str, g: &Se3| FrameTransform {
-        timestamp: t,
+        timestamp: Some(t),
         parent_frame_id: parent,
         child_frame_id: format!("{prefix}{child}"),
-        translation: vector(&g.p),
-        rotation: quaternion(g),
+        translation: Some(vector(&g.p)),
+        rotation: Some(quaternion(g)),
     };
     let mut transforms = vec![
         tf(format!("{prefix}fulcrum"), "tool", &s.slave.measured_cp),
@@ -387,86 +134,50 @@ pub fn scene_update(prefix: &str, t: Time, ws: &Workstation, s: &WorkstationStat
     let slave = &ws.robot.slave;
     let b = slave.bodies(&s.slave.measured_cp);
     let here = Pose {
-        position: Vector { x: 0.0, y: 0.0, z: 0.0 },
-        orientation: Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 },
+        position: Some(Vector { x: 0.0, y: 0.0, z: 0.0 }),
+        orientation: Some(Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }),
     };
-    let line = |points: Vec<Vector>, thickness, color| LinePrimitive {
-        kind: 2,
-        pose: here,
+    let line = |points: Vec<fg::Point3>, thickness, color| LinePrimitive {
+        r#type: fg::line_primitive::Type::LineList as i32,
+        pose: Some(here),
         thickness,
         scale_invariant: false,
         points,
-        color,
+        color: Some(color),
         colors: vec![],
         indices: vec![],
     };
     let sphere = |centre: &nalgebra::Vector3<f64>, diameter, color| SpherePrimitive {
-        pose: Pose { position: vector(centre), ..here },
-        size: Vector { x: diameter, y: diameter, z: diameter },
-        color,
+        pose: Some(Pose { position: Some(vector(centre)), ..here }),
+        size: Some(Vector { x: diameter, y: diameter, z: diameter }),
+        color: Some(color),
     };
     let grey = Color { r: 0.55, g: 0.58, b: 0.62, a: 1.0 };
     let steel = Color { r: 0.80, g: 0.82, b: 0.86, a: 1.0 };
     let jaws = Color { r: 0.95, g: 0.65, b: 0.15, a: 1.0 };
     let ghost = Color { r: 0.2, g: 0.8, b: 0.4, a: 0.6 };
     let trocar = Color { r: 0.3, g: 0.5, b: 0.9, a: 0.8 };
-    let stage: Vec<Vector> = [b.arm, b.legs[0], b.legs[1]].iter().flat_map(|seg| seg.iter().map(vector)).collect();
+    let stage: Vec<fg::Point3> = [b.arm, b.legs[0], b.legs[1]].iter().flat_map(|seg| seg.iter().map(point)).collect();
     SceneUpdate {
         deletions: vec![],
         entities: vec![SceneEntity {
-            timestamp: t,
+            timestamp: Some(t),
             frame_id: format!("{prefix}fulcrum"),
             id: format!("{prefix}slave"),
-            lifetime: Time { sec: 0, nsec: 0 },
+            lifetime: Some(prost_types::Duration { seconds: 0, nanos: 0 }),
             frame_locked: false,
-            metadata: vec![],
-            arrows: vec![],
-            cubes: vec![],
             spheres: vec![
                 sphere(&nalgebra::Vector3::zeros(), 0.012, trocar),
                 sphere(&slave.tip(&s.slave.setpoint_cp), 0.004, ghost),
             ],
-            cylinders: vec![],
             lines: vec![
                 line(stage, 0.006, grey),
-                line(b.shaft.iter().map(vector).collect(), 0.010, steel),
-                line(b.jaws.iter().map(vector).collect(), 0.006, jaws),
+                line(b.shaft.iter().map(point).collect(), 0.010, steel),
+                line(b.jaws.iter().map(point).collect(), 0.006, jaws),
             ],
-            triangles: vec![],
-            texts: vec![],
-            models: vec![],
+            ..Default::default()
         }],
     }
-}
-
-/// A timestamp as `{sec, nsec}`.
-#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
-pub struct Time {
-    /// Seconds.
-    pub sec: u64,
-    /// Nanoseconds.
-    pub nsec: u32,
-}
-
-impl Time {
-    fn from_nanos(ns: u64) -> Self {
-        Self { sec: ns / 1_000_000_000, nsec: (ns % 1_000_000_000) as u32 }
-    }
-}
-
-#[derive(Serialize)]
-struct Header<'a> {
-    stamp: Time,
-    frame_id: &'a str,
-}
-
-#[derive(Serialize)]
-struct JointStateMsg<'a> {
-    header: Header<'a>,
-    name: &'a [&'a str],
-    position: &'a [f64],
-    velocity: &'a [f64],
-    effort: &'a [f64],
 }
 
 /// A joint state as read back from a log.
@@ -474,8 +185,8 @@ struct JointStateMsg<'a> {
 pub struct JointStateRead {
     /// Joint names.
     pub name: Vec<String>,
-    /// Positions; a value the log holds as `null` (JSON has no NaN: a failed sensor's reading is
-    /// written so) reads as NaN.
+    /// Positions; a value an earlier version's JSON log holds as `null` (JSON has no NaN: a
+    /// failed sensor's reading is written so) reads as NaN.
     #[serde(deserialize_with = "nullable_f64s")]
     pub position: Vec<f64>,
     /// Efforts (the actuator commands of `/slave/servo_jf`: V or Pa), `null` as NaN.
@@ -487,37 +198,6 @@ pub struct JointStateRead {
 fn nullable_f64s<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
     let v: Vec<Option<f64>> = Deserialize::deserialize(d)?;
     Ok(v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
-}
-
-#[derive(Serialize)]
-struct PoseMsg<'a> {
-    timestamp: Time,
-    frame_id: &'a str,
-    pose: Pose,
-}
-
-#[derive(Serialize)]
-struct StateMsg {
-    stamp: Time,
-    state: fulcrum_control::OperatingState,
-    is_homed: bool,
-    is_busy: bool,
-    teleop_engaged: bool,
-    setpoint_clamped: bool,
-}
-
-#[derive(Serialize)]
-struct LogMsg<'a> {
-    timestamp: Time,
-    level: u8,
-    message: &'a str,
-    name: &'a str,
-    file: &'a str,
-    line: u32,
-}
-
-fn pose(g: &Se3) -> Pose {
-    Pose { position: vector(&g.p), orientation: quaternion(g) }
 }
 
 /// Where each cycle goes: nowhere, or an MCAP file. Static dispatch: the run is generic over it.
@@ -607,6 +287,78 @@ struct Channels {
 /// The previous cycle's positions, for the velocities: cycle, actual, measured, master joints.
 type Previous = (u64, [f64; 7], [f64; 7], [f64; 6]);
 
+/// The messages an arm writes every cycle, kept from one cycle to the next so that filling them
+/// allocates nothing: their names and frames are set once, their numbers every cycle.
+#[derive(Clone, Debug)]
+struct Scratch {
+    /// A joint state of the master's joints.
+    master_js: fm::JointState,
+    /// A joint state of the slave's servo joints.
+    slave_js: fm::JointState,
+    /// A pose in `master_base` and one in `fulcrum`.
+    poses: [fg::PoseInFrame; 2],
+    state: fm::OperatingState,
+    /// Twists and wrenches in `master_base` and in `fulcrum`.
+    twists: [fm::TwistStamped; 2],
+    wrenches: [fm::WrenchStamped; 2],
+    tactile: fm::TactileArray,
+    display: fg::RawImage,
+}
+
+impl Scratch {
+    fn new() -> Self {
+        let joint_state = |frame: &str, names: &[&str]| fm::JointState {
+            header: Some(fm::Header { stamp: None, frame_id: frame.into() }),
+            name: names.iter().map(|n| n.to_string()).collect(),
+            ..Default::default()
+        };
+        let header = |frame: &str| Some(fm::Header { stamp: None, frame_id: frame.into() });
+        let in_frame = |frame: &str| fg::PoseInFrame { frame_id: frame.into(), ..Default::default() };
+        let twist = |frame: &str| fm::TwistStamped { header: header(frame), twist: None };
+        let wrench = |frame: &str| fm::WrenchStamped { header: header(frame), wrench: None };
+        let side = fulcrum_plant::tactile::SIDE;
+        Self {
+            master_js: joint_state("master", &MASTER_JOINT_NAMES),
+            slave_js: joint_state("slave", &SERVO_JOINTS),
+            poses: [in_frame("master_base"), in_frame("fulcrum")],
+            state: fm::OperatingState::default(),
+            twists: [twist("master_base"), twist("fulcrum")],
+            wrenches: [wrench("master_base"), wrench("fulcrum")],
+            tactile: fm::TactileArray {
+                header: header("tissue"),
+                rows: side as u32,
+                cols: side as u32,
+                ..Default::default()
+            },
+            display: fg::RawImage {
+                frame_id: "tactile_display".into(),
+                width: side as u32,
+                height: side as u32,
+                encoding: "32FC1".into(),
+                step: 4 * side as u32,
+                ..Default::default()
+            },
+        }
+    }
+}
+
+/// Sets a joint state's stamp and numbers.
+fn fill_joints(js: &mut fm::JointState, t: Time, position: &[f64], velocity: &[f64], effort: &[f64]) {
+    if let Some(h) = js.header.as_mut() {
+        h.stamp = Some(t);
+    }
+    for (v, x) in [(&mut js.position, position), (&mut js.velocity, velocity), (&mut js.effort, effort)] {
+        v.clear();
+        v.extend_from_slice(x);
+    }
+}
+
+fn stamp(header: &mut Option<fm::Header>, t: Time) {
+    if let Some(h) = header.as_mut() {
+        h.stamp = Some(t);
+    }
+}
+
 /// One arm's channels in a log, and what its velocities difference against.
 struct ArmLog {
     /// The topics' prefix: empty for a one-arm log, `/arm1` in a setup's.
@@ -626,6 +378,18 @@ struct ArmLog {
     placement: Option<(Se3, Se3)>,
     /// The 3D frames' prefix: empty for a one-arm log, `arm1/` in a setup's.
     frames: String,
+    scratch: Scratch,
+}
+
+/// The log's schemas: each a message of [`crate::schemas`], its data the file descriptor set.
+#[derive(Clone, Copy, Debug)]
+struct Schemas {
+    pose: u16,
+    joint_state: u16,
+    state: u16,
+    log: u16,
+    tf: u16,
+    scene: u16,
 }
 
 /// An MCAP recorder: one arm's topics (`/master/...`, `/slave/...`, `/events`,
@@ -633,19 +397,35 @@ struct ArmLog {
 /// (`/arm1/slave/measured_js`).
 pub struct McapRecorder<W: Write + Seek + Send + 'static> {
     /// The MCAP writer, on its own thread.
-    writer: LogWriter<W>,
+    writer: Out<W>,
     arms: Vec<ArmLog>,
-    sequence: u32,
     /// The twist and wrench schemas, added with the first force-feedback channels.
     port_schemas: Option<(u16, u16)>,
-    /// The pose schema (`foxglove.PoseInFrame`).
-    pose_schema: u16,
+    schemas: Schemas,
+}
+
+/// The writer and the messages' sequence number.
+struct Out<W: Write + Seek + Send + 'static> {
+    writer: LogWriter<W>,
+    sequence: u32,
+}
+
+impl<W: Write + Seek + Send + 'static> Out<W> {
+    fn put(&mut self, channel_id: u16, ns: u64, msg: &impl prost::Message) -> Result<(), RecordError> {
+        let header = MessageHeader { channel_id, sequence: self.sequence, log_time: ns, publish_time: ns };
+        self.writer.put(header, |buf| msg.encode(buf).map_err(|e| RecordError::Content(format!("protobuf: {e}"))))
+    }
 }
 
 /// One arm's recorder in a log of several ([`McapRecorder::arm`]).
 pub struct ArmRecorder<'a, W: Write + Seek + Send + 'static> {
     log: &'a mut McapRecorder<W>,
     arm: usize,
+}
+
+/// Adds the schema of the message `name` of [`crate::schemas`].
+fn add_schema<W: Write + Seek>(w: &mut mcap::Writer<W>, name: &str) -> Result<u16, mcap::McapError> {
+    w.add_schema(name, "protobuf", crate::schemas::FILE_DESCRIPTOR_SET)
 }
 
 impl<W: Write + Seek + Send + 'static> McapRecorder<W> {
@@ -664,31 +444,33 @@ impl<W: Write + Seek + Send + 'static> McapRecorder<W> {
             .compression_threads(0);
         let mut writer = opts.create(w)?;
         let none = BTreeMap::new();
-        let pose_id = writer.add_schema("foxglove.PoseInFrame", "jsonschema", pose_schema().as_bytes())?;
-        let js_id = writer.add_schema("fulcrum.JointState", "jsonschema", joint_state_schema().as_bytes())?;
-        let st_id = writer.add_schema("fulcrum.OperatingState", "jsonschema", state_schema().as_bytes())?;
-        let log_id = writer.add_schema("foxglove.Log", "jsonschema", log_schema().as_bytes())?;
-        let tf_id =
-            writer.add_schema("foxglove.FrameTransforms", "jsonschema", frame_transforms_schema().as_bytes())?;
-        let scene_id = writer.add_schema("foxglove.SceneUpdate", "jsonschema", scene_update_schema().as_bytes())?;
+        let schemas = Schemas {
+            pose: add_schema(&mut writer, "foxglove.PoseInFrame")?,
+            joint_state: add_schema(&mut writer, "fulcrum.JointState")?,
+            state: add_schema(&mut writer, "fulcrum.OperatingState")?,
+            log: add_schema(&mut writer, "foxglove.Log")?,
+            tf: add_schema(&mut writer, "foxglove.FrameTransforms")?,
+            scene: add_schema(&mut writer, "foxglove.SceneUpdate")?,
+        };
         let mut arms = Vec::with_capacity(names.len());
         for name in names {
             let prefix = if name.is_empty() { String::new() } else { format!("/{name}") };
-            let mut add = |schema, topic: &str| writer.add_channel(schema, &format!("{prefix}{topic}"), "json", &none);
+            let mut add =
+                |schema, topic: &str| writer.add_channel(schema, &format!("{prefix}{topic}"), ENCODING, &none);
             let ch = Channels {
-                master_js: add(js_id, "/master/measured_js")?,
-                master_cp: add(pose_id, "/master/measured_cp")?,
-                setpoint_js: add(js_id, "/slave/setpoint_js")?,
-                setpoint_cp: add(pose_id, "/slave/setpoint_cp")?,
-                measured_js: add(js_id, "/slave/measured_js")?,
-                measured_cp: add(pose_id, "/slave/measured_cp")?,
-                actual_js: add(js_id, "/slave/actual_js")?,
-                servo_jf: add(js_id, "/slave/servo_jf")?,
-                state: add(st_id, "/slave/operating_state")?,
-                events: add(log_id, "/events")?,
-                safety: add(log_id, "/safety/events")?,
-                tf: add(tf_id, "/tf")?,
-                scene: add(scene_id, "/scene")?,
+                master_js: add(schemas.joint_state, "/master/measured_js")?,
+                master_cp: add(schemas.pose, "/master/measured_cp")?,
+                setpoint_js: add(schemas.joint_state, "/slave/setpoint_js")?,
+                setpoint_cp: add(schemas.pose, "/slave/setpoint_cp")?,
+                measured_js: add(schemas.joint_state, "/slave/measured_js")?,
+                measured_cp: add(schemas.pose, "/slave/measured_cp")?,
+                actual_js: add(schemas.joint_state, "/slave/actual_js")?,
+                servo_jf: add(schemas.joint_state, "/slave/servo_jf")?,
+                state: add(schemas.state, "/slave/operating_state")?,
+                events: add(schemas.log, "/events")?,
+                safety: add(schemas.log, "/safety/events")?,
+                tf: add(schemas.tf, "/tf")?,
+                scene: add(schemas.scene, "/scene")?,
             };
             let frames = if name.is_empty() { String::new() } else { format!("{name}/") };
             arms.push(ArmLog {
@@ -700,24 +482,25 @@ impl<W: Write + Seek + Send + 'static> McapRecorder<W> {
                 supervisory: None,
                 placement: None,
                 frames,
+                scratch: Scratch::new(),
             });
         }
         writer.write_metadata(&mcap::records::Metadata { name: "fulcrum.run".into(), metadata: metadata.clone() })?;
         let writer = LogWriter::spawn(writer, QueueFull::Wait)?;
-        Ok(Self { writer, arms, sequence: 0, port_schemas: None, pose_schema: pose_id })
+        Ok(Self { writer: Out { writer, sequence: 0 }, arms, port_schemas: None, schemas })
     }
 
     /// What the loop does when the writer's queue is full: wait (the default, a simulation's
     /// back-pressure) or drop the messages and count them (a real-time runner's:
     /// [`McapRecorder::dropped_messages`]).
     pub fn when_full(mut self, full: QueueFull) -> Self {
-        self.writer.full = full;
+        self.writer.writer.full = full;
         self
     }
 
     /// Messages the writer's full queue made the loop drop ([`QueueFull::Drop`]).
     pub fn dropped_messages(&self) -> u64 {
-        self.writer.dropped()
+        self.writer.writer.dropped()
     }
 
     /// Places arm `k`'s 3D frames in a setup's shared ones: its fulcrum frame at `g_pf` in the
@@ -739,28 +522,17 @@ impl<W: Write + Seek + Send + 'static> McapRecorder<W> {
         }
         let (schemas, prefix) = (self.port_schemas, self.arms[k].prefix.clone());
         // On the writer's thread, in order after every message put so far.
-        let ((twist, wrench), p) = self.writer.call(move |w| -> Result<_, mcap::McapError> {
+        let ((twist, wrench), p) = self.writer.writer.call(move |w| -> Result<_, mcap::McapError> {
             let none = BTreeMap::new();
             let (twist, wrench) = match schemas {
                 Some(s) => s,
-                None => (
-                    w.add_schema(
-                        "fulcrum.Twist",
-                        "jsonschema",
-                        vector_schema("Twist", "twist", ["linear", "angular"], "m/s, rad/s").as_bytes(),
-                    )?,
-                    w.add_schema(
-                        "fulcrum.Wrench",
-                        "jsonschema",
-                        vector_schema("Wrench", "wrench", ["force", "torque"], "N, N m").as_bytes(),
-                    )?,
-                ),
+                None => (add_schema(w, "fulcrum.TwistStamped")?, add_schema(w, "fulcrum.WrenchStamped")?),
             };
             let p = [
-                w.add_channel(twist, &format!("{prefix}/master/measured_cv"), "json", &none)?,
-                w.add_channel(wrench, &format!("{prefix}/master/servo_cf"), "json", &none)?,
-                w.add_channel(twist, &format!("{prefix}/slave/measured_cv"), "json", &none)?,
-                w.add_channel(wrench, &format!("{prefix}/slave/measured_cf"), "json", &none)?,
+                w.add_channel(twist, &format!("{prefix}/master/measured_cv"), ENCODING, &none)?,
+                w.add_channel(wrench, &format!("{prefix}/master/servo_cf"), ENCODING, &none)?,
+                w.add_channel(twist, &format!("{prefix}/slave/measured_cv"), ENCODING, &none)?,
+                w.add_channel(wrench, &format!("{prefix}/slave/measured_cf"), ENCODING, &none)?,
             ];
             Ok(((twist, wrench), p))
         })??;
@@ -775,13 +547,13 @@ impl<W: Write + Seek + Send + 'static> McapRecorder<W> {
             return Ok(c);
         }
         let prefix = self.arms[k].prefix.clone();
-        let c = self.writer.call(move |w| -> Result<_, mcap::McapError> {
+        let c = self.writer.writer.call(move |w| -> Result<_, mcap::McapError> {
             let none = BTreeMap::new();
-            let array = w.add_schema("fulcrum.TactileArray", "jsonschema", tactile_schema().as_bytes())?;
-            let image = w.add_schema("foxglove.RawImage", "jsonschema", raw_image_schema().as_bytes())?;
+            let array = add_schema(w, "fulcrum.TactileArray")?;
+            let image = add_schema(w, "foxglove.RawImage")?;
             Ok([
-                w.add_channel(array, &format!("{prefix}/slave/tactile"), "json", &none)?,
-                w.add_channel(image, &format!("{prefix}/master/tactile_display"), "json", &none)?,
+                w.add_channel(array, &format!("{prefix}/slave/tactile"), ENCODING, &none)?,
+                w.add_channel(image, &format!("{prefix}/master/tactile_display"), ENCODING, &none)?,
             ])
         })??;
         self.arms[k].tactile = Some(c);
@@ -793,40 +565,24 @@ impl<W: Write + Seek + Send + 'static> McapRecorder<W> {
         if let Some(c) = self.arms[k].supervisory {
             return Ok(c);
         }
-        let (prefix, pose) = (self.arms[k].prefix.clone(), self.pose_schema);
-        let c = self.writer.call(move |w| -> Result<_, mcap::McapError> {
+        let (prefix, pose) = (self.arms[k].prefix.clone(), self.schemas.pose);
+        let c = self.writer.writer.call(move |w| -> Result<_, mcap::McapError> {
             let none = BTreeMap::new();
             Ok([
-                w.add_channel(pose, &format!("{prefix}/master/predicted_cp"), "json", &none)?,
-                w.add_channel(pose, &format!("{prefix}/master/confirmed_cp"), "json", &none)?,
+                w.add_channel(pose, &format!("{prefix}/master/predicted_cp"), ENCODING, &none)?,
+                w.add_channel(pose, &format!("{prefix}/master/confirmed_cp"), ENCODING, &none)?,
             ])
         })??;
         self.arms[k].supervisory = Some(c);
         Ok(c)
     }
 
-    fn put<T: Serialize>(&mut self, channel_id: u16, ns: u64, msg: &T) -> Result<(), RecordError> {
-        let header = MessageHeader { channel_id, sequence: self.sequence, log_time: ns, publish_time: ns };
-        self.writer.put(header, |buf| Ok(serde_json::to_writer(buf, msg)?))
-    }
-
     /// Writes every message, the summary and the index, and returns the underlying writer.
     pub fn finish(self) -> Result<W, RecordError> {
-        let mut w = self.writer.finish()?;
+        let mut w = self.writer.writer.finish()?;
         w.finish()?;
         Ok(w.into_inner())
     }
-}
-
-fn joint_state<'a>(
-    ns: u64,
-    frame_id: &'a str,
-    name: &'a [&'a str],
-    position: &'a [f64],
-    velocity: &'a [f64],
-    effort: &'a [f64],
-) -> JointStateMsg<'a> {
-    JointStateMsg { header: Header { stamp: Time::from_nanos(ns), frame_id }, name, position, velocity, effort }
 }
 
 impl<W: Write + Seek + Send + 'static> Recorder for McapRecorder<W> {
@@ -839,26 +595,29 @@ impl<W: Write + Seek + Send + 'static> Recorder for McapRecorder<W> {
     }
 }
 
+/// A `foxglove.Log` line.
+fn log_line(ns: u64, level: fg::log::Level, message: String, name: &str) -> fg::Log {
+    fg::Log {
+        timestamp: Some(timestamp(ns)),
+        level: level as i32,
+        message,
+        name: name.to_string(),
+        file: String::new(),
+        line: 0,
+    }
+}
+
 impl<W: Write + Seek + Send + 'static> Recorder for ArmRecorder<'_, W> {
     fn record_safety(&mut self, events: &[fulcrum_safety::SafetyEvent]) -> Result<(), RecordError> {
         let channel = self.log.arms[self.arm].ch.safety;
         for e in events {
             let ns = (e.time_s * 1e9).round() as u64;
-            let message = serde_json::to_string(e)?;
             let level = match e.response {
-                fulcrum_safety::Response::Stop => 5,
-                fulcrum_safety::Response::Pause => 4,
-                _ => 3,
+                fulcrum_safety::Response::Stop => fg::log::Level::Fatal,
+                fulcrum_safety::Response::Pause => fg::log::Level::Error,
+                _ => fg::log::Level::Warning,
             };
-            let log = LogMsg {
-                timestamp: Time::from_nanos(ns),
-                level,
-                message: &message,
-                name: "safety monitor",
-                file: "",
-                line: 0,
-            };
-            self.log.put(channel, ns, &log)?;
+            self.log.writer.put(channel, ns, &log_line(ns, level, serde_json::to_string(e)?, "safety monitor"))?;
         }
         Ok(())
     }
@@ -867,111 +626,126 @@ impl<W: Write + Seek + Send + 'static> Recorder for ArmRecorder<'_, W> {
         // Stamped at the end of the cycle's sample instant: cycle k's readings are at k dt.
         let cycle = s.cycle.saturating_sub(1);
         let ns = (cycle as f64 * ws.dt * 1e9).round() as u64;
-        let t = Time::from_nanos(ns);
+        let t = timestamp(ns);
         let actual = s.slave.actual;
         let master_q = s.master.device.q;
         let arm = self.arm;
-        let log_ = &mut *self.log;
+        // The channels a run adds as it goes, before the arm's parts are borrowed.
+        let ports = if ws.control.force_feedback.on() { Some(self.log.port_channels(arm)?) } else { None };
+        let supervisory = match (s.master.predicted_cp, &s.master.feedback) {
+            (Some(predicted), Some(fb)) => Some((self.log.supervisory_channels(arm)?, predicted, fb.measured_cp)),
+            _ => None,
+        };
+        let touched = |p: &[f64]| p.iter().any(|x| *x != 0.0);
+        let tactile = if self.log.arms[arm].tactile.is_some()
+            || touched(&s.slave.tactile)
+            || touched(&s.master.tactile_display)
+        {
+            Some(self.log.tactile_channels(arm)?)
+        } else {
+            None
+        };
+        let McapRecorder { writer: out, arms, .. } = &mut *self.log;
+        let a = &mut arms[arm];
         // Velocities by difference with the previous cycle.
-        let (va, vm, vq) = match log_.arms[arm].previous {
-            Some((c, a, m, q)) if c + 1 == cycle => {
+        let (va, vm, vq) = match a.previous {
+            Some((c, pa, pm, pq)) if c + 1 == cycle => {
                 let h = 1.0 / ws.dt;
                 (
-                    std::array::from_fn::<f64, 7, _>(|k| (actual[k] - a[k]) * h),
-                    std::array::from_fn::<f64, 7, _>(|k| (s.slave.measured[k] - m[k]) * h),
-                    std::array::from_fn::<f64, 6, _>(|k| (master_q[k] - q[k]) * h),
+                    std::array::from_fn::<f64, 7, _>(|k| (actual[k] - pa[k]) * h),
+                    std::array::from_fn::<f64, 7, _>(|k| (s.slave.measured[k] - pm[k]) * h),
+                    std::array::from_fn::<f64, 6, _>(|k| (master_q[k] - pq[k]) * h),
                 )
             }
             _ => ([0.0; 7], [0.0; 7], [0.0; 6]),
         };
-        log_.arms[arm].previous = Some((cycle, actual, s.slave.measured, master_q));
-        let ch = log_.arms[arm].ch;
-        log_.put(ch.master_js, ns, &joint_state(ns, "master", &MASTER_JOINT_NAMES, &master_q, &vq, &[]))?;
-        log_.put(
-            ch.master_cp,
-            ns,
-            &PoseMsg { timestamp: t, frame_id: "master_base", pose: pose(&s.master.master_cp) },
-        )?;
-        log_.put(ch.setpoint_js, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &s.slave.setpoint, &[], &[]))?;
-        log_.put(ch.setpoint_cp, ns, &PoseMsg { timestamp: t, frame_id: "fulcrum", pose: pose(&s.slave.setpoint_cp) })?;
-        log_.put(ch.measured_js, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &s.slave.measured, &vm, &[]))?;
-        log_.put(ch.measured_cp, ns, &PoseMsg { timestamp: t, frame_id: "fulcrum", pose: pose(&s.slave.measured_cp) })?;
-        log_.put(ch.actual_js, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &actual, &va, &[]))?;
-        log_.put(ch.servo_jf, ns, &joint_state(ns, "slave", &SERVO_JOINTS, &[], &[], &s.slave.command))?;
-        if cycle.is_multiple_of(SCENE_EVERY) {
-            let a = &log_.arms[arm];
-            let (tf, scene) =
-                (scene_transforms(&a.frames, t, s, a.placement.as_ref()), scene_update(&a.frames, t, ws, s));
-            log_.put(ch.tf, ns, &tf)?;
-            log_.put(ch.scene, ns, &scene)?;
+        a.previous = Some((cycle, actual, s.slave.measured, master_q));
+        let ch = a.ch;
+        let sc = &mut a.scratch;
+        let mut put_pose = |out: &mut Out<W>, k: usize, channel, g: &Se3| {
+            sc.poses[k].timestamp = Some(t);
+            sc.poses[k].pose = Some(pose(g));
+            out.put(channel, ns, &sc.poses[k])
+        };
+        put_pose(out, 0, ch.master_cp, &s.master.master_cp)?;
+        put_pose(out, 1, ch.setpoint_cp, &s.slave.setpoint_cp)?;
+        put_pose(out, 1, ch.measured_cp, &s.slave.measured_cp)?;
+        if let Some(([p, c], predicted, confirmed)) = supervisory {
+            put_pose(out, 1, p, &predicted)?;
+            put_pose(out, 1, c, &confirmed)?;
         }
-        let st = StateMsg {
-            stamp: t,
-            state: s.slave.machine.state,
+        fill_joints(&mut sc.master_js, t, &master_q, &vq, &[]);
+        out.put(ch.master_js, ns, &sc.master_js)?;
+        for (channel, position, velocity, effort) in [
+            (ch.setpoint_js, &s.slave.setpoint[..], &[][..], &[][..]),
+            (ch.measured_js, &s.slave.measured[..], &vm[..], &[][..]),
+            (ch.actual_js, &actual[..], &va[..], &[][..]),
+            (ch.servo_jf, &[][..], &[][..], &s.slave.command[..]),
+        ] {
+            fill_joints(&mut sc.slave_js, t, position, velocity, effort);
+            out.put(channel, ns, &sc.slave_js)?;
+        }
+        if cycle.is_multiple_of(SCENE_EVERY) {
+            out.put(ch.tf, ns, &scene_transforms(&a.frames, t, s, a.placement.as_ref()))?;
+            out.put(ch.scene, ns, &scene_update(&a.frames, t, ws, s))?;
+        }
+        let state = match s.slave.machine.state {
+            fulcrum_control::OperatingState::Disabled => fm::operating_state::State::Disabled,
+            fulcrum_control::OperatingState::Enabled => fm::operating_state::State::Enabled,
+            fulcrum_control::OperatingState::Paused => fm::operating_state::State::Paused,
+            fulcrum_control::OperatingState::Fault => fm::operating_state::State::Fault,
+        };
+        sc.state = fm::OperatingState {
+            stamp: Some(t),
+            state: state as i32,
             is_homed: s.slave.machine.is_homed,
             is_busy: s.slave.machine.is_busy,
             teleop_engaged: s.slave.machine.teleop_engaged,
             setpoint_clamped: s.slave.clamped,
         };
-        log_.put(ch.state, ns, &st)?;
-        if ws.control.force_feedback.on() {
-            let [mcv, scf, scv, mcf] = log_.port_channels(arm)?;
-            let header = |frame_id| Header { stamp: t, frame_id };
-            let twist = |frame_id, v: &[f64; 6]| TwistMsg {
-                header: header(frame_id),
-                twist: TwistBody { linear: xyz(&v[..3]), angular: xyz(&v[3..]) },
-            };
-            let wrench = |frame_id, w: &[f64; 6]| WrenchMsg {
-                header: header(frame_id),
-                wrench: WrenchBody { force: xyz(&w[..3]), torque: xyz(&w[3..]) },
-            };
-            log_.put(mcv, ns, &twist("master_base", &s.master.measured_cv))?;
-            log_.put(scf, ns, &wrench("master_base", &s.master.servo_cf))?;
-            log_.put(scv, ns, &twist("fulcrum", &s.slave.measured_cv))?;
-            log_.put(mcf, ns, &wrench("fulcrum", &s.slave.measured_cf))?;
+        out.put(ch.state, ns, &sc.state)?;
+        if let Some([mcv, scf, scv, mcf]) = ports {
+            for (k, channel, v) in [(0, mcv, &s.master.measured_cv), (1, scv, &s.slave.measured_cv)] {
+                let m = &mut sc.twists[k];
+                stamp(&mut m.header, t);
+                m.twist = Some(fm::Twist { linear: xyz(&v[..3]), angular: xyz(&v[3..]) });
+                out.put(channel, ns, m)?;
+            }
+            for (k, channel, w) in [(0, scf, &s.master.servo_cf), (1, mcf, &s.slave.measured_cf)] {
+                let m = &mut sc.wrenches[k];
+                stamp(&mut m.header, t);
+                m.wrench = Some(fm::Wrench { force: xyz(&w[..3]), torque: xyz(&w[3..]) });
+                out.put(channel, ns, m)?;
+            }
         }
-        if let (Some(predicted), Some(fb)) = (s.master.predicted_cp, &s.master.feedback) {
-            let [p, c] = log_.supervisory_channels(arm)?;
-            log_.put(p, ns, &PoseMsg { timestamp: t, frame_id: "fulcrum", pose: pose(&predicted) })?;
-            log_.put(c, ns, &PoseMsg { timestamp: t, frame_id: "fulcrum", pose: pose(&fb.measured_cp) })?;
-        }
-        let touched = |p: &[f64]| p.iter().any(|x| *x != 0.0);
-        if log_.arms[arm].tactile.is_some() || touched(&s.slave.tactile) || touched(&s.master.tactile_display) {
-            let [array, display] = log_.tactile_channels(arm)?;
-            let side = fulcrum_plant::tactile::SIDE;
-            let pitch = ws.plant.description.tactile.pitch;
-            let msg = TactileMsg {
-                header: Header { stamp: t, frame_id: "tissue" },
-                rows: side,
-                cols: side,
-                pitch,
-                pressure: &s.slave.tactile,
-                force: ws.plant.description.tactile.total(&s.slave.tactile),
-            };
-            log_.put(array, ns, &msg)?;
-            log_.put(display, ns, &tactile_image(t, &s.master.tactile_display))?;
+        if let Some([array, display]) = tactile {
+            let m = &mut sc.tactile;
+            stamp(&mut m.header, t);
+            m.pitch = ws.plant.description.tactile.pitch;
+            m.pressure.clear();
+            m.pressure.extend_from_slice(&s.slave.tactile);
+            m.force = ws.plant.description.tactile.total(&s.slave.tactile);
+            out.put(array, ns, m)?;
+            // The display as an image: one pixel a taxel, its pressure in kPa as a little-endian
+            // 32-bit float (`32FC1`), row by row.
+            let d = &mut sc.display;
+            d.timestamp = Some(t);
+            d.data.clear();
+            d.data.extend(s.master.tactile_display.iter().flat_map(|p| ((p / 1e3) as f32).to_le_bytes()));
+            out.put(display, ns, d)?;
         }
         for e in events {
             let ens = (e.time_s * 1e9).round() as u64;
-            let message = serde_json::to_string(&e.event)?;
             let level = match e.event {
                 crate::workstation::Event::ClampStarted { .. }
                 | crate::workstation::Event::EngageRefused { .. }
-                | crate::workstation::Event::CommandRefused { .. } => 3,
-                crate::workstation::Event::MeasuredPoseFailed { .. } => 4,
-                _ => 2,
+                | crate::workstation::Event::CommandRefused { .. } => fg::log::Level::Warning,
+                crate::workstation::Event::MeasuredPoseFailed { .. } => fg::log::Level::Error,
+                _ => fg::log::Level::Info,
             };
-            let log = LogMsg {
-                timestamp: Time::from_nanos(ens),
-                level,
-                message: &message,
-                name: "workstation",
-                file: "",
-                line: 0,
-            };
-            log_.put(ch.events, ens.max(ns), &log)?;
+            out.put(ch.events, ens.max(ns), &log_line(ens, level, serde_json::to_string(&e.event)?, "workstation"))?;
         }
-        log_.sequence = log_.sequence.wrapping_add(1);
+        out.sequence = out.sequence.wrapping_add(1);
         Ok(())
     }
 }
@@ -1088,23 +862,112 @@ fn flatten(prefix: &str, v: &serde_json::Value, out: &mut Vec<(String, serde_jso
     }
 }
 
-/// Every topic of a log whose messages are JSON, each field of a message a column: what a reader
-/// in another language (`fulcrum.read_log` in Python) turns into arrays. Messages of other
-/// encodings are refused, naming the topic.
+/// Decodes the messages of a log as JSON values, whatever their encoding: protobuf by each
+/// channel's schema (its decoder built once a channel), or JSON as the project's earlier versions
+/// wrote. Other encodings are refused, naming the topic.
+#[derive(Default)]
+pub struct JsonDecoder {
+    decoders: std::collections::HashMap<u16, crate::schemas::Decoder>,
+}
+
+impl JsonDecoder {
+    /// Message `m` as a JSON value ([`crate::schemas::Decoder::to_json`] for protobuf).
+    pub fn decode(&mut self, m: &mcap::Message<'_>) -> Result<serde_json::Value, RecordError> {
+        let topic = &m.channel.topic;
+        match m.channel.message_encoding.as_str() {
+            "json" => Ok(serde_json::from_slice(&m.data)?),
+            "protobuf" => {
+                let decoder = match self.decoders.entry(m.channel.id) {
+                    std::collections::hash_map::Entry::Occupied(d) => d.into_mut(),
+                    std::collections::hash_map::Entry::Vacant(v) => {
+                        let schema = m.channel.schema.as_ref().ok_or_else(|| {
+                            RecordError::Content(format!("topic {topic}: protobuf messages without a schema"))
+                        })?;
+                        if schema.encoding != "protobuf" {
+                            return Err(RecordError::Content(format!(
+                                "topic {topic}: protobuf messages with a `{}` schema",
+                                schema.encoding
+                            )));
+                        }
+                        v.insert(crate::schemas::Decoder::new(&schema.name, &schema.data)?)
+                    }
+                };
+                decoder
+                    .to_json(&m.data)
+                    .map_err(|e| RecordError::Content(format!("topic {topic} at {} ns: {e}", m.log_time)))
+            }
+            other => Err(RecordError::Content(format!(
+                "topic {topic}: messages encoded as `{other}`; protobuf and JSON are read"
+            ))),
+        }
+    }
+}
+
+/// Decodes a protobuf message of one of this crate's types, naming the topic when it fails.
+fn decode_as<M: prost::Message + Default>(m: &mcap::Message<'_>) -> Result<M, RecordError> {
+    M::decode(&*m.data)
+        .map_err(|e| RecordError::Content(format!("topic {} at {} ns: protobuf: {e}", m.channel.topic, m.log_time)))
+}
+
+/// A joint state message (`fulcrum.JointState`, or an earlier version's JSON), its topic named
+/// when it does not read.
+pub fn read_joint_state(m: &mcap::Message<'_>) -> Result<JointStateRead, RecordError> {
+    match m.channel.message_encoding.as_str() {
+        "json" => Ok(serde_json::from_slice(&m.data)?),
+        "protobuf" => {
+            let js: fm::JointState = decode_as(m)?;
+            Ok(JointStateRead { name: js.name, position: js.position, effort: js.effort })
+        }
+        other => Err(RecordError::Content(format!("topic {}: messages encoded as `{other}`", m.channel.topic))),
+    }
+}
+
+/// An operating state as read back from a log.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct OperatingStateRead {
+    /// CRTK's name of the state: `DISABLED`, `ENABLED`, `PAUSED`, `FAULT`.
+    pub state: String,
+    /// Whether the robot is homed.
+    pub is_homed: bool,
+    /// Whether teleoperation is engaged.
+    pub teleop_engaged: bool,
+}
+
+/// An operating state message (`fulcrum.OperatingState`, or an earlier version's JSON).
+pub fn read_operating_state(m: &mcap::Message<'_>) -> Result<OperatingStateRead, RecordError> {
+    match m.channel.message_encoding.as_str() {
+        "json" => {
+            let v: serde_json::Value = serde_json::from_slice(&m.data)?;
+            Ok(OperatingStateRead {
+                state: v["state"].as_str().unwrap_or_default().to_string(),
+                is_homed: v["is_homed"].as_bool().unwrap_or(false),
+                teleop_engaged: v["teleop_engaged"].as_bool().unwrap_or(false),
+            })
+        }
+        "protobuf" => {
+            let st: fm::OperatingState = decode_as(m)?;
+            Ok(OperatingStateRead {
+                state: st.state().as_str_name().to_string(),
+                is_homed: st.is_homed,
+                teleop_engaged: st.teleop_engaged,
+            })
+        }
+        other => Err(RecordError::Content(format!("topic {}: messages encoded as `{other}`", m.channel.topic))),
+    }
+}
+
+/// Every topic of a log, each field of a message a column: what a reader in another language
+/// (`fulcrum.read_log` in Python) turns into arrays. Fields are named as the messages' schemas
+/// name them (protobuf's field names; a timestamp's `seconds` and `nanos`).
 pub fn read_topics(bytes: &[u8]) -> Result<BTreeMap<String, Topic>, RecordError> {
     use serde_json::Value;
     // Each topic's messages: log time and flattened fields.
     type Message = (u64, Vec<(String, Value)>);
     let mut messages: BTreeMap<String, Vec<Message>> = BTreeMap::new();
+    let mut decoder = JsonDecoder::default();
     for m in self::messages(bytes)? {
         let m = m?;
-        if m.channel.message_encoding != "json" {
-            return Err(RecordError::Content(format!(
-                "topic {}: messages encoded as `{}`, only JSON is read",
-                m.channel.topic, m.channel.message_encoding
-            )));
-        }
-        let v: Value = serde_json::from_slice(&m.data)?;
+        let v = decoder.decode(&m)?;
         let mut fields = Vec::new();
         flatten("", &v, &mut fields);
         messages.entry(m.channel.topic.clone()).or_default().push((m.log_time, fields));
@@ -1209,7 +1072,7 @@ pub fn read_arm_tracking(bytes: &[u8], arm: &str) -> Result<crate::metrics::Trac
         let m = m?;
         let Some(k) = names.iter().position(|n| *n == m.channel.topic) else { continue };
         let joints = |into: &mut BTreeMap<u64, Vec<f64>>| -> Result<(), RecordError> {
-            into.insert(m.log_time, serde_json::from_slice::<JointStateRead>(&m.data)?.position);
+            into.insert(m.log_time, read_joint_state(&m)?.position);
             Ok(())
         };
         match k {
@@ -1217,8 +1080,7 @@ pub fn read_arm_tracking(bytes: &[u8], arm: &str) -> Result<crate::metrics::Trac
             1 => joints(&mut measured)?,
             2 => joints(&mut actual)?,
             _ => {
-                let v: serde_json::Value = serde_json::from_slice(&m.data)?;
-                engaged.insert(m.log_time, v["teleop_engaged"].as_bool().unwrap_or(false));
+                engaged.insert(m.log_time, read_operating_state(&m)?.teleop_engaged);
             }
         }
     }
@@ -1265,6 +1127,99 @@ mod columns {
         assert!(matches!(&topics["/slave/operating_state"].fields["is_homed"], Column::Bools(v) if v == &[true]));
         assert!(
             matches!(&topics["/slave/operating_state"].fields["state"], Column::Text(v) if v[0].as_deref() == Some("ENABLED"))
+        );
+        // Every message decodes, as its schema's type, to what the cycle held.
+        let mut seen = 0;
+        for m in messages(&bytes).unwrap() {
+            let m = m.unwrap();
+            let schema = m.channel.schema.as_ref().unwrap();
+            assert_eq!((schema.encoding.as_str(), m.channel.message_encoding.as_str()), ("protobuf", "protobuf"));
+            assert_eq!(&*schema.data, crate::schemas::FILE_DESCRIPTOR_SET);
+            let g = match m.channel.topic.as_str() {
+                "/slave/servo_jf" => {
+                    assert_eq!(read_joint_state(&m).unwrap().effort, s.slave.command.to_vec());
+                    None
+                }
+                "/slave/setpoint_cp" => Some(s.slave.setpoint_cp),
+                "/slave/measured_cp" => Some(s.slave.measured_cp),
+                "/master/measured_cp" => Some(s.master.master_cp),
+                "/slave/operating_state" => {
+                    let st = read_operating_state(&m).unwrap();
+                    assert_eq!((st.state.as_str(), st.is_homed), ("ENABLED", true));
+                    None
+                }
+                _ => None,
+            };
+            if let Some(g) = g {
+                assert_eq!(schema.name, "foxglove.PoseInFrame");
+                let p = <fg::PoseInFrame as prost::Message>::decode(&*m.data).unwrap();
+                assert_eq!(p.pose.unwrap(), pose(&g));
+                assert_eq!(p.timestamp.unwrap(), timestamp(m.log_time));
+                seen += 1;
+            }
+        }
+        assert_eq!(seen, 3);
+    }
+
+    /// A log as the project's first versions wrote it: JSON messages with JSON Schemas.
+    fn json_log() -> Vec<u8> {
+        let mut w = mcap::Writer::new(std::io::Cursor::new(Vec::new())).unwrap();
+        let none = BTreeMap::new();
+        let js = w.add_schema("fulcrum.JointState", "jsonschema", b"{}").unwrap();
+        let st = w.add_schema("fulcrum.OperatingState", "jsonschema", b"{}").unwrap();
+        let joints: Vec<u16> = ["setpoint_js", "measured_js", "actual_js"]
+            .iter()
+            .map(|t| w.add_channel(js, &format!("/slave/{t}"), "json", &none).unwrap())
+            .collect();
+        let state = w.add_channel(st, "/slave/operating_state", "json", &none).unwrap();
+        for k in 0..3u64 {
+            let ns = k * 1_000_000;
+            let put = |w: &mut mcap::Writer<_>, channel_id, v: serde_json::Value| {
+                let header = MessageHeader { channel_id, sequence: k as u32, log_time: ns, publish_time: ns };
+                w.write_to_known_channel(&header, v.to_string().as_bytes()).unwrap();
+            };
+            for (i, c) in joints.iter().enumerate() {
+                let position: Vec<serde_json::Value> = (0..7)
+                    .map(|j| if i == 1 && j == 6 { json!(null) } else { json!(0.01 * (k + i as u64) as f64) })
+                    .collect();
+                put(
+                    &mut w,
+                    *c,
+                    json!({"header": {"stamp": {"sec": 0, "nsec": ns}, "frame_id": "slave"}, "name": SERVO_JOINTS, "position": position, "velocity": [], "effort": []}),
+                );
+            }
+            put(
+                &mut w,
+                state,
+                json!({"stamp": {"sec": 0, "nsec": ns}, "state": "ENABLED", "is_homed": true, "is_busy": false, "teleop_engaged": k > 0, "setpoint_clamped": false}),
+            );
+        }
+        w.finish().unwrap();
+        w.into_inner().into_inner()
+    }
+
+    #[test]
+    fn an_earlier_version_s_json_log_still_reads() {
+        let bytes = json_log();
+        let topics = read_topics(&bytes).unwrap();
+        match &topics["/slave/measured_js"].fields["position"] {
+            Column::Numbers { width: 7, values } => {
+                assert_eq!(values[0], 0.01);
+                assert!(values[6].is_nan(), "a null reads as NaN");
+            }
+            c => panic!("{c:?}"),
+        }
+        assert!(matches!(&topics["/slave/operating_state"].fields["is_homed"], Column::Bools(v) if v == &[true; 3]));
+        let trace = read_tracking(&bytes).unwrap();
+        assert_eq!(trace.len(), 3);
+        let m = messages(&bytes)
+            .unwrap()
+            .map(Result::unwrap)
+            .find(|m| m.channel.topic == "/slave/operating_state")
+            .unwrap();
+        assert_eq!(
+            read_operating_state(&m).unwrap(),
+            OperatingStateRead { state: "ENABLED".into(), is_homed: true, teleop_engaged: false }
         );
     }
 

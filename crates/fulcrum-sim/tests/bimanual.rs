@@ -303,12 +303,13 @@ fn a_setup_s_log_draws_both_arms_in_the_patient_s_frame_through_their_ports() {
             .map(Result::unwrap)
             .find(|m| m.channel.topic == topic)
             .unwrap_or_else(|| panic!("no {topic}"));
-        let tf: FrameTransforms = serde_json::from_slice(&first.data).unwrap();
+        let tf = <FrameTransforms as prost::Message>::decode(&*first.data).unwrap();
         let fulcrum = format!("{}/fulcrum", arm.name);
         let port =
             tf.transforms.iter().find(|t| t.parent_frame_id == "patient" && t.child_frame_id == fulcrum).unwrap();
         let p = arm.port.p;
-        assert!((port.translation.x - p.x).abs() < 1e-12 && (port.translation.z - p.z).abs() < 1e-12, "arm {k}");
+        let at = port.translation.unwrap();
+        assert!((at.x - p.x).abs() < 1e-12 && (at.z - p.z).abs() < 1e-12, "arm {k}");
         assert!(
             tf.transforms
                 .iter()

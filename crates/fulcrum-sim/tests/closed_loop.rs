@@ -453,7 +453,8 @@ fn the_transmission_line_model_gives_the_reference_ladder_s_eq_44_table_within_5
 
 #[test]
 fn the_log_carries_the_robot_in_3d_at_a_viewer_s_rate_in_frames_that_join_up() {
-    use fulcrum_sim::record::{FrameTransforms, SCENE_EVERY, SceneUpdate, messages};
+    use fulcrum_sim::record::{FrameTransforms, JsonDecoder, SCENE_EVERY, SceneUpdate, messages};
+    use prost::Message as _;
     let ws = ws();
     let sc = Scenario::built_in("suturing").unwrap();
     let opts = RunOptions { duration: Some(2.0), seed: 1 };
@@ -461,19 +462,25 @@ fn the_log_carries_the_robot_in_3d_at_a_viewer_s_rate_in_frames_that_join_up() {
     let out = fulcrum_sim::run(&ws, &sc, &opts, &mut rec, |_, _| {}).unwrap();
     let log = rec.finish().unwrap().into_inner();
     let (mut tf, mut scene, mut poses) = (vec![], vec![], std::collections::BTreeMap::new());
+    let mut json = JsonDecoder::default();
     for m in messages(&log).unwrap() {
         let m = m.unwrap();
         match m.channel.topic.as_str() {
-            "/tf" => tf.push((m.log_time, serde_json::from_slice::<FrameTransforms>(&m.data).unwrap())),
-            "/scene" => scene.push((m.log_time, serde_json::from_slice::<SceneUpdate>(&m.data).unwrap())),
+            "/tf" => tf.push((m.log_time, FrameTransforms::decode(&*m.data).unwrap())),
+            "/scene" => scene.push((m.log_time, SceneUpdate::decode(&*m.data).unwrap())),
             "/slave/measured_cp" | "/master/measured_cp" => {
-                let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+                let v = json.decode(&m).unwrap();
                 poses.insert((m.channel.topic.to_string(), m.log_time), v);
             }
             _ => {}
         }
         if m.channel.topic == "/tf" || m.channel.topic == "/scene" {
-            assert_eq!(m.channel.schema.as_ref().unwrap().encoding, "jsonschema");
+            let schema = m.channel.schema.as_ref().unwrap();
+            assert_eq!((schema.encoding.as_str(), m.channel.message_encoding.as_str()), ("protobuf", "protobuf"));
+            assert_eq!(
+                schema.name,
+                if m.channel.topic == "/tf" { "foxglove.FrameTransforms" } else { "foxglove.SceneUpdate" }
+            );
         }
     }
     let cycles = out.trace.len() as u64;
@@ -510,25 +517,18 @@ fn the_log_carries_the_robot_in_3d_at_a_viewer_s_rate_in_frames_that_join_up() {
             .find(|x| x.child_frame_id == "tool")
             .unwrap()
             .clone();
-        for (a, k) in [(tool.translation.x, "x"), (tool.translation.y, "y"), (tool.translation.z, "z")] {
+        let (at, rot) = (tool.translation.unwrap(), tool.rotation.unwrap());
+        for (a, k) in [(at.x, "x"), (at.y, "y"), (at.z, "z")] {
             assert!((a - p["position"][k].as_f64().unwrap()).abs() < 1e-12);
         }
-        let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-            tool.rotation.w,
-            tool.rotation.x,
-            tool.rotation.y,
-            tool.rotation.z,
-        ));
-        let g = Se3 {
-            r: *q.to_rotation_matrix().matrix(),
-            p: Vector3::new(tool.translation.x, tool.translation.y, tool.translation.z),
-        };
+        let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(rot.w, rot.x, rot.y, rot.z));
+        let g = Se3 { r: *q.to_rotation_matrix().matrix(), p: Vector3::new(at.x, at.y, at.z) };
         let tip = ws.robot.slave.tip(&g);
         let jaws = &e.lines[2].points;
         assert!((Vector3::new(jaws[1].x, jaws[1].y, jaws[1].z) - tip).norm() < 1e-9, "jaws end off the tool's tip");
     }
     // A setup's arms draw in frames under their names.
-    let f = fulcrum_sim::record::scene_transforms("arm2/", tf[0].1.transforms[0].timestamp, &out.state, None);
+    let f = fulcrum_sim::record::scene_transforms("arm2/", tf[0].1.transforms[0].timestamp.unwrap(), &out.state, None);
     assert!(
         f.transforms.iter().all(|t| t.parent_frame_id.starts_with("arm2/") && t.child_frame_id.starts_with("arm2/"))
     );
