@@ -135,7 +135,8 @@ function onState(s: StateFrame) {
   if (s.prediction) {
     const [p, c] = [s.prediction.predicted_tip, s.prediction.confirmed_tip];
     const ahead = Math.hypot(p[0] - c[0], p[1] - c[1], p[2] - c[2]) * 1e3;
-    pr.textContent = `supervisory: predicted tip (red) ${ahead.toFixed(1)} mm ahead of the confirmed (blue)`;
+    const goals = s.prediction.goals === null ? "" : `, ${s.prediction.goals} goals sent`;
+    pr.textContent = `supervisory: predicted tip (red) ${ahead.toFixed(1)} mm ahead of the confirmed (blue)${goals}`;
   }
   if (s.playing !== null) {
     const tl = $<HTMLInputElement>("timeline");
@@ -254,6 +255,11 @@ const clutch = $("clutch");
 clutch.addEventListener("pointerdown", () => send({ op: "clutch", pressed: true }));
 clutch.addEventListener("pointerup", () => send({ op: "clutch", pressed: false }));
 clutch.addEventListener("pointerleave", () => send({ op: "clutch", pressed: false }));
+// The supervisory mode's mark button: its press makes the handle's pose the next goal.
+const mark = $("mark");
+mark.addEventListener("pointerdown", () => send({ op: "mark", pressed: true }));
+mark.addEventListener("pointerup", () => send({ op: "mark", pressed: false }));
+mark.addEventListener("pointerleave", () => send({ op: "mark", pressed: false }));
 $<HTMLInputElement>("scale").addEventListener("change", (e) => send({ op: "scale", value: Number((e.target as HTMLInputElement).value) }));
 $<HTMLInputElement>("grip").addEventListener("input", (e) => send({ op: "grip", value: Number((e.target as HTMLInputElement).value) }));
 $<HTMLInputElement>("inclusion").addEventListener("change", (e) => scene.showInclusion((e.target as HTMLInputElement).checked));
@@ -274,6 +280,7 @@ window.addEventListener("keydown", (e) => {
   }
   if (e.repeat) return;
   if (e.code === "KeyC") send({ op: "clutch", pressed: true });
+  if (e.code === "KeyM") send({ op: "mark", pressed: true });
   if (e.code === "KeyG") {
     grip = grip > 0.5 ? 0 : 1;
     $<HTMLInputElement>("grip").value = String(grip);
@@ -286,6 +293,7 @@ window.addEventListener("keydown", (e) => {
 });
 window.addEventListener("keyup", (e) => {
   if (e.code === "KeyC") send({ op: "clutch", pressed: false });
+  if (e.code === "KeyM") send({ op: "mark", pressed: false });
   held.delete(e.code);
 });
 window.addEventListener("blur", () => held.clear());

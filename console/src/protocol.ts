@@ -86,7 +86,7 @@ export interface StateFrame {
   /** A setup's replay: the other arms, in this arm's fulcrum frame. */
   others: { name: string; bodies: Bodies }[];
   /** The supervisory mode: the tip the console predicts and the tip the slave confirmed (F, m). */
-  prediction: { predicted_tip: Vec3; confirmed_tip: Vec3 } | null;
+  prediction: { predicted_tip: Vec3; confirmed_tip: Vec3; goals: number | null } | null;
   /** The tactile display: the array at the jaws' tip, 4 x 4, row by row (Pa). */
   tactile: number[];
 }
@@ -115,6 +115,7 @@ export type ServerMessage =
 export type Request =
   | { op: "enable" | "disable" | "home" | "pause" | "resume" | "engage" | "disengage" | "stop" | "restart" }
   | { op: "clutch"; pressed: boolean }
+  | { op: "mark"; pressed: boolean }
   | { op: "move"; v: Vec3; w: Vec3 }
   | { op: "grip"; value: number }
   | { op: "scale"; value: number }

@@ -316,6 +316,52 @@ test("under the supervisory mode the 3D view shows the predicted tip ahead of th
   }
 });
 
+test("with marked goals the mark button, not the clock, sends the supervisory mode's next goal", async () => {
+  // The built-in robot with `supervisory_goals = "marked"`.
+  const dir = fs.mkdtempSync(path.join(os.tmpdir(), "fulcrum-console-marked-"));
+  const robot = path.join(dir, "marked.toml");
+  const built = fs.readFileSync(path.join(here, "..", "..", "robots", "berkeley-ucsf-1999.toml"), "utf8");
+  assert.match(built, /^supervisory_goals = "periodic"/m);
+  fs.writeFileSync(robot, built.replace(/^supervisory_goals = "periodic"/m, 'supervisory_goals = "marked"'));
+  const c = await startConsole(["--port", "0", "--robot", robot, "--architecture", "supervisory"]);
+  const page = await browser.newPage({ viewport: { width: 1280, height: 800 } });
+  try {
+    await page.goto(c.url);
+    await until(page, () => window.fulcrum.hello && window.fulcrum.last, "the first state");
+    await enableHomeEngage(page);
+    await until(page, () => window.fulcrum.last.prediction !== null && window.fulcrum.last.prediction.goals === 1, "the goal of the press");
+    // The hand moves; no goal follows it until the mark.
+    await page.keyboard.down("ArrowRight");
+    await page.waitForTimeout(600);
+    await page.keyboard.up("ArrowRight");
+    await page.waitForTimeout(300);
+    let p = await page.evaluate(() => window.fulcrum.last);
+    assert.equal(p.prediction.goals, 1, "no goal without a mark");
+    assert.ok(distance(p.tip, p.prediction.confirmed_tip) < 1e-3);
+    const before = p.tip;
+    // M held for a while marks one goal; the tool goes there.
+    await page.keyboard.down("KeyM");
+    await page.waitForTimeout(300);
+    await page.keyboard.up("KeyM");
+    await until(page, () => window.fulcrum.last.prediction.goals === 2, "the marked goal");
+    await until(page, () => {
+      const s = window.fulcrum.last;
+      return Math.hypot(...s.tip.map((x, k) => x - s.prediction.predicted_tip[k])) < 3e-4;
+    }, "the tool at the marked goal");
+    p = await page.evaluate(() => window.fulcrum.last);
+    assert.equal(p.prediction.goals, 2, "a held button marks once");
+    assert.ok(distance(p.tip, before) > 2e-3, `the tool moved ${distance(p.tip, before)} m to the mark`);
+    assert.match(await page.textContent("#prediction"), /2 goals sent/);
+    // The button does what the key does.
+    await page.locator("#mark").click();
+    await until(page, () => window.fulcrum.last.prediction.goals === 3, "the button's goal");
+  } finally {
+    await page.close();
+    await stop(c);
+    fs.rmSync(dir, { recursive: true, force: true });
+  }
+});
+
 test("pressing the tool into the tissue lights the tactile display", async () => {
   const c = await startConsole(["--port", "0"]);
   const page = await browser.newPage({ viewport: { width: 1280, height: 800 } });

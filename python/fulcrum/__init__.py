@@ -263,11 +263,15 @@ class Workstation:
         grip: float = 0.0,
         engage: bool = False,
         n: int = 1,
+        mark_goal: bool = False,
     ) -> None:
         """``n`` servo cycles with the operator's hand on the handle held at ``hand_pose``
         (``(4, 4)`` in the master's base frame) or at the pose of master joints ``master_q``
         (``(6,)``, eq. (42)); neither: the handle's rest pose. ``grip`` 0 open to 1 closed;
-        ``engage`` is the clutch (teleoperation engages when it rises while ENABLED and homed)."""
+        ``engage`` is the clutch (teleoperation engages when it rises while ENABLED and homed).
+        ``mark_goal`` presses the supervisory mode's mark button at the first of the cycles (and
+        releases it after): the handle's pose becomes the next goal (the robot file's
+        ``control.force_feedback.supervisory_goals``)."""
         if hand_pose is not None and master_q is not None:
             raise ValueError("step: give hand_pose or master_q, not both")
         if master_q is not None:
@@ -278,7 +282,7 @@ class Workstation:
         if not (0.0 <= grip <= 1.0):
             raise ValueError(f"grip = {grip}: must be within [0, 1]")
         n = _count(n, "n")
-        self._ws.step(hand_pose, grip, bool(engage), n)
+        self._ws.step(hand_pose, grip, bool(engage), n, bool(mark_goal))
 
     def enable(self, wait: float = 0.0) -> bool:
         """The console's enable; with ``wait`` > 0, steps (hand at rest) until ENABLED or ``wait``

@@ -522,8 +522,9 @@ impl PyWorkstation {
 
     /// `n` servo cycles with the operator's hand held at `hand_pose` (`(4, 4)` handle pose in the
     /// master's base frame; `None`: the handle's rest pose), the grip (0 open to 1 closed) and the
-    /// clutch (`engage`). The GIL is released while they run.
-    #[pyo3(signature = (hand_pose=None, grip=0.0, engage=false, n=1))]
+    /// clutch (`engage`); with `mark_goal`, the supervisory mode's mark button pressed at the
+    /// first of them and released after it. The GIL is released while they run.
+    #[pyo3(signature = (hand_pose=None, grip=0.0, engage=false, n=1, mark_goal=false))]
     fn step(
         &mut self,
         py: Python<'_>,
@@ -531,6 +532,7 @@ impl PyWorkstation {
         grip: f64,
         engage: bool,
         n: u64,
+        mark_goal: bool,
     ) -> PyResult<()> {
         let mut input = resting_hand(self.station.ws());
         if let Some(h) = hand_pose {
@@ -540,7 +542,8 @@ impl PyWorkstation {
         input.engage = engage;
         let (station, events) = (&mut self.station, &mut self.events);
         py.detach(|| {
-            for _ in 0..n {
+            for k in 0..n {
+                input.mark_goal = mark_goal && k == 0;
                 station.cycle(&input, events);
             }
         });

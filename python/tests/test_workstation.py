@@ -108,6 +108,34 @@ def test_engaging_maps_the_hand_onto_the_slave():
     assert np.linalg.norm(ws.measured_tip() - before) > 1e-3
 
 
+def test_the_mark_button_sends_the_supervisory_mode_s_goal(tmp_path):
+    # The built-in robot in the supervisory mode with marked goals.
+    from pathlib import Path
+
+    built = (Path(__file__).resolve().parents[2] / "robots" / "berkeley-ucsf-1999.toml").read_text()
+    assert 'architecture = "none"' in built and 'supervisory_goals = "periodic"' in built
+    robot = tmp_path / "marked.toml"
+    robot.write_text(
+        built.replace('architecture = "none"', 'architecture = "supervisory"', 1).replace(
+            'supervisory_goals = "periodic"', 'supervisory_goals = "marked"', 1
+        )
+    )
+    ws = fulcrum.Workstation(robot=robot, seed=4)
+    ws.enable(wait=0.5)
+    ws.home(wait=5.0)
+    ws.step(engage=True, n=200)
+    assert ws.teleop_engaged()
+    g = ws.handle_home()
+    g[0, 3] += 0.01
+    before = ws.measured_tip()
+    # The hand moves 10 mm: without a mark the slave holds.
+    ws.step(hand_pose=g, engage=True, n=1500)
+    assert np.linalg.norm(ws.measured_tip() - before) < 2e-4
+    # A mark: the slave goes to the hand's pose.
+    ws.step(hand_pose=g, engage=True, n=1500, mark_goal=True)
+    assert np.linalg.norm(ws.measured_tip() - before) > 2e-3
+
+
 def test_read_log_gives_each_topic_as_arrays(tmp_path):
     log = tmp_path / "run.mcap"
     summary = fulcrum.run(duration=0.5, seed=2, log=log)

@@ -21,6 +21,17 @@ pub type Twist6 = [f64; 6];
 /// A wrench `(force, torque)`: N and N m.
 pub type Wrench6 = [f64; 6];
 
+/// What makes the supervisory mode's goals after the first ([`ForceFeedbackDescription::supervisory_goals`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GoalSource {
+    /// The period `supervisory_period`, and the mark button.
+    #[default]
+    Periodic,
+    /// The mark button only.
+    Marked,
+}
+
 /// Where the force the master renders comes from.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
 pub enum Architecture {
@@ -148,9 +159,16 @@ pub struct ForceFeedbackDescription {
     #[serde(default = "default_four_channel_damping")]
     pub four_channel_damping: f64,
     /// `supervisory`: the time between the goals the master sends (s): the handle's pose is
-    /// taken as the next goal this often while the clutch is pressed.
+    /// taken as the next goal this often while the clutch is pressed (with `supervisory_goals =
+    /// "periodic"`).
     #[serde(default = "default_supervisory_period")]
     pub supervisory_period: f64,
+    /// `supervisory`: what makes a goal after the one taken at the clutch's press: the period
+    /// (`"periodic"`, the default: a scenario's or a recording's hand has no button) or only the
+    /// operator's mark button (`"marked"`: the console's `G` key, Python's `mark_goal`). In
+    /// either, a press of the mark button takes the handle's pose as the next goal at once.
+    #[serde(default)]
+    pub supervisory_goals: GoalSource,
     /// `supervisory`: the slave's largest tool-tip speed on the way to a goal (m/s, slave side).
     #[serde(default = "default_supervisory_speed")]
     pub supervisory_speed: f64,
@@ -209,6 +227,7 @@ impl Default for ForceFeedbackDescription {
             four_channel_stiffness: default_four_channel_stiffness(),
             four_channel_damping: default_four_channel_damping(),
             supervisory_period: default_supervisory_period(),
+            supervisory_goals: GoalSource::Periodic,
             supervisory_speed: default_supervisory_speed(),
             supervisory_turn_rate: default_supervisory_turn_rate(),
         }
@@ -856,6 +875,15 @@ mod tests {
             assert_eq!(e.key, key);
             assert!(e.to_string().contains(&format!("control.force_feedback.{key}")), "{e}");
         }
+        // What makes the goals: periodic by default, marked by name, anything else refused
+        // naming the key and the choices.
+        let base = "architecture = \"supervisory\"\nforce_scale = 1.0\nposition_gain = 300.0\nroll_gain = 0.05\nforce_max = 3.0\ntorque_max = 0.03\n";
+        let parse =
+            |t: &str| toml::from_str::<ForceFeedbackDescription>(&format!("{base}{t}")).map(|d| d.supervisory_goals);
+        assert_eq!(parse("").unwrap(), GoalSource::Periodic);
+        assert_eq!(parse("supervisory_goals = \"marked\"").unwrap(), GoalSource::Marked);
+        let e = parse("supervisory_goals = \"sometimes\"").unwrap_err().to_string();
+        assert!(e.contains("supervisory_goals") && e.contains("sometimes") && e.contains("marked"), "{e}");
         assert!(Architecture::PositionForce.renders() && !Architecture::Supervisory.renders());
         for (name, a) in Architecture::ALL {
             assert_eq!(Architecture::from_name(name), Some(a));

@@ -36,6 +36,7 @@ pub fn resting_hand(ws: &Workstation) -> OperatorInput {
         hand: HandIntent { pose, velocity: Vector3::zeros(), angular_velocity: Vector3::zeros() },
         grip: 0.0,
         engage: false,
+        mark_goal: false,
     }
 }
 

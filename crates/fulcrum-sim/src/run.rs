@@ -331,6 +331,7 @@ pub fn operator_input(ws: &Workstation, scenario: &Scenario, t: f64) -> Operator
         hand: HandIntent { pose: h.pose, velocity: h.velocity, angular_velocity: h.angular_velocity },
         grip: h.grip,
         engage: h.engaged,
+        mark_goal: false,
     }
 }
 

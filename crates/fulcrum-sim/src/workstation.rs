@@ -244,6 +244,9 @@ pub struct OperatorInput {
     pub grip: f64,
     /// Clutch: whether teleoperation should be engaged.
     pub engage: bool,
+    /// The supervisory mode's mark button, held: its press takes the handle's pose as the next
+    /// goal (`control.force_feedback.supervisory_goals`). A scenario's hand never presses it.
+    pub mark_goal: bool,
 }
 
 /// The whole changing state of the workstation: one value. The master side and the slave side
@@ -301,6 +304,9 @@ pub struct MasterSideState {
     pub goal: Option<(u64, Se3)>,
     /// The supervisory mode: cycles since that goal was taken.
     pub goal_age: u64,
+    /// The supervisory mode: whether the mark button was held last cycle (a goal is marked at
+    /// its press, not while it is held).
+    pub mark_held: bool,
     /// The supervisory mode: goals taken in this session (the last one's number).
     pub goals_sent: u64,
     /// The supervisory mode: the phantom handle, moving to each goal as the slave's tool moves
@@ -692,6 +698,7 @@ impl Workstation {
                 tactile_display: [0.0; TAXELS],
                 goal: None,
                 goal_age: 0,
+                mark_held: false,
                 goals_sent: 0,
                 phantom: None,
                 predicted_cp: None,
@@ -1196,7 +1203,7 @@ impl Workstation {
         }
         let supervisory = self.control.force_feedback.architecture == Architecture::Supervisory;
         if supervisory {
-            self.next_goal(&mut s.master, &handle, input.engage);
+            self.next_goal(&mut s.master, &handle, input.engage, input.mark_goal);
         }
         let goal = s.master.goal.filter(|_| supervisory);
         let cmd = MasterCommand {
@@ -1260,18 +1267,27 @@ impl Workstation {
     }
 
     /// The supervisory mode on the master side, each cycle: with the clutch pressed, the handle's
-    /// pose is the next goal every `supervisory_period` (the first at the press, where the slave
-    /// engages), and the phantom handle moves to the goal at the slave's bounds over the motion
-    /// scale; with it released, no goal and no phantom.
-    fn next_goal(&self, m: &mut MasterSideState, handle: &Se3, engage: bool) {
+    /// pose is the next goal at the press (where the slave engages), at each press of the mark
+    /// button, and, with periodic goals, every `supervisory_period`; the phantom handle moves to
+    /// the goal at the slave's bounds over the motion scale. With the clutch released, no goal and
+    /// no phantom.
+    fn next_goal(&self, m: &mut MasterSideState, handle: &Se3, engage: bool, mark: bool) {
+        let marked = mark && !m.mark_held;
+        m.mark_held = mark;
         if !engage {
             (m.goal, m.phantom, m.predicted_cp) = (None, None, None);
             return;
         }
-        let period = (self.control.force_feedback.supervisory_period / self.dt).round().max(1.0) as u64;
-        m.goal_age += 1;
+        let ff = &self.control.force_feedback;
+        let period = match ff.supervisory_goals {
+            fulcrum_control::force_feedback::GoalSource::Periodic => {
+                (ff.supervisory_period / self.dt).round().max(1.0) as u64
+            }
+            fulcrum_control::force_feedback::GoalSource::Marked => u64::MAX,
+        };
+        m.goal_age = m.goal_age.saturating_add(1);
         let goal = match m.goal {
-            Some((_, g)) if m.goal_age < period => g,
+            Some((_, g)) if m.goal_age < period && !marked => g,
             _ => {
                 m.goals_sent += 1;
                 m.goal = Some((m.goals_sent, *handle));

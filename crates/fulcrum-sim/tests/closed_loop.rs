@@ -25,6 +25,7 @@ fn hand_at(pose: Se3, engage: bool) -> OperatorInput {
         hand: HandIntent { pose, velocity: Vector3::zeros(), angular_velocity: Vector3::zeros() },
         grip: 0.0,
         engage,
+        mark_goal: false,
     }
 }
 
@@ -531,5 +532,61 @@ fn the_log_carries_the_robot_in_3d_at_a_viewer_s_rate_in_frames_that_join_up() {
     let f = fulcrum_sim::record::scene_transforms("arm2/", tf[0].1.transforms[0].timestamp.unwrap(), &out.state, None);
     assert!(
         f.transforms.iter().all(|t| t.parent_frame_id.starts_with("arm2/") && t.child_frame_id.starts_with("arm2/"))
+    );
+}
+
+#[test]
+fn with_marked_goals_the_supervisory_slave_moves_only_to_the_marks_and_a_held_button_marks_once() {
+    use fulcrum_control::force_feedback::{Architecture, GoalSource};
+    let mut ws = ws();
+    ws.control.force_feedback.architecture = Architecture::Supervisory;
+    ws.control.force_feedback.supervisory_goals = GoalSource::Marked;
+    let mut s = enabled_and_homed(&ws, 1);
+    let mut events = Vec::new();
+    let home = ws.handle_home;
+    let at = |dx: f64| Se3::new(home.r, home.p + Vector3::new(dx, 0.0, 0.0));
+    let mut cycle = |s: &mut fulcrum_sim::WorkstationState, x: f64, mark: bool| {
+        ws.cycle(s, &OperatorInput { mark_goal: mark, ..hand_at(at(x), true) }, &mut events);
+    };
+    for _ in 0..300 {
+        cycle(&mut s, 0.0, false);
+    }
+    assert!(s.slave.machine.teleop_engaged);
+    assert_eq!(s.master.goals_sent, 1, "the goal of the press");
+    let held = s.slave.setpoint_cp;
+    // The hand moves 20 mm and rests: no goal follows it, the slave holds.
+    for i in 0..1000 {
+        cycle(&mut s, 0.02 * (i as f64 / 1000.0), false);
+    }
+    for _ in 0..500 {
+        cycle(&mut s, 0.02, false);
+    }
+    assert_eq!(s.master.goals_sent, 1);
+    assert!((s.slave.setpoint_cp.p - held.p).norm() < 1e-9, "the slave holds without a mark");
+    // The button held for 200 cycles marks one goal, and the slave goes to its image.
+    for _ in 0..200 {
+        cycle(&mut s, 0.02, true);
+    }
+    for _ in 0..1500 {
+        cycle(&mut s, 0.02, false);
+    }
+    assert_eq!(s.master.goals_sent, 2, "a held button marks once");
+    let goal = s.master.goal.expect("a goal while engaged").1;
+    assert!((goal.p - at(0.02).p).norm() < 0.01, "the goal is near the handle's pose at the mark");
+    let moved = (s.slave.setpoint_cp.p - held.p).norm();
+    let expected = 0.02 * ws.teleop.position_scale;
+    assert!((moved - expected).abs() < 0.1 * expected, "the slave moved {moved} m to the mark, expected {expected}");
+    // Periodic goals (the default) take a goal every period and also at a mark.
+    ws.control.force_feedback.supervisory_goals = GoalSource::Periodic;
+    let (before, period) = (s.master.goals_sent, ws.control.force_feedback.supervisory_period);
+    let n = (0.5 / ws.dt) as usize;
+    for k in 0..n {
+        ws.cycle(&mut s, &OperatorInput { mark_goal: k == 10, ..hand_at(at(0.02), true) }, &mut events);
+    }
+    let taken = s.master.goals_sent - before;
+    let periodic = (0.5 / period).round() as u64;
+    assert!(
+        taken == periodic + 1 || taken == periodic + 2,
+        "{taken} goals in 0.5 s at a {period} s period with a mark"
     );
 }

@@ -319,6 +319,7 @@ fn resting(sw: &SafeWorkstation, engage: bool) -> fulcrum_sim::workstation::Oper
         hand: HandIntent { pose: sw.ws.handle_home, velocity: Vector3::zeros(), angular_velocity: Vector3::zeros() },
         grip: 0.0,
         engage,
+        mark_goal: false,
     }
 }
 

@@ -56,6 +56,12 @@ pub enum Request {
         /// Whether it is held.
         pressed: bool,
     },
+    /// The supervisory mode's mark button pressed or released: its press takes the handle's
+    /// pose as the next goal.
+    Mark {
+        /// Whether it is held.
+        pressed: bool,
+    },
     /// The emergency stop.
     Stop,
     /// A new session: the slave powered down and its state fresh (the way out of an emergency
@@ -155,6 +161,8 @@ pub struct Hand {
     pub engage: bool,
     /// The clutch is held.
     pub clutch: bool,
+    /// The supervisory mode's mark button is held.
+    pub mark: bool,
 }
 
 impl Hand {
@@ -168,16 +176,18 @@ impl Hand {
             grip: 0.0,
             engage: false,
             clutch: false,
+            mark: false,
         }
     }
 
-    /// Takes the requests that are the hand's (engage, clutch, move, grip) at servo cycle
+    /// Takes the requests that are the hand's (engage, clutch, mark, move, grip) at servo cycle
     /// `cycle`; false for the others.
     pub fn apply(&mut self, r: &Request, cycle: u64) -> bool {
         match *r {
             Request::Engage => self.engage = true,
             Request::Disengage => self.engage = false,
             Request::Clutch { pressed } => self.clutch = pressed,
+            Request::Mark { pressed } => self.mark = pressed,
             Request::Move { v, w } => {
                 self.v = Vector3::from(v);
                 self.w = Vector3::from(w);
@@ -191,7 +201,7 @@ impl Hand {
 
     /// The hand stops and lets go of teleoperation.
     pub fn release(&mut self) {
-        (self.v, self.w, self.engage) = (Vector3::zeros(), Vector3::zeros(), false);
+        (self.v, self.w, self.engage, self.mark) = (Vector3::zeros(), Vector3::zeros(), false, false);
     }
 
     /// The operator's input for servo cycle `cycle` of period `dt`: the hand moved by its
@@ -217,6 +227,7 @@ impl Hand {
             hand: HandIntent { pose: self.pose, velocity: v, angular_velocity: self.w },
             grip: self.grip,
             engage: self.engage && !self.clutch,
+            mark_goal: self.mark,
         }
     }
 }
@@ -323,6 +334,7 @@ impl super::Session for Live {
             | Request::Engage
             | Request::Disengage
             | Request::Clutch { .. }
+            | Request::Mark { .. }
             | Request::Move { .. }
             | Request::Grip { .. } => {}
         }
@@ -642,13 +654,15 @@ pub struct Prediction {
     pub predicted_tip: [f64; 3],
     /// The tip of the pose the slave last confirmed, its `measured_cp` in the feedback (F, m).
     pub confirmed_tip: [f64; 3],
+    /// The goals the master has sent in this session (live; none in a replay).
+    pub goals: Option<u64>,
 }
 
 impl Prediction {
     /// The display of a predicted and a confirmed pose, each's jaws' tip.
     pub fn of(slave: &fulcrum_kinematics::SlaveModel, predicted: &Se3, confirmed: &Se3) -> Self {
         let v3 = |x: Vector3<f64>| [x.x, x.y, x.z];
-        Self { predicted_tip: v3(slave.tip(predicted)), confirmed_tip: v3(slave.tip(confirmed)) }
+        Self { predicted_tip: v3(slave.tip(predicted)), confirmed_tip: v3(slave.tip(confirmed)), goals: None }
     }
 
     /// The master side's: its prediction and its last feedback's pose, while it predicts.
@@ -657,7 +671,7 @@ impl Prediction {
         m: &fulcrum_sim::workstation::MasterSideState,
     ) -> Option<Self> {
         let (predicted, fb) = (m.predicted_cp?, m.feedback.as_ref()?);
-        Some(Self::of(slave, &predicted, &fb.measured_cp))
+        Some(Self { goals: Some(m.goals_sent), ..Self::of(slave, &predicted, &fb.measured_cp) })
     }
 }
 
