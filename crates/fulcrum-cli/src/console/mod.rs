@@ -184,7 +184,6 @@ pub fn run(robot: &Robot, a: &ConsoleArgs) -> Result<(), String> {
     {
         return Err(format!("--duration {d}: must be longer than 0 and at most 86400 s (a day)"));
     }
-    let web = web_dir(a)?;
     let replay = a.replay.as_deref().map(|log| Replay::open(log, &a.arm)).transpose()?;
     // A setup's log is drawn with its arm's own robot.
     let robot = replay.as_ref().and_then(|r| r.robot.as_ref()).unwrap_or(robot);
@@ -220,6 +219,8 @@ pub fn run(robot: &Robot, a: &ConsoleArgs) -> Result<(), String> {
         }
         None => None,
     };
+    // The page last: a bad flag is named before a missing build.
+    let web = web_dir(a)?;
     let token = (!a.bind.is_loopback()).then(server::new_token);
     let mut hello = live::hello(&sw, "operator");
     hello.replay = replay.as_ref().map(Replay::info);
