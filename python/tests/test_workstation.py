@@ -95,14 +95,20 @@ def test_the_same_seed_gives_the_same_run_and_reset_starts_again():
     assert a.operating_state() == "DISABLED" and a.cycle == 0 and a.events() == []
 
 
-def test_engaging_maps_the_hand_onto_the_slave():
-    ws = fulcrum.Workstation(seed=4)
+def engaged_with_the_hand_10_mm_ahead(ws):
+    """Enables, homes and engages `ws`; the handle's home moved 10 mm along x."""
     ws.enable(wait=0.5)
     ws.home(wait=5.0)
     ws.step(engage=True, n=200)
     assert ws.teleop_engaged()
     g = ws.handle_home()
     g[0, 3] += 0.01
+    return g
+
+
+def test_engaging_maps_the_hand_onto_the_slave():
+    ws = fulcrum.Workstation(seed=4)
+    g = engaged_with_the_hand_10_mm_ahead(ws)
     before = ws.measured_tip()
     ws.step(hand_pose=g, engage=True, n=1500)
     assert np.linalg.norm(ws.measured_tip() - before) > 1e-3
@@ -121,12 +127,7 @@ def test_the_mark_button_sends_the_supervisory_mode_s_goal(tmp_path):
         )
     )
     ws = fulcrum.Workstation(robot=robot, seed=4)
-    ws.enable(wait=0.5)
-    ws.home(wait=5.0)
-    ws.step(engage=True, n=200)
-    assert ws.teleop_engaged()
-    g = ws.handle_home()
-    g[0, 3] += 0.01
+    g = engaged_with_the_hand_10_mm_ahead(ws)
     before = ws.measured_tip()
     # The hand moves 10 mm: without a mark the slave holds.
     ws.step(hand_pose=g, engage=True, n=1500)
@@ -160,8 +161,9 @@ def test_a_log_decodes_in_the_mcap_projects_own_protobuf_reader_as_read_log_read
     # The schemas a log carries are enough for a reader that knows nothing of fulcrum: the
     # `mcap` package with its protobuf decoder, which builds the messages from each channel's
     # file descriptor set, as Foxglove does.
-    reader_mod = pytest.importorskip("mcap.reader")
-    decoder = pytest.importorskip("mcap_protobuf.decoder")
+    # scripts/test-python installs both: a missing one fails the test rather than skipping it.
+    import mcap.reader as reader_mod
+    import mcap_protobuf.decoder as decoder
     log = tmp_path / "run.mcap"
     fulcrum.run(scenario="palpation", architecture="pf", duration=3.0, seed=4, log=log)
     ours = fulcrum.read_log(log)

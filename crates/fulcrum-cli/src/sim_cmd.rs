@@ -192,16 +192,16 @@ impl ImpairmentArgs {
     }
 
     /// Refuses a delay that makes every frame older than the robot file's staleness bound: the
-    /// receiving side would wait for a frame it never accepts.
+    /// receiving side would wait for a frame it never accepts. A `[link]` section that does not
+    /// read is refused too: the bound cannot be checked.
     pub fn check_staleness(&self, robot: &Robot, imp: &Impairment) -> Result<(), String> {
-        match fulcrum_link::LinkDescription::from_table(robot.description.link.as_ref()) {
-            Ok(d) => refuse_stale(
-                &format!("--delay-ms {} (one way) with --jitter-ms {}", imp.delay * 1e3, self.jitter_ms),
-                imp.delay + imp.jitter,
-                d.staleness,
-            ),
-            Err(_) => Ok(()),
-        }
+        let d =
+            fulcrum_link::LinkDescription::from_table(robot.description.link.as_ref()).map_err(|e| e.to_string())?;
+        refuse_stale(
+            &format!("--delay-ms {} (one way) with --jitter-ms {}", imp.delay * 1e3, self.jitter_ms),
+            imp.delay + imp.jitter,
+            d.staleness,
+        )
     }
 }
 

@@ -307,12 +307,12 @@ struct Scratch {
 
 impl Scratch {
     fn new() -> Self {
+        let header = |frame: &str| Some(fm::Header { stamp: None, frame_id: frame.into() });
         let joint_state = |frame: &str, names: &[&str]| fm::JointState {
-            header: Some(fm::Header { stamp: None, frame_id: frame.into() }),
+            header: header(frame),
             name: names.iter().map(|n| n.to_string()).collect(),
             ..Default::default()
         };
-        let header = |frame: &str| Some(fm::Header { stamp: None, frame_id: frame.into() });
         let in_frame = |frame: &str| fg::PoseInFrame { frame_id: frame.into(), ..Default::default() };
         let twist = |frame: &str| fm::TwistStamped { header: header(frame), twist: None };
         let wrench = |frame: &str| fm::WrenchStamped { header: header(frame), wrench: None };
@@ -344,15 +344,14 @@ impl Scratch {
 
 /// Sets a joint state's stamp and numbers.
 fn fill_joints(js: &mut fm::JointState, t: Time, position: &[f64], velocity: &[f64], effort: &[f64]) {
-    if let Some(h) = js.header.as_mut() {
-        h.stamp = Some(t);
-    }
+    stamp(&mut js.header, t);
     for (v, x) in [(&mut js.position, position), (&mut js.velocity, velocity), (&mut js.effort, effort)] {
         v.clear();
         v.extend_from_slice(x);
     }
 }
 
+/// Sets a header's stamp.
 fn stamp(header: &mut Option<fm::Header>, t: Time) {
     if let Some(h) = header.as_mut() {
         h.stamp = Some(t);
@@ -863,10 +862,11 @@ fn flatten(prefix: &str, v: &serde_json::Value, out: &mut Vec<(String, serde_jso
 }
 
 /// Decodes the messages of a log as JSON values, whatever their encoding: protobuf by each
-/// channel's schema (its decoder built once a channel), or JSON as the project's earlier versions
+/// channel's schema (its decoder built once a schema), or JSON as the project's earlier versions
 /// wrote. Other encodings are refused, naming the topic.
 #[derive(Default)]
 pub struct JsonDecoder {
+    /// By schema id.
     decoders: std::collections::HashMap<u16, crate::schemas::Decoder>,
 }
 
@@ -877,18 +877,18 @@ impl JsonDecoder {
         match m.channel.message_encoding.as_str() {
             "json" => Ok(serde_json::from_slice(&m.data)?),
             "protobuf" => {
-                let decoder = match self.decoders.entry(m.channel.id) {
+                let schema = m.channel.schema.as_ref().ok_or_else(|| {
+                    RecordError::Content(format!("topic {topic}: protobuf messages without a schema"))
+                })?;
+                if schema.encoding != "protobuf" {
+                    return Err(RecordError::Content(format!(
+                        "topic {topic}: protobuf messages with a `{}` schema",
+                        schema.encoding
+                    )));
+                }
+                let decoder = match self.decoders.entry(schema.id) {
                     std::collections::hash_map::Entry::Occupied(d) => d.into_mut(),
                     std::collections::hash_map::Entry::Vacant(v) => {
-                        let schema = m.channel.schema.as_ref().ok_or_else(|| {
-                            RecordError::Content(format!("topic {topic}: protobuf messages without a schema"))
-                        })?;
-                        if schema.encoding != "protobuf" {
-                            return Err(RecordError::Content(format!(
-                                "topic {topic}: protobuf messages with a `{}` schema",
-                                schema.encoding
-                            )));
-                        }
                         v.insert(crate::schemas::Decoder::new(&schema.name, &schema.data)?)
                     }
                 };
@@ -903,10 +903,21 @@ impl JsonDecoder {
     }
 }
 
-/// Decodes a protobuf message of one of this crate's types, naming the topic when it fails.
-fn decode_as<M: prost::Message + Default>(m: &mcap::Message<'_>) -> Result<M, RecordError> {
-    M::decode(&*m.data)
-        .map_err(|e| RecordError::Content(format!("topic {} at {} ns: protobuf: {e}", m.channel.topic, m.log_time)))
+/// Decodes a protobuf message of one of this crate's types, `name` its schema's: a channel of
+/// another schema is refused (its bytes would decode into the wrong fields without an error),
+/// naming the topic, as is a message that does not decode.
+fn decode_as<M: prost::Message + Default>(m: &mcap::Message<'_>, name: &str) -> Result<M, RecordError> {
+    let topic = &m.channel.topic;
+    match m.channel.schema.as_deref().map(|s| s.name.as_str()) {
+        Some(n) if n == name => {}
+        other => {
+            return Err(RecordError::Content(format!(
+                "topic {topic}: schema `{}`, expected `{name}`",
+                other.unwrap_or("(none)")
+            )));
+        }
+    }
+    M::decode(&*m.data).map_err(|e| RecordError::Content(format!("topic {topic} at {} ns: protobuf: {e}", m.log_time)))
 }
 
 /// A joint state message (`fulcrum.JointState`, or an earlier version's JSON), its topic named
@@ -915,7 +926,7 @@ pub fn read_joint_state(m: &mcap::Message<'_>) -> Result<JointStateRead, RecordE
     match m.channel.message_encoding.as_str() {
         "json" => Ok(serde_json::from_slice(&m.data)?),
         "protobuf" => {
-            let js: fm::JointState = decode_as(m)?;
+            let js: fm::JointState = decode_as(m, "fulcrum.JointState")?;
             Ok(JointStateRead { name: js.name, position: js.position, effort: js.effort })
         }
         other => Err(RecordError::Content(format!("topic {}: messages encoded as `{other}`", m.channel.topic))),
@@ -945,7 +956,7 @@ pub fn read_operating_state(m: &mcap::Message<'_>) -> Result<OperatingStateRead,
             })
         }
         "protobuf" => {
-            let st: fm::OperatingState = decode_as(m)?;
+            let st: fm::OperatingState = decode_as(m, "fulcrum.OperatingState")?;
             Ok(OperatingStateRead {
                 state: st.state().as_str_name().to_string(),
                 is_homed: st.is_homed,
@@ -1159,6 +1170,27 @@ mod columns {
             }
         }
         assert_eq!(seen, 3);
+    }
+
+    #[test]
+    fn a_typed_read_refuses_a_channel_of_another_schema() {
+        // A pose where a joint state is expected: its bytes would decode as one, silently wrong.
+        let mut w = mcap::Writer::new(std::io::Cursor::new(Vec::new())).unwrap();
+        let schema = add_schema(&mut w, "foxglove.PoseInFrame").unwrap();
+        let channel = w.add_channel(schema, "/slave/measured_js", ENCODING, &BTreeMap::new()).unwrap();
+        let msg = fg::PoseInFrame { pose: Some(pose(&Se3::identity())), ..Default::default() };
+        let header = MessageHeader { channel_id: channel, sequence: 0, log_time: 0, publish_time: 0 };
+        w.write_to_known_channel(&header, &prost::Message::encode_to_vec(&msg)).unwrap();
+        w.finish().unwrap();
+        let bytes = w.into_inner().into_inner();
+        let m = messages(&bytes).unwrap().next().unwrap().unwrap();
+        let e = read_joint_state(&m).unwrap_err().to_string();
+        assert!(
+            e.contains("/slave/measured_js") && e.contains("foxglove.PoseInFrame") && e.contains("fulcrum.JointState"),
+            "{e}"
+        );
+        assert!(read_operating_state(&m).is_err());
+        assert!(read_tracking(&bytes).is_err());
     }
 
     /// A log as the project's first versions wrote it: JSON messages with JSON Schemas.
