@@ -250,7 +250,7 @@ pub fn run(robot: &Robot, args: &BenchArgs) -> Result<(), String> {
     println!("{:<34} {:>12.1} {:>12}", "one arm of the setup, safety on", report.sim_realtime_factor_one_arm, "-");
     println!(
         "{:<34} {:>12.1} {:>12}",
-        "two arms (setup bimanual)",
+        "two arms (bimanual, a thread each)",
         report.sim_realtime_factor_two_arms,
         format!(">= {:.1}", 0.5 * report.sim_realtime_factor_one_arm)
     );
@@ -401,9 +401,11 @@ fn tissue_realtime_factor(robot: &Robot, quick: bool) -> Result<(f64, f64), Stri
     Ok((cycles as f64 * ws.dt / wall.max(1e-9), in_contact as f64 * ws.dt))
 }
 
-/// The real-time factors of the built-in two-arm setup on the default scenario (both hands) and
-/// of its first arm alone with its safety system, the same span, unlogged: the best of three
-/// runs each, alternated, against the machine's noise.
+/// The real-time factors of the built-in two-arm setup on the default scenario (both hands), the
+/// whole run as `fulcrum sim --setup bimanual` makes it (its arms a thread each where there are
+/// the cores: `fulcrum_sim::lockstep`), and of its first arm alone with its safety system on one
+/// thread, the same span, unlogged: the best of three runs each, alternated, against the
+/// machine's noise. Quick: the first second.
 fn two_arm_realtime_factors(quick: bool) -> Result<(f64, f64), String> {
     use fulcrum_sim::bimanual::{self, Bimanual};
     use fulcrum_sim::record::NoRecord;
@@ -411,7 +413,7 @@ fn two_arm_realtime_factors(quick: bool) -> Result<(f64, f64), String> {
     let b = Bimanual::new(setup, &Default::default()).map_err(|e| e.to_string())?;
     let sc = fulcrum_sim::Scenario::built_in(fulcrum_sim::scenario::DEFAULT).expect("the default scenario is built in");
     let scenarios = [sc.clone(), sc.clone()];
-    let opts = fulcrum_sim::RunOptions { duration: Some(if quick { 1.0 } else { 10.0 }), seed: 1 };
+    let opts = fulcrum_sim::RunOptions { duration: quick.then_some(1.0), seed: 1 };
     let (mut one, mut two) = (0.0f64, 0.0f64);
     for _ in 0..3 {
         let alone = fulcrum_sim::run::run_safe(&b.arms[0], &sc, &opts, None, &mut NoRecord, |_, _| {})

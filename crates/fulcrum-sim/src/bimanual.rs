@@ -20,6 +20,7 @@
 //! arms stay apart the guard changes nothing: each arm runs exactly as it would alone.
 
 use std::collections::BTreeMap;
+use std::sync::{Mutex, RwLock};
 
 use fulcrum_control::{Command, OperatingState};
 use fulcrum_kinematics::SlaveJoints;
@@ -33,6 +34,7 @@ use crate::run::{RunOptions, SessionOptions, Summary, operator_input, power_up, 
 use crate::safety::{SafeState, SafeWorkstation};
 use crate::scenario::Scenario;
 use crate::setup::{ArmBodies, Clearance, Setup, SetupSafety};
+use crate::workstation::OperatorInput;
 use crate::workstation::{SlaveStage, TimedEvent, WorkstationState};
 
 /// Beyond the warning distance plus this (m) plus the two arms' sweeps ([`sweep`]) the guard does
@@ -88,6 +90,12 @@ pub struct ArmState {
     pub guard: GuardState,
 }
 
+impl AsRef<ArmState> for ArmState {
+    fn as_ref(&self) -> &ArmState {
+        self
+    }
+}
+
 /// The guard's state for one arm.
 #[derive(Clone, Debug, Default)]
 pub struct GuardState {
@@ -101,7 +109,15 @@ pub struct GuardState {
     /// angles (`theta_f`) by the forward kinematics: a setpoint judged in the snapshot, asked and
     /// then held by the guard, is solved once (`way_bodies`).
     pub way_ends: std::cell::Cell<[Option<WayEnd>; 2]>,
+    /// The arm's bodies the guard last placed and what they were placed from (the measured pose,
+    /// the port, the stage's radius): the next cycle's snapshot takes the same pose, and does not
+    /// place them again where nothing else has changed.
+    pub measured: Option<(BodiesAt, ArmBodies)>,
 }
+
+/// What an arm's bodies are placed from: the tool's pose (F), the port, the stage's radius.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BodiesAt(pub fulcrum_kinematics::Se3, pub fulcrum_kinematics::Se3, pub f64);
 
 /// A setpoint's arm joints and the gross stage's angles its forward kinematics gave.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -160,15 +176,20 @@ impl Guarded<'_> {
             if k == self.me {
                 continue;
             }
-            let c =
-                if full { bodies.clearance(&other.measured) } else { bodies.instruments_clearance(&other.measured) };
+            // Exact below what the test of the way that follows compares it with.
+            let exact_below = if going { floor + other.sweep + GUARD_MARGIN } else { floor };
+            let c = if full {
+                bodies.clearance_below(&other.measured, exact_below)
+            } else {
+                bodies.instruments_clearance_below(&other.measured, exact_below)
+            };
             least = Near::least(least, Near { c, other: k });
             // A NaN distance or sweep computes the way.
             if !going || c.instruments - other.sweep - GUARD_MARGIN >= floor {
                 continue;
             }
             for b in &other.going {
-                least = Near::least(least, Near { c: bodies.instruments_clearance(b), other: k });
+                least = Near::least(least, Near { c: bodies.instruments_clearance_below(b, floor), other: k });
             }
         }
         least
@@ -209,7 +230,9 @@ impl Guarded<'_> {
     fn guard(&self, safe: &mut SafeState, g: &mut GuardState, t: f64, events: &mut Vec<TimedEvent>) {
         let SetupSafety { warning_distance, pause_distance, .. } = self.setup.safety;
         let arm = &self.setup.arms[self.me];
-        let measured = ArmBodies::at(&arm.robot, &safe.ws.slave.measured_cp, &arm.port, self.setup.safety.stage_radius);
+        let at = BodiesAt(safe.ws.slave.measured_cp, arm.port, self.setup.safety.stage_radius);
+        let measured = ArmBodies::at(&arm.robot, &at.0, &at.1, at.2);
+        g.measured = Some((at, measured));
         let Some(now) = self.clearance(&measured, false, true, f64::INFINITY) else { return };
         if !(now.c.parts_distance >= pause_distance) {
             // Too close, measured: pause and hold where it is (once: following the measured joints
@@ -457,14 +480,26 @@ impl Bimanual {
 
     /// Every arm's bodies at its measured pose and, near another arm, along its way to the
     /// setpoint it holds (the last the guard passed on).
-    pub fn snapshot(&self, states: &[ArmState]) -> Vec<Snapshot> {
+    pub fn snapshot<S: AsRef<ArmState>>(&self, states: &[S]) -> Vec<Snapshot> {
+        self.snapshot_and_pairs(states).0
+    }
+
+    /// [`Bimanual::snapshot`], and the clearance between every two arms' measured bodies (arm
+    /// `i` to arm `j`, `i < j`, in that order), each pair computed once.
+    fn snapshot_and_pairs<S: AsRef<ArmState>>(&self, states: &[S]) -> (Vec<Snapshot>, Vec<Clearance>) {
         let r = self.setup.safety.stage_radius;
         let measured: Vec<ArmBodies> = self
             .setup
             .arms
             .iter()
             .zip(states)
-            .map(|(a, s)| ArmBodies::at(&a.robot, &s.safe.ws.slave.measured_cp, &a.port, r))
+            .map(|(a, s)| {
+                let at = BodiesAt(s.as_ref().safe.ws.slave.measured_cp, a.port, r);
+                match &s.as_ref().guard.measured {
+                    Some((placed, bodies)) if *placed == at => *bodies,
+                    _ => ArmBodies::at(&a.robot, &at.0, &at.1, at.2),
+                }
+            })
             .collect();
         let near = self.setup.safety.warning_distance + GUARD_MARGIN;
         let sweeps: Vec<f64> = self
@@ -472,35 +507,38 @@ impl Bimanual {
             .arms
             .iter()
             .zip(states)
-            .map(|(a, s)| sweep(&a.robot, &s.safe.ws.slave.measured, &s.safe.ws.slave.setpoint))
+            .map(|(a, s)| {
+                let slave = &s.as_ref().safe.ws.slave;
+                sweep(&a.robot, &slave.measured, &slave.setpoint)
+            })
             .collect();
-        (0..measured.len())
+        let n = measured.len();
+        let pairs: Vec<Clearance> = (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+            .map(|(i, j)| measured[i].clearance(&measured[j]))
+            .collect();
+        // Pair (i, j), i < j, in `pairs`.
+        let pair = |i: usize, j: usize| &pairs[i * (2 * n - i - 1) / 2 + (j - i - 1)];
+        let snapshot = (0..n)
             .map(|k| {
-                let is_near = (0..measured.len()).any(|j| {
-                    j != k
-                        && !(measured[k].clearance(&measured[j]).parts_distance
-                            >= near + sweeps[k] + sweeps[j] + GUARD_MARGIN)
+                let is_near = (0..n).any(|j| {
+                    j != k && !(pair(k.min(j), k.max(j)).parts_distance >= near + sweeps[k] + sweeps[j] + GUARD_MARGIN)
                 });
-                let slave = &states[k].safe.ws.slave;
+                let state = states[k].as_ref();
+                let slave = &state.safe.ws.slave;
                 // A way whose kinematics fail is taken as the setpoint alone: the measured bodies
                 // still stand.
                 let going = if is_near {
-                    way_bodies(
-                        &self.arms[k].ws,
-                        &self.setup.arms[k],
-                        r,
-                        slave,
-                        &states[k].guard.way_ends,
-                        &slave.setpoint,
-                    )
-                    .map(|(w, _)| w)
-                    .unwrap_or_default()
+                    way_bodies(&self.arms[k].ws, &self.setup.arms[k], r, slave, &state.guard.way_ends, &slave.setpoint)
+                        .map(|(w, _)| w)
+                        .unwrap_or_default()
                 } else {
                     Vec::new()
                 };
                 Snapshot { measured: measured[k], going, sweep: sweeps[k] }
             })
-            .collect()
+            .collect();
+        (snapshot, pairs)
     }
 
     /// One servo cycle of every arm, in the setup's order, each judged against the others'
@@ -508,15 +546,28 @@ impl Bimanual {
     pub fn cycle(
         &self,
         states: &mut [ArmState],
-        inputs: &[crate::workstation::OperatorInput],
+        inputs: &[OperatorInput],
         events: &mut [Vec<TimedEvent>],
     ) -> Vec<Snapshot> {
         let snapshot = self.snapshot(states);
-        for (k, sw) in self.arms.iter().enumerate() {
-            let stage = Guarded { sw, me: k, snapshot: &snapshot, setup: &self.setup };
-            sw.ws.cycle_with(&stage, &mut states[k], &inputs[k], &mut events[k]);
+        for (k, (s, e)) in states.iter_mut().zip(events).enumerate() {
+            self.arm_cycle(k, &snapshot, s, &inputs[k], e);
         }
         snapshot
+    }
+
+    /// Arm `k`'s servo cycle, judged against the others' bodies in `snapshot`.
+    fn arm_cycle(
+        &self,
+        k: usize,
+        snapshot: &[Snapshot],
+        s: &mut ArmState,
+        input: &OperatorInput,
+        events: &mut Vec<TimedEvent>,
+    ) {
+        let sw = &self.arms[k];
+        let stage = Guarded { sw, me: k, snapshot, setup: &self.setup };
+        sw.ws.cycle_with(&stage, s, input, events);
     }
 }
 
@@ -626,7 +677,9 @@ pub fn run_logged<W: std::io::Write + std::io::Seek + Send + 'static>(
     for (k, arm) in b.setup.arms.iter().enumerate() {
         rec.place_arm(k, arm.port, arm.master_base);
     }
-    let out = run(b, scenarios, opts, &mut rec, progress)?;
+    // The log's writer thread compresses on a core of its own.
+    let threads = crate::lockstep::threads_for(b.arms.len(), 1);
+    let out = run_on_threads(b, scenarios, opts, &mut rec, progress, Some(threads))?;
     rec.finish()?;
     Ok(out)
 }
@@ -634,12 +687,29 @@ pub fn run_logged<W: std::io::Write + std::io::Seek + Send + 'static>(
 /// Runs a setup, arm `k` on `scenarios[k]` (its master's hand), every cycle of every arm
 /// recorded; `progress(done, total)` every 1000 cycles. Arms whose motion ends earlier hold
 /// its last pose until the longest ends.
+///
+/// The arms of a cycle run at once, an arm a thread up to the machine's cores (on one thread
+/// inside a campaign's or a sweep's pool): [`run_on_threads`] with the count
+/// [`crate::lockstep::threads_for`] gives.
 pub fn run<R: ArmsRecorder>(
     b: &Bimanual,
     scenarios: &[Scenario],
     opts: &RunOptions,
     recorder: &mut R,
+    progress: impl FnMut(u64, u64),
+) -> Result<BimanualOutput, RecordError> {
+    run_on_threads(b, scenarios, opts, recorder, progress, None)
+}
+
+/// [`run`] on `threads` threads (`None`: as many as [`crate::lockstep::threads_for`] gives the
+/// arms). Every count gives the same run, bit for bit.
+pub fn run_on_threads<R: ArmsRecorder>(
+    b: &Bimanual,
+    scenarios: &[Scenario],
+    opts: &RunOptions,
+    recorder: &mut R,
     mut progress: impl FnMut(u64, u64),
+    threads: Option<usize>,
 ) -> Result<BimanualOutput, RecordError> {
     assert_eq!(scenarios.len(), b.arms.len(), "one scenario per arm");
     let n = b.arms.len();
@@ -652,57 +722,88 @@ pub fn run<R: ArmsRecorder>(
             guard: GuardState::default(),
         })
         .collect();
-    let mut events: Vec<Vec<TimedEvent>> = (0..n).map(|_| Vec::with_capacity(64)).collect();
     for (sw, s) in b.arms.iter().zip(&mut states) {
         power_up(&sw.ws, &mut s.safe.ws);
     }
     let total = b.arms.iter().zip(scenarios).map(|(sw, sc)| total_cycles(&sw.ws, sc, opts)).max().unwrap_or(0);
-    let mut traces: Vec<_> = b.arms.iter().map(|sw| crate::run::new_trace(&sw.ws)).collect();
     let mut marks = vec![(0usize, 0usize); n];
     let (mut min_instruments, mut min_stages) = (f64::INFINITY, f64::INFINITY);
     let mut closest = (f64::INFINITY, String::new());
+    // Each cycle's arms run at once, one thread an arm where the machine has the cores
+    // (`lockstep`): each reads its own state and the snapshot, so the run is the same on any
+    // number of threads. Between the cycles, on this thread: the snapshot and the record.
+    let threads = threads.unwrap_or_else(|| crate::lockstep::threads_for(n, 0));
+    let slots: Vec<Mutex<ArmRun>> = states
+        .into_iter()
+        .zip(&b.arms)
+        .map(|(state, sw)| {
+            Mutex::new(ArmRun { state, events: Vec::with_capacity(64), trace: crate::run::new_trace(&sw.ws) })
+        })
+        .collect();
+    let round: RwLock<(Vec<Snapshot>, Vec<Clearance>)> = RwLock::new((Vec::new(), Vec::new()));
+    // A lock is poisoned only by a part's panic, which the run passes on.
+    const HELD: &str = "an arm's cycle panicked";
     let start = std::time::Instant::now();
-    let (mut inputs, mut times) = (Vec::with_capacity(n), Vec::with_capacity(n));
-    for _ in 0..total {
-        times.clear();
-        times.extend(b.arms.iter().zip(&states).map(|(sw, s)| sw.ws.time(&s.safe.ws)));
-        inputs.clear();
-        inputs.extend(b.arms.iter().zip(scenarios).zip(&times).map(|((sw, sc), t)| operator_input(&sw.ws, sc, *t)));
-        let snapshot = b.cycle(&mut states, &inputs, &mut events);
-        // The distances measured at the cycle's start, every pair.
-        for i in 0..n {
-            for j in i + 1..n {
-                let c = snapshot[i].measured.clearance(&snapshot[j].measured);
-                min_instruments = min_nan(min_instruments, c.instruments);
-                min_stages = min_nan(min_stages, c.stages);
-                if c.parts_distance < closest.0 || c.parts_distance.is_nan() {
-                    closest = (c.parts_distance, c.parts(&b.setup.arms[i].name, &b.setup.arms[j].name));
+    crate::lockstep::run::<RecordError>(
+        threads,
+        total,
+        |r| {
+            let arms: Vec<_> = slots.iter().map(|m| m.lock().expect(HELD)).collect();
+            let mut rd = round.write().expect(HELD);
+            if r > 0 {
+                // The distances measured at the cycle's start, every pair.
+                let mut pairs = rd.1.iter();
+                for i in 0..n {
+                    for j in i + 1..n {
+                        let c = pairs.next().expect("a clearance a pair");
+                        min_instruments = min_nan(min_instruments, c.instruments);
+                        min_stages = min_nan(min_stages, c.stages);
+                        if c.parts_distance < closest.0 || c.parts_distance.is_nan() {
+                            closest = (c.parts_distance, c.parts(&b.setup.arms[i].name, &b.setup.arms[j].name));
+                        }
+                    }
+                }
+                for (k, arm) in arms.iter().enumerate() {
+                    let (ws, s, events) = (&b.arms[k].ws, &arm.state.safe, &arm.events);
+                    recorder.record_arm(k, ws, &s.ws, &events[marks[k].0..])?;
+                    recorder.record_arm_safety(k, &s.events[marks[k].1..])?;
+                    marks[k] = (events.len(), s.events.len());
+                }
+                let cycle = arms[0].state.safe.ws.cycle;
+                if cycle.is_multiple_of(1000) {
+                    progress(cycle, total);
                 }
             }
-        }
-        for k in 0..n {
-            let ws = &b.arms[k].ws;
-            let s = &states[k].safe;
-            recorder.record_arm(k, ws, &s.ws, &events[k][marks[k].0..])?;
-            recorder.record_arm_safety(k, &s.events[marks[k].1..])?;
-            marks[k] = (events[k].len(), s.events.len());
-            crate::run::trace_cycle(ws, &s.ws, times[k], &mut traces[k]);
-        }
-        let cycle = states[0].safe.ws.cycle;
-        if cycle.is_multiple_of(1000) {
-            progress(cycle, total);
-        }
-    }
+            if r < total {
+                let states: Vec<&ArmState> = arms.iter().map(|a| &a.state).collect();
+                *rd = b.snapshot_and_pairs(&states);
+            }
+            Ok(())
+        },
+        |w| {
+            let rd = round.read().expect(HELD);
+            for k in (w..n).step_by(threads) {
+                let mut slot = slots[k].lock().expect(HELD);
+                let ArmRun { state, events, trace } = &mut *slot;
+                let ws = &b.arms[k].ws;
+                let t = ws.time(&state.safe.ws);
+                b.arm_cycle(k, &rd.0, state, &operator_input(ws, &scenarios[k], t), events);
+                crate::run::trace_cycle(ws, &state.safe.ws, t, trace);
+            }
+        },
+    )?;
     let wall = start.elapsed().as_secs_f64();
+    let mut runs: Vec<ArmRun> = slots.into_iter().map(|m| m.into_inner().expect(HELD)).collect();
     progress(total, total);
     let mut arms = BTreeMap::new();
     let mut clamped = BTreeMap::new();
     let mut collision_events = Vec::new();
-    for (k, (sw, s)) in b.arms.iter().zip(&states).enumerate() {
+    for (k, (sw, run)) in b.arms.iter().zip(&mut runs).enumerate() {
         let name = b.setup.arms[k].name.clone();
         let arm_opts = RunOptions { seed: Bimanual::arm_seed(opts.seed, k), ..*opts };
-        let mut summary =
-            summarise(&sw.ws, &scenarios[k], &arm_opts, &s.safe.ws, &traces[k], std::mem::take(&mut events[k]));
+        let events = std::mem::take(&mut run.events);
+        let s = &run.state;
+        let mut summary = summarise(&sw.ws, &scenarios[k], &arm_opts, &s.safe.ws, &run.trace, events);
         summary.safety = true;
         summary.safety_events = Some(s.safe.events.clone());
         summary.realtime_factor = summary.duration_s / wall.max(1e-9);
@@ -713,7 +814,7 @@ pub fn run<R: ArmsRecorder>(
         arms.insert(name, summary);
     }
     collision_events.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
-    let cycles = states[0].safe.ws.cycle;
+    let cycles = runs[0].state.safe.ws.cycle;
     let duration_s = cycles as f64 * b.arms[0].ws.dt;
     let summary = BimanualSummary {
         setup: b.setup.name.clone(),
@@ -728,7 +829,15 @@ pub fn run<R: ArmsRecorder>(
         proximity_clamped_cycles: clamped,
         collision_events,
     };
+    let (traces, states) = runs.into_iter().map(|r| (r.trace, r.state)).unzip();
     Ok(BimanualOutput { summary, traces, states })
+}
+
+/// One arm's part of a run: its state, its events and its tracking trace.
+struct ArmRun {
+    state: ArmState,
+    events: Vec<TimedEvent>,
+    trace: crate::metrics::Trace,
 }
 
 #[cfg(test)]

@@ -19,6 +19,7 @@ pub mod delay_sweep;
 pub mod experiments;
 pub mod identify;
 pub mod jigsaws;
+pub mod lockstep;
 mod log_writer;
 pub mod metrics;
 pub mod needle;

@@ -477,16 +477,29 @@ impl ArmBodies {
     /// shaft and jaws) and those with a stage part in them. A pair whose bounding spheres lie
     /// farther apart than the least distance found so far is not computed (it cannot be less).
     pub fn clearance(&self, other: &ArmBodies) -> Clearance {
-        self.clearance_of(other, PARTS.len())
+        self.clearance_of(other, PARTS.len(), f64::INFINITY)
     }
 
     /// [`ArmBodies::clearance`] of the instruments alone (shaft and jaws against shaft and jaws;
     /// `stages` stays infinite).
     pub fn instruments_clearance(&self, other: &ArmBodies) -> Clearance {
-        self.clearance_of(other, 2)
+        self.clearance_of(other, 2, f64::INFINITY)
     }
 
-    fn clearance_of(&self, other: &ArmBodies, parts: usize) -> Clearance {
+    /// [`ArmBodies::clearance`] where only a distance below `floor` matters: each of its
+    /// distances is exact where the exact one is less than `floor`, and `floor` or more where it
+    /// is not (a pair whose bounding spheres lie `floor` apart is not computed).
+    pub fn clearance_below(&self, other: &ArmBodies, floor: f64) -> Clearance {
+        self.clearance_of(other, PARTS.len(), floor)
+    }
+
+    /// [`ArmBodies::instruments_clearance`] where only a distance below `floor` matters, as
+    /// [`ArmBodies::clearance_below`].
+    pub fn instruments_clearance_below(&self, other: &ArmBodies, floor: f64) -> Clearance {
+        self.clearance_of(other, 2, floor)
+    }
+
+    fn clearance_of(&self, other: &ArmBodies, parts: usize, floor: f64) -> Clearance {
         let sphere = |c: &Capsule| (0.5 * (c.a + c.b), 0.5 * (c.b - c.a).norm() + c.radius);
         let mine = self.0.map(|c| sphere(&c));
         let theirs = other.0.map(|c| sphere(&c));
@@ -501,7 +514,7 @@ impl ArmBodies {
                 let best = if is_instrument(i) && is_instrument(j) { &mut c.instruments } else { &mut c.stages };
                 // The bound is never above the distance; a NaN bound computes the pair.
                 let bound = (mine[i].0 - theirs[j].0).norm() - mine[i].1 - theirs[j].1;
-                if bound >= *best {
+                if bound >= *best || bound >= floor {
                     continue;
                 }
                 let d = a.distance(b);
@@ -654,6 +667,20 @@ mod tests {
             assert_eq!(ai.0[..2], a.0[..2]);
             assert_eq!(ai.instruments_clearance(&b), a.instruments_clearance(&b));
             assert!(ai.clearance(&b).parts_distance.is_nan());
+            // Below a floor: exact where less than it, the floor or more where not.
+            for floor in [0.0, 0.004, 0.008, 0.03, 0.1] {
+                let below = [a.clearance_below(&b, floor), a.instruments_clearance_below(&b, floor)];
+                let exact = [c, a.instruments_clearance(&b)];
+                for (lo, ex) in below.iter().zip(&exact) {
+                    for (l, e) in [
+                        (lo.instruments, ex.instruments),
+                        (lo.stages, ex.stages),
+                        (lo.parts_distance, ex.parts_distance),
+                    ] {
+                        assert!(if e < floor { l == e } else { l >= floor }, "floor {floor}: {l} against {e}");
+                    }
+                }
+            }
         }
     }
 

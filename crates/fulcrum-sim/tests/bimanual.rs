@@ -120,6 +120,35 @@ fn motions_that_would_collide_are_clamped_at_the_warning_distance() {
     }
 }
 
+/// The arms of a cycle run at once on as many threads as there are arms, or on one: the same
+/// run, bit for bit, where the guard works hardest (the colliding hands: ways computed, setpoints
+/// held), and on more threads than arms.
+#[test]
+fn a_run_on_several_threads_is_the_run_on_one() {
+    let b = arms();
+    let scenarios = [sideways("left across", 80.0), sideways("right across", -80.0)];
+    let opts = RunOptions { duration: Some(2.0), seed: 5 };
+    let on =
+        |threads| bimanual::run_on_threads(&b, &scenarios, &opts, &mut NoRecord, |_, _| {}, Some(threads)).unwrap();
+    let one = on(1);
+    assert!(
+        one.summary.proximity_clamped_cycles.values().all(|c| *c > 100),
+        "{:?}",
+        one.summary.proximity_clamped_cycles
+    );
+    for threads in [2, 3] {
+        let mut many = on(threads);
+        many.summary.realtime_factor = one.summary.realtime_factor;
+        for (arm, summary) in &mut many.summary.arms {
+            summary.realtime_factor = one.summary.arms[arm].realtime_factor;
+        }
+        assert_eq!(many.summary, one.summary, "{threads} threads");
+        assert_eq!(many.traces, one.traces, "{threads} threads");
+        // The final states, as far as they print (every field is in the Debug form).
+        assert_eq!(format!("{:?}", many.states), format!("{:?}", one.states), "{threads} threads");
+    }
+}
+
 /// What the setpoints do not predict (here the patient shifts and a port with it, the arms
 /// engaged and near): measured within the pause distance, both arms pause, and the event names
 /// the two parts.
