@@ -163,6 +163,9 @@ pub struct Hand {
     pub clutch: bool,
     /// The supervisory mode's mark button is held.
     pub mark: bool,
+    /// A press of the mark button that no servo cycle has seen yet: a click whose press and
+    /// release arrive before the same cycle still marks (the rising edge is the master side's).
+    mark_pressed: bool,
 }
 
 impl Hand {
@@ -177,6 +180,7 @@ impl Hand {
             engage: false,
             clutch: false,
             mark: false,
+            mark_pressed: false,
         }
     }
 
@@ -187,7 +191,10 @@ impl Hand {
             Request::Engage => self.engage = true,
             Request::Disengage => self.engage = false,
             Request::Clutch { pressed } => self.clutch = pressed,
-            Request::Mark { pressed } => self.mark = pressed,
+            Request::Mark { pressed } => {
+                self.mark = pressed;
+                self.mark_pressed |= pressed;
+            }
             Request::Move { v, w } => {
                 self.v = Vector3::from(v);
                 self.w = Vector3::from(w);
@@ -201,7 +208,8 @@ impl Hand {
 
     /// The hand stops and lets go of teleoperation.
     pub fn release(&mut self) {
-        (self.v, self.w, self.engage, self.mark) = (Vector3::zeros(), Vector3::zeros(), false, false);
+        (self.v, self.w, self.engage, self.mark, self.mark_pressed) =
+            (Vector3::zeros(), Vector3::zeros(), false, false, false);
     }
 
     /// The operator's input for servo cycle `cycle` of period `dt`: the hand moved by its
@@ -219,6 +227,8 @@ impl Hand {
             }
             self.pose.p[k] = clamped;
         }
+        // Taken every cycle, held or not: a press is seen once more at most.
+        let pressed = std::mem::take(&mut self.mark_pressed);
         let angle = self.w.norm() * dt;
         if angle > 0.0 {
             self.pose.r = exp3(&self.w.normalize(), angle) * self.pose.r;
@@ -227,7 +237,7 @@ impl Hand {
             hand: HandIntent { pose: self.pose, velocity: v, angular_velocity: self.w },
             grip: self.grip,
             engage: self.engage && !self.clutch,
-            mark_goal: self.mark,
+            mark_goal: pressed || self.mark,
         }
     }
 }
@@ -702,6 +712,28 @@ mod tests {
         for bad in ["", "{", "[]", r#"{"op":"launch"}"#, r#"{"op":"move"}"#, r#"{"op":"move","v":[1e400,0,0]}"#] {
             assert!(Request::parse(bad).is_err(), "{bad}");
         }
+    }
+
+    /// A click of the mark button whose press and release arrive before the same servo cycle is
+    /// seen by that cycle, once; a held button is seen while it is held.
+    #[test]
+    fn a_quick_click_of_the_mark_button_is_not_lost() {
+        let mut hand = Hand::new(Se3::identity());
+        let dt = 1e-3;
+        assert!(hand.apply(&Request::Mark { pressed: true }, 0));
+        assert!(hand.apply(&Request::Mark { pressed: false }, 0));
+        assert!(hand.input(&Se3::identity(), 1, dt).mark_goal, "the click's cycle");
+        assert!(!hand.input(&Se3::identity(), 2, dt).mark_goal, "the cycle after");
+        hand.apply(&Request::Mark { pressed: true }, 2);
+        for cycle in 3..6 {
+            assert!(hand.input(&Se3::identity(), cycle, dt).mark_goal, "held, cycle {cycle}");
+        }
+        hand.apply(&Request::Mark { pressed: false }, 6);
+        assert!(!hand.input(&Se3::identity(), 7, dt).mark_goal, "released");
+        // Released with the hand (the page gone): no press is left over.
+        hand.apply(&Request::Mark { pressed: true }, 7);
+        hand.release();
+        assert!(!hand.input(&Se3::identity(), 8, dt).mark_goal);
     }
 
     #[test]
