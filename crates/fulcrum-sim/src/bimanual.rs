@@ -90,9 +90,20 @@ pub struct ArmState {
     pub guard: GuardState,
 }
 
-impl AsRef<ArmState> for ArmState {
-    fn as_ref(&self) -> &ArmState {
+/// An arm's state as the snapshot reads it: the state, or a run's locked slot that holds it.
+trait ArmStateRef {
+    fn arm_state(&self) -> &ArmState;
+}
+
+impl ArmStateRef for ArmState {
+    fn arm_state(&self) -> &ArmState {
         self
+    }
+}
+
+impl ArmStateRef for std::sync::MutexGuard<'_, ArmRun> {
+    fn arm_state(&self) -> &ArmState {
+        &self.state
     }
 }
 
@@ -480,13 +491,13 @@ impl Bimanual {
 
     /// Every arm's bodies at its measured pose and, near another arm, along its way to the
     /// setpoint it holds (the last the guard passed on).
-    pub fn snapshot<S: AsRef<ArmState>>(&self, states: &[S]) -> Vec<Snapshot> {
-        self.snapshot_and_pairs(states).0
+    pub fn snapshot(&self, states: &[ArmState]) -> Vec<Snapshot> {
+        self.snapshot_and_pairs(states, &mut Vec::new())
     }
 
-    /// [`Bimanual::snapshot`], and the clearance between every two arms' measured bodies (arm
-    /// `i` to arm `j`, `i < j`, in that order), each pair computed once.
-    fn snapshot_and_pairs<S: AsRef<ArmState>>(&self, states: &[S]) -> (Vec<Snapshot>, Vec<Clearance>) {
+    /// [`Bimanual::snapshot`], and in `pairs` the clearance between every two arms' measured
+    /// bodies (arm `i` to arm `j`, `i < j`, in that order), each pair computed once.
+    fn snapshot_and_pairs<S: ArmStateRef>(&self, states: &[S], pairs: &mut Vec<Clearance>) -> Vec<Snapshot> {
         let r = self.setup.safety.stage_radius;
         let measured: Vec<ArmBodies> = self
             .setup
@@ -494,8 +505,9 @@ impl Bimanual {
             .iter()
             .zip(states)
             .map(|(a, s)| {
-                let at = BodiesAt(s.as_ref().safe.ws.slave.measured_cp, a.port, r);
-                match &s.as_ref().guard.measured {
+                let s = s.arm_state();
+                let at = BodiesAt(s.safe.ws.slave.measured_cp, a.port, r);
+                match &s.guard.measured {
                     Some((placed, bodies)) if *placed == at => *bodies,
                     _ => ArmBodies::at(&a.robot, &at.0, &at.1, at.2),
                 }
@@ -508,23 +520,23 @@ impl Bimanual {
             .iter()
             .zip(states)
             .map(|(a, s)| {
-                let slave = &s.as_ref().safe.ws.slave;
+                let slave = &s.arm_state().safe.ws.slave;
                 sweep(&a.robot, &slave.measured, &slave.setpoint)
             })
             .collect();
         let n = measured.len();
-        let pairs: Vec<Clearance> = (0..n)
-            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
-            .map(|(i, j)| measured[i].clearance(&measured[j]))
-            .collect();
+        pairs.clear();
+        pairs.extend(
+            (0..n).flat_map(|i| (i + 1..n).map(move |j| (i, j))).map(|(i, j)| measured[i].clearance(&measured[j])),
+        );
         // Pair (i, j), i < j, in `pairs`.
         let pair = |i: usize, j: usize| &pairs[i * (2 * n - i - 1) / 2 + (j - i - 1)];
-        let snapshot = (0..n)
+        (0..n)
             .map(|k| {
                 let is_near = (0..n).any(|j| {
                     j != k && !(pair(k.min(j), k.max(j)).parts_distance >= near + sweeps[k] + sweeps[j] + GUARD_MARGIN)
                 });
-                let state = states[k].as_ref();
+                let state = states[k].arm_state();
                 let slave = &state.safe.ws.slave;
                 // A way whose kinematics fail is taken as the setpoint alone: the measured bodies
                 // still stand.
@@ -537,8 +549,7 @@ impl Bimanual {
                 };
                 Snapshot { measured: measured[k], going, sweep: sweeps[k] }
             })
-            .collect();
-        (snapshot, pairs)
+            .collect()
     }
 
     /// One servo cycle of every arm, in the setup's order, each judged against the others'
@@ -732,7 +743,7 @@ pub fn run_on_threads<R: ArmsRecorder>(
     // Each cycle's arms run at once, one thread an arm where the machine has the cores
     // (`lockstep`): each reads its own state and the snapshot, so the run is the same on any
     // number of threads. Between the cycles, on this thread: the snapshot and the record.
-    let threads = threads.unwrap_or_else(|| crate::lockstep::threads_for(n, 0));
+    let threads = threads.unwrap_or_else(|| crate::lockstep::threads_for(n, 0)).max(1);
     let slots: Vec<Mutex<ArmRun>> = states
         .into_iter()
         .zip(&b.arms)
@@ -743,16 +754,20 @@ pub fn run_on_threads<R: ArmsRecorder>(
     let round: RwLock<(Vec<Snapshot>, Vec<Clearance>)> = RwLock::new((Vec::new(), Vec::new()));
     // A lock is poisoned only by a part's panic, which the run passes on.
     const HELD: &str = "an arm's cycle panicked";
+    // The slots locked between the cycles, the vector kept from one cycle to the next.
+    let mut locked = Vec::with_capacity(n);
     let start = std::time::Instant::now();
     crate::lockstep::run::<RecordError>(
         threads,
         total,
         |r| {
-            let arms: Vec<_> = slots.iter().map(|m| m.lock().expect(HELD)).collect();
+            locked.extend(slots.iter().map(|m| m.lock().expect(HELD)));
+            let arms = &locked;
             let mut rd = round.write().expect(HELD);
+            let (snapshot, pairs) = &mut *rd;
             if r > 0 {
                 // The distances measured at the cycle's start, every pair.
-                let mut pairs = rd.1.iter();
+                let mut pairs = pairs.iter();
                 for i in 0..n {
                     for j in i + 1..n {
                         let c = pairs.next().expect("a clearance a pair");
@@ -775,9 +790,9 @@ pub fn run_on_threads<R: ArmsRecorder>(
                 }
             }
             if r < total {
-                let states: Vec<&ArmState> = arms.iter().map(|a| &a.state).collect();
-                *rd = b.snapshot_and_pairs(&states);
+                *snapshot = b.snapshot_and_pairs(arms, pairs);
             }
+            locked.clear();
             Ok(())
         },
         |w| {
@@ -793,6 +808,7 @@ pub fn run_on_threads<R: ArmsRecorder>(
         },
     )?;
     let wall = start.elapsed().as_secs_f64();
+    drop(locked);
     let mut runs: Vec<ArmRun> = slots.into_iter().map(|m| m.into_inner().expect(HELD)).collect();
     progress(total, total);
     let mut arms = BTreeMap::new();

@@ -44,19 +44,19 @@ struct Signal {
 fn wait(mut ready: impl FnMut() -> Option<u64>) -> u64 {
     let start = Instant::now();
     let mut spins = 0u32;
+    let mut parking = false;
     loop {
         if let Some(v) = ready() {
             return v;
         }
-        if spins < u32::MAX {
-            spins += 1;
-            if spins.is_multiple_of(64) && start.elapsed() > SPIN {
-                spins = u32::MAX;
-            }
-            std::hint::spin_loop();
-        } else {
+        if parking {
             std::thread::park();
+            continue;
         }
+        spins = spins.wrapping_add(1);
+        // The clock read once every 64 spins.
+        parking = spins.is_multiple_of(64) && start.elapsed() > SPIN;
+        std::hint::spin_loop();
     }
 }
 
