@@ -92,7 +92,7 @@ struct PeerOutput {
 
 /// The two transports behind one face.
 enum End {
-    Zenoh(NetLink),
+    Zenoh(Box<NetLink>),
     Udp { socket: UdpSocket, peer: Arc<OnceLock<SocketAddr>>, incoming: Receiver<Arrival> },
 }
 
@@ -221,14 +221,14 @@ fn peer(a: &LinkBenchArgs, transport: &str) -> Result<(), String> {
     let endpoint = a.endpoint.as_deref().ok_or("--peer needs --endpoint")?;
     let key = Key::load(a.secret.as_deref().ok_or("--peer needs --secret")?)?;
     let end = match transport {
-        "zenoh" => End::Zenoh(
+        "zenoh" => End::Zenoh(Box::new(
             NetLink::open(
                 &NetOptions { connect: vec![endpoint.to_string()], ..NetOptions::default() },
                 "bench",
                 Direction::Feedback,
             )
             .map_err(|e| e.to_string())?,
-        ),
+        )),
         "udp" => udp(Some(endpoint.parse().map_err(|e| format!("--endpoint {endpoint}: {e}"))?))?,
         t => return Err(format!("--peer {t}: zenoh or udp")),
     };
@@ -273,7 +273,7 @@ fn measure(a: &LinkBenchArgs, key_file: &std::path::Path, transport: &str) -> Re
                 .port();
             let ep = format!("tcp/127.0.0.1:{port}");
             let opts = NetOptions { listen: vec![ep.clone()], ..NetOptions::default() };
-            (End::Zenoh(NetLink::open(&opts, "bench", Direction::Command).map_err(|e| e.to_string())?), ep)
+            (End::Zenoh(Box::new(NetLink::open(&opts, "bench", Direction::Command).map_err(|e| e.to_string())?)), ep)
         }
         _ => {
             let end = udp(None)?;

@@ -15,10 +15,13 @@ use fulcrum_link::auth::Key;
 use fulcrum_link::net::{NetLink, NetOptions, wall_clock};
 use fulcrum_link::sim::{Impairment, SimLink};
 use fulcrum_link::{Direction, Frame};
+use fulcrum_safety::Check;
+use fulcrum_sim::bimanual::{ArmGuard, ArmState};
 use fulcrum_sim::metrics::max_nan;
 use fulcrum_sim::record::{McapRecorder, QueueFull, Recorder};
 use fulcrum_sim::remote::{
-    MAX_FRAMES_PER_CYCLE, REPORTS, Reporter, ScriptedOperator, master_tick, quantile, slave_tick, take_arrived,
+    MAX_FRAMES_PER_CYCLE, REPORTS, Reporter, ScriptedOperator, master_tick, quantile, slave_tick, slave_tick_with,
+    take_arrived,
 };
 use fulcrum_sim::safety::SafeWorkstation;
 use fulcrum_sim::scenario::{self, Scenario};
@@ -198,7 +201,45 @@ struct SlaveReport {
     max_contact_force_n: Option<f64>,
     /// Log messages dropped because the log's writer fell behind (`null` without `--log`).
     log_dropped_messages: Option<u64>,
+    /// The guard between the arms, in a setup (`null` without `--setup`).
+    guard: Option<GuardReport>,
     realtime: String,
+}
+
+/// What the guard between the arms of a setup did in one arm's slave.
+#[derive(Serialize)]
+struct GuardReport {
+    /// Each other arm's reports (`measured_js`, `setpoint_js`) this slave took: accepted, and
+    /// refused by reason (as the commands).
+    heard: BTreeMap<String, Commands>,
+    /// The least distance of this arm's measured bodies to another arm's (mm; `null` if no other
+    /// arm was ever known), and the two parts.
+    min_distance_mm: Option<f64>,
+    closest_parts: String,
+    /// Cycles whose setpoint the guard held (clamped at the warning distance).
+    clamped_cycles: u64,
+    /// The guard's events: `setpoint_proximity` (clamp), `proximity` and `arm_silent` (pause).
+    events: BTreeMap<String, u64>,
+}
+
+/// A receiver's counts, as the report gives them: `received` and `accepted` are the frames, the
+/// rejections by reason with the receiving end's oversize (malformed) and overflow.
+fn counts(r: &fulcrum_link::Receiver, d: &fulcrum_link::net::Dropped) -> Commands {
+    let oversize = d.oversize.load(Ordering::Relaxed);
+    let x = &r.rejected;
+    Commands {
+        received: r.received + oversize,
+        accepted: r.accepted,
+        rejected: BTreeMap::from([
+            ("authentication", x.authentication),
+            ("replayed", x.replayed),
+            ("reordered", x.reordered),
+            ("stale", x.stale),
+            ("malformed", x.malformed + oversize),
+            ("session", x.session),
+            ("overflow", d.overflow.load(Ordering::Relaxed)),
+        ]),
+    }
 }
 
 /// `fulcrum slave`: the robot side, its plant the simulation on the wall clock.
@@ -254,10 +295,28 @@ pub fn slave(robot: &Robot, robot_given: bool, a: &SlaveArgs) -> Result<(), Stri
         .collect::<Result<Vec<usize>, _>>()
         .map_err(|e| e.to_string())?;
     let mut reporter = Reporter::default();
+    // In a setup, the guard between the arms: every other arm's `measured_js` and `setpoint_js`,
+    // each on its own queue and judged by its own receiver.
+    let mut guard = match (&setup, arm) {
+        (Some(st), Some(x)) => {
+            let me = st.arms.iter().position(|y| y.name == x.name).expect("the arm is the setup's");
+            Some(ArmGuard::new(st.clone(), me).map_err(|e| e.to_string())?)
+        }
+        _ => None,
+    };
+    let mut neighbours: Vec<(usize, usize, fulcrum_link::Receiver)> = Vec::new();
+    if let (Some(st), Some(x)) = (&setup, arm) {
+        for (k, other) in st.arms.iter().enumerate().filter(|(_, y)| y.name != x.name) {
+            for name in ["measured_js", "setpoint_js"] {
+                let sub = link.subscribe(&fulcrum_link::net::key(&other.name, name)).map_err(|e| e.to_string())?;
+                neighbours.push((k, sub, fulcrum_link::Receiver::default()));
+            }
+        }
+    }
     let stop = stop_flag()?;
     eprintln!("slave {}: {rt}", side.net.arm);
     eprintln!("slave {}: waiting for the master on fulcrum/{}/servo_cp", side.net.arm, side.net.arm);
-    let mut s = sw.initial_state(side.seed, None);
+    let mut arm_state = ArmState { safe: sw.initial_state(side.seed, None), guard: Default::default() };
     let mut events = Vec::with_capacity(256);
     let (mut mark, mut safety_mark) = (0, 0);
     let mut runner = Runner::new(Duration::from_secs_f64(sw.ws.dt));
@@ -265,31 +324,58 @@ pub fn slave(robot: &Robot, robot_given: bool, a: &SlaveArgs) -> Result<(), Stri
     let end = side.duration.map(Duration::from_secs_f64);
     let (mut anchor, mut max_motion): (Option<Vector3<f64>>, f64) = (None, 0.0);
     let mut was_engaged = false;
-    let mut last_setpoint = s.ws.slave.setpoint_cp.p;
+    let mut last_setpoint = arm_state.safe.ws.slave.setpoint_cp.p;
     let mut max_step: f64 = 0.0;
     let mut max_force: f64 = 0.0;
-    let mut shown = (s.ws.slave.machine.state, false);
-    let mut told = 0;
+    let mut shown = (arm_state.safe.ws.slave.machine.state, false);
+    let (mut told, mut told_safety) = (0, 0);
     let mut arrived = Vec::with_capacity(MAX_FRAMES_PER_CYCLE);
+    let mut heard = Vec::with_capacity(MAX_FRAMES_PER_CYCLE);
     while !stop.load(Ordering::Relaxed) && end.is_none_or(|e| start.elapsed() < e) {
         take_arrived(&mut arrived, &mut || link.try_receive().map(|a| a.frame));
         let now = side.clock();
-        slave_tick(
-            &sw,
-            &mut s,
-            now,
-            &arrived,
-            &mut |f: &Frame| {
-                link.send(f);
-            },
-            &mut events,
-        );
+        let send = &mut |f: &Frame| {
+            link.send(f);
+        };
+        match &mut guard {
+            Some(g) => {
+                // What the other arms reported since the last cycle, then the guard's snapshot.
+                for (k, sub, rx) in &mut neighbours {
+                    take_arrived(&mut heard, &mut || link.try_receive_from(*sub).map(|a| a.frame));
+                    for f in &heard {
+                        if let Ok(m) = sw.ws.take(rx, f, Direction::Feedback, now) {
+                            g.hear(*k, &m);
+                        }
+                    }
+                }
+                g.prepare(&arm_state, now);
+                slave_tick_with(&sw.ws, &g.stage(&sw), &mut arm_state, now, &arrived, send, &mut events);
+            }
+            None => slave_tick(&sw, &mut arm_state.safe, now, &arrived, send, &mut events),
+        }
+        let s = &mut arm_state.safe;
         for e in &events[told..] {
             if let fulcrum_sim::workstation::Event::EngageRefused { reason } = &e.event {
                 eprintln!("slave {}: engagement refused: {reason}", side.net.arm);
             }
         }
         told = events.len();
+        // The guard's events, as they happen: what stopped the arm, and why.
+        for e in &s.events[told_safety..] {
+            if matches!(e.check, Check::SetpointProximity | Check::Proximity | Check::ArmSilent) {
+                eprintln!(
+                    "slave {}: {:.3} s: {:?} {}: {:.4} against {:.4} ({:?})",
+                    side.net.arm,
+                    start.elapsed().as_secs_f64(),
+                    e.check,
+                    e.what,
+                    e.value,
+                    e.limit,
+                    e.response
+                );
+            }
+        }
+        told_safety = s.events.len();
         reporter.reports(&sw.ws, &mut s.ws, now, &mut |k, f| {
             link.send_on(topics[k], f);
         });
@@ -331,26 +417,48 @@ pub fn slave(robot: &Robot, robot_given: bool, a: &SlaveArgs) -> Result<(), Stri
     if let Some(rec) = log {
         rec.finish().map_err(|e| e.to_string())?;
     }
+    let s = &arm_state.safe;
     let r = &s.ws.slave.receiver;
-    let d = link.dropped.clone();
+    let guard = match (&guard, &setup) {
+        (Some(g), Some(st)) => {
+            let mut heard: BTreeMap<String, Commands> = BTreeMap::new();
+            for (k, sub, rx) in &neighbours {
+                let c = counts(rx, link.dropped_from(*sub).expect("a subscription of the link"));
+                let e = heard.entry(st.arms[*k].name.clone()).or_insert(Commands {
+                    received: 0,
+                    accepted: 0,
+                    rejected: c.rejected.keys().map(|k| (*k, 0)).collect(),
+                });
+                e.received += c.received;
+                e.accepted += c.accepted;
+                for (why, n) in c.rejected {
+                    *e.rejected.entry(why).or_default() += n;
+                }
+            }
+            let (d, parts) = g.closest();
+            // By the checks' names in the log (`arm_silent`, ...), none left out.
+            let name = |c: Check| serde_json::to_value(c).ok().and_then(|v| v.as_str().map(str::to_string));
+            let guard_checks = [Check::SetpointProximity, Check::Proximity, Check::ArmSilent];
+            let mut events: BTreeMap<String, u64> = guard_checks.iter().filter_map(|c| Some((name(*c)?, 0))).collect();
+            for e in s.events.iter().filter(|e| guard_checks.contains(&e.check)) {
+                *events.entry(name(e.check).unwrap_or_default()).or_default() += 1;
+            }
+            Some(GuardReport {
+                heard,
+                min_distance_mm: d.is_finite().then_some(d * 1e3),
+                closest_parts: parts.to_string(),
+                clamped_cycles: arm_state.guard.clamped_cycles,
+                events,
+            })
+        }
+        _ => None,
+    };
+    let commands = counts(r, &link.dropped);
     link.close();
-    let oversize = d.oversize.load(Ordering::Relaxed);
     let report = SlaveReport {
         cycles: s.ws.cycle,
         overruns: runner.overruns,
-        commands: Commands {
-            received: r.received + oversize,
-            accepted: r.accepted,
-            rejected: BTreeMap::from([
-                ("authentication", r.rejected.authentication),
-                ("replayed", r.rejected.replayed),
-                ("reordered", r.rejected.reordered),
-                ("stale", r.rejected.stale),
-                ("malformed", r.rejected.malformed + oversize),
-                ("session", r.rejected.session),
-                ("overflow", d.overflow.load(Ordering::Relaxed)),
-            ]),
-        },
+        commands,
         link: LinkReport {
             pauses: s.ws.slave.link_pauses,
             faults: s.ws.slave.link_faults,
@@ -361,6 +469,7 @@ pub fn slave(robot: &Robot, robot_given: bool, a: &SlaveArgs) -> Result<(), Stri
         max_setpoint_step_mm: max_step * 1e3,
         max_contact_force_n: a.tissue.is_some().then_some(max_force),
         log_dropped_messages,
+        guard,
         realtime: rt,
     };
     print_report(&report, side.json, || {
@@ -662,7 +771,8 @@ pub fn master(robot: &Robot, robot_given: bool, a: &MasterArgs) -> Result<(), St
 pub struct EchoArgs {
     #[command(flatten)]
     net: NetArgs,
-    /// What to print: a report of the slave (measured_js, setpoint_cp, operating_state), its
+    /// What to print: a report of the slave (measured_js, setpoint_cp, operating_state,
+    /// setpoint_js), its
     /// feedback (measured_cp) or the master's commands (servo_cp).
     #[arg(long, default_value = "measured_js", value_name = "NAME")]
     topic: String,
@@ -714,6 +824,7 @@ pub fn echo(a: &EchoArgs) -> Result<(), String> {
         // sensor's NaN is JSON's null.
         let body = match m {
             Message::MeasuredJs(j) => serde_json::to_value(j),
+            Message::SetpointJs(j) => serde_json::to_value(j),
             Message::OperatingState(o) => serde_json::to_value(o),
             Message::SetpointCp(p) => Ok(serde_json::json!({"setpoint_cp": p.setpoint_cp.to_rows()})),
             Message::Feedback(f) => Ok(serde_json::json!({"operating_state": f.state, "is_homed": f.is_homed,

@@ -678,15 +678,42 @@ fn link_bench_measures_both_transports_each_way_and_reports_the_ratio() {
     assert!((n(&v, "p99_ratio") - ratio).abs() < 1e-9, "{v}");
 }
 
+/// An arm of a setup whose neighbour's slave is not running fails closed: its guard does not know
+/// where the other arm is, so it pauses as soon as it is enabled (one `arm_silent` event for the
+/// spell, however often the operator resumes) and never engages; a slave without `--setup`
+/// reports no guard.
+#[test]
+fn an_arm_of_a_setup_that_does_not_hear_its_neighbour_pauses() {
+    let _one = one_at_a_time();
+    let dir = Dir::new("silent");
+    let ep = format!("tcp/127.0.0.1:{}", port());
+    let s = slave(&ep, &dir, &["--duration", "4", "--setup", "bimanual", "--arm", "arm1"]);
+    let m = master(&ep, &dir, &["--duration", "2.5"]);
+    let (mr, _) = m.report();
+    let (sr, _) = s.report();
+    assert_eq!(n(&sr, "guard.events.arm_silent"), 1.0, "{sr}");
+    assert_eq!(n(&sr, "guard.heard.arm2.accepted"), 0.0, "{sr}");
+    assert!(sr["guard"]["min_distance_mm"].is_null(), "{sr}");
+    // The master saw it paused to its end (the slave, left alone, then lost the link).
+    assert_eq!(mr["state"], "PAUSED", "{mr}");
+    // Held where it was: it never moved.
+    assert!(n(&sr, "max_setpoint_step_mm") < 0.05, "{sr}");
+    let ep = format!("tcp/127.0.0.1:{}", port());
+    let s = slave(&ep, &dir, &["--duration", "0.5"]);
+    let (sr, _) = s.report();
+    assert!(sr["guard"].is_null(), "{sr}");
+}
+
 /// A setup of two arms across processes: a slave per arm (`--setup bimanual --arm NAME`), each on
-/// its own key expressions, and one master process driving both hands.
+/// its own key expressions, the second connected to the first so that each hears the other's
+/// reports for the guard between the arms, and one master process driving both hands.
 #[test]
 fn one_master_process_drives_the_two_arms_of_a_setup() {
     let _one = one_at_a_time();
     let dir = Dir::new("setup");
     let (ep1, ep2) = (format!("tcp/127.0.0.1:{}", port()), format!("tcp/127.0.0.1:{}", port()));
     let s1 = slave(&ep1, &dir, &["--duration", "7", "--setup", "bimanual", "--arm", "arm1"]);
-    let s2 = slave(&ep2, &dir, &["--duration", "7", "--setup", "bimanual", "--arm", "arm2"]);
+    let s2 = slave(&ep2, &dir, &["--duration", "7", "--setup", "bimanual", "--arm", "arm2", "--connect", &ep1]);
     let mut m = start(
         &[
             "master",
@@ -719,6 +746,19 @@ fn one_master_process_drives_the_two_arms_of_a_setup() {
         arrived(n(r, "sent"), &sr);
         assert_eq!(n(&sr, "commands.accepted"), n(&sr, "commands.received"), "{arm}: {sr}");
         assert!(n(&sr, "max_setpoint_step_mm") > 0.001, "{arm}: the arm did not move: {sr}");
+        // Each slave's guard heard the other arm's two reports a cycle, authentic, in order and
+        // fresh, from before the master came until the other stopped: never silent while engaged.
+        let other = if arm == "arm1" { "arm2" } else { "arm1" };
+        let h = &sr["guard"]["heard"][other];
+        assert!(n(h, "accepted") > 2.0 * 0.9 * cycles, "{arm}: {sr}");
+        for (why, k) in h["rejected"].as_object().unwrap() {
+            assert_eq!(k.as_f64(), Some(0.0), "{arm}: {why} in {sr}");
+        }
+        assert_eq!(n(&sr, "guard.events.arm_silent"), 0.0, "{arm}: {sr}");
+        // The knot tying keeps the instruments apart by more than the pause distance.
+        let d = n(&sr, "guard.min_distance_mm");
+        assert!(d > 1.0 && d < 200.0, "{arm}: {sr}");
+        assert!(sr["guard"]["closest_parts"].as_str().unwrap().contains(other), "{arm}: {sr}");
     }
     // An arm the setup does not have is refused, naming the arms; so is --robot with --setup.
     let out = Command::new(env!("CARGO_BIN_EXE_fulcrum"))

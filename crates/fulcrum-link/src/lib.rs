@@ -32,7 +32,7 @@ pub mod sim;
 
 pub use description::{LinkDescription, LinkDescriptionError};
 pub use message::{
-    DecodeError, FRAME_MAX, Feedback, MasterCommand, MeasuredJs, Message, OperatingStateReport, SetpointCp,
+    DecodeError, FRAME_MAX, Feedback, MasterCommand, MeasuredJs, Message, OperatingStateReport, SetpointCp, SetpointJs,
     StateCommand, StateRequest,
 };
 pub use receiver::{Receiver, Rejection};

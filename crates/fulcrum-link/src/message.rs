@@ -9,7 +9,7 @@
 //! repeats until the feedback says it was applied: a lost message delays a press, never loses it
 //! or applies it twice.
 //!
-//! Encoding, version 8, little-endian, fixed layout (`docs/link.md`):
+//! Encoding, version 9, little-endian, fixed layout (`docs/link.md`):
 //!
 //! | bytes | command (`servo_cp`, 176 bytes) | feedback (448 bytes) |
 //! |---|---|---|
@@ -26,18 +26,18 @@
 //! | 144.. | 144..152: the master's estimate of the slave's clock less its own (f64, s; [`crate::clock`]) | 232..240: the send time of the last authentic command, accepted or not, as it carried it; 240..248: when the slave took it, on its clock (f64, s; both 0 before any) |
 //! | 152.. | 152..176: the wave `u` (3 f64, sqrt(W)) under flag 1, the hand's force on the handle (3 f64, N, master base frame) under flag 2; under flag 3 152..160 the goal's number (u64, from 1) and 160..176 zero; zero under none | 248..296: `measured_cf` (6 f64: N, N m); 296..320: the wave `v` (3 f64); 320..448: the tactile array (16 f64, Pa, row by row) |
 //!
-//! The slave also publishes, for other tools, three CRTK reports (sealed as the feedback, on the
-//! slave's sequence numbers):
+//! The slave also publishes, for other tools and for the other arms of a setup, four CRTK reports
+//! (sealed as the feedback, on the slave's sequence numbers):
 //!
-//! | bytes | `measured_js` (kind `3`, 132 bytes) | `setpoint_cp` (kind `4`, 116 bytes) | `operating_state` (kind `5`, 24 bytes) |
-//! |---|---|---|---|
-//! | 0..4 | magic, version, kind, zero | magic, version, kind, zero | magic, version, kind, flags: bit 0 homed, 1 busy, 2 teleoperation engaged |
-//! | 4..20 | sequence number, send time | sequence number, send time | sequence number, send time |
-//! | 20.. | 20..76: position of `l0 l1 l2 theta0 theta1 theta2 gripper` (7 f64; m, rad; NaN where a sensor failed); 76..132: velocity (7 f64; m/s, rad/s) | 20..116: the tool's `setpoint_cp` (as the handle pose) | 20: operating state; 21..24: zero |
+//! | bytes | `measured_js` (kind `3`, 132 bytes) | `setpoint_cp` (kind `4`, 116 bytes) | `operating_state` (kind `5`, 24 bytes) | `setpoint_js` (kind `6`, 76 bytes) |
+//! |---|---|---|---|---|
+//! | 0..4 | magic, version, kind, zero | magic, version, kind, zero | magic, version, kind, flags: bit 0 homed, 1 busy, 2 teleoperation engaged | magic, version, kind, zero |
+//! | 4..20 | sequence number, send time | sequence number, send time | sequence number, send time | sequence number, send time |
+//! | 20.. | 20..76: position of `l0 l1 l2 theta0 theta1 theta2 gripper` (7 f64; m, rad; NaN where a sensor failed); 76..132: velocity (7 f64; m/s, rad/s) | 20..116: the tool's `setpoint_cp` (as the handle pose) | 20: operating state; 21..24: zero | 20..76: the servos' setpoints of the seven joints, as `measured_js` (7 f64) |
 //!
 //! Decoding refuses a wrong magic, version, kind or length, flags or reserved bytes that are not
 //! zero where they must be, numbers that are not finite (but a joint's NaN, a failed sensor's
-//! reading, in `measured_js`), and a rotation that is not one.
+//! reading, in `measured_js` and `setpoint_js`), and a rotation that is not one.
 
 use fulcrum_control::OperatingState;
 use fulcrum_kinematics::se3::Se3;
@@ -46,7 +46,7 @@ use nalgebra::{Matrix3, Vector3};
 /// The first byte of every frame.
 pub const MAGIC: u8 = 0xF1;
 /// The encoding's version.
-pub const VERSION: u8 = 8;
+pub const VERSION: u8 = 9;
 /// The kind byte of a `servo_cp` command.
 pub const KIND_SERVO_CP: u8 = 1;
 /// The kind byte of the slave's feedback.
@@ -57,12 +57,16 @@ pub const KIND_MEASURED_JS: u8 = 3;
 pub const KIND_SETPOINT_CP: u8 = 4;
 /// The kind byte of the slave's `operating_state` report.
 pub const KIND_OPERATING_STATE: u8 = 5;
+/// The kind byte of the slave's `setpoint_js` report.
+pub const KIND_SETPOINT_JS: u8 = 6;
 /// Length of a `measured_js` frame.
 pub const MEASURED_JS_LEN: usize = 132;
 /// Length of a `setpoint_cp` frame.
 pub const SETPOINT_CP_LEN: usize = 116;
 /// Length of an `operating_state` frame.
 pub const OPERATING_STATE_LEN: usize = 24;
+/// Length of a `setpoint_js` frame.
+pub const SETPOINT_JS_LEN: usize = 76;
 /// Length of an encoded command.
 pub const COMMAND_LEN: usize = 176;
 /// Length of an encoded feedback.
@@ -240,6 +244,19 @@ pub struct SetpointCp {
     pub setpoint_cp: Se3,
 }
 
+/// CRTK `setpoint_js` of the slave: the setpoints its servos hold, as its safety system passed
+/// them on; what the other arms of a setup judge its way by (`docs/bimanual.md`).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct SetpointJs {
+    /// Sequence number.
+    pub seq: u64,
+    /// Send time (s).
+    pub time: f64,
+    /// `l0 l1 l2` (m), `theta0 theta1 theta2` (rad), gripper (m), as `measured_js`; NaN where the
+    /// setpoint is not a number.
+    pub position: [f64; 7],
+}
+
 /// CRTK `operating_state` of the slave, with `is_homed` and `is_busy`.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct OperatingStateReport {
@@ -274,6 +291,8 @@ pub enum Message {
     SetpointCp(SetpointCp),
     /// The slave's `operating_state` report.
     OperatingState(OperatingStateReport),
+    /// The slave's `setpoint_js` report.
+    SetpointJs(SetpointJs),
 }
 
 /// Why a frame could not be decoded.
@@ -396,6 +415,18 @@ impl SetpointCp {
         let mut b = [0; SETPOINT_CP_LEN];
         head(&mut b, KIND_SETPOINT_CP, 0, self.seq, self.time);
         put_pose(&mut b, 20, &self.setpoint_cp);
+        b
+    }
+}
+
+impl SetpointJs {
+    /// The report's frame.
+    pub fn encode(&self) -> [u8; SETPOINT_JS_LEN] {
+        let mut b = [0; SETPOINT_JS_LEN];
+        head(&mut b, KIND_SETPOINT_JS, 0, self.seq, self.time);
+        for k in 0..7 {
+            put_f64(&mut b, 20 + 8 * k, self.position[k]);
+        }
         b
     }
 }
@@ -628,6 +659,17 @@ impl Message {
                     teleop_engaged: b[3] & 4 != 0,
                 }))
             }
+            KIND_SETPOINT_JS => {
+                head(SETPOINT_JS_LEN, "setpoint_js")?;
+                if b[3] != 0 {
+                    return Err(DecodeError::Reserved(3));
+                }
+                let mut position = [0.0; 7];
+                for (k, x) in position.iter_mut().enumerate() {
+                    *x = reading_at(b, 20 + 8 * k)?;
+                }
+                Ok(Self::SetpointJs(SetpointJs { seq: u64_at(b, 4), time: f64_at(b, 12)?, position }))
+            }
             k => Err(DecodeError::Kind(k)),
         }
     }
@@ -640,6 +682,7 @@ impl Message {
             Self::MeasuredJs(m) => m.encode().to_vec(),
             Self::SetpointCp(p) => p.encode().to_vec(),
             Self::OperatingState(o) => o.encode().to_vec(),
+            Self::SetpointJs(j) => j.encode().to_vec(),
         }
     }
 
@@ -660,6 +703,7 @@ impl Message {
             Self::MeasuredJs(m) => m.seq,
             Self::SetpointCp(p) => p.seq,
             Self::OperatingState(o) => o.seq,
+            Self::SetpointJs(j) => j.seq,
         }
     }
 
@@ -671,6 +715,7 @@ impl Message {
             Self::MeasuredJs(m) => m.time,
             Self::SetpointCp(p) => p.time,
             Self::OperatingState(o) => o.time,
+            Self::SetpointJs(j) => j.time,
         }
     }
 }

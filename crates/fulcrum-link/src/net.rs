@@ -10,9 +10,12 @@
 //! | `fulcrum/<arm>/measured_js` | slave side | its joints ([`crate::MeasuredJs`]), every cycle, sealed |
 //! | `fulcrum/<arm>/setpoint_cp` | slave side | its tool's setpoint ([`crate::SetpointCp`]), every cycle, sealed |
 //! | `fulcrum/<arm>/operating_state` | slave side | its state ([`crate::OperatingStateReport`]) on every change and every 100 ms: the slave's heartbeat for a tool that watches it, sealed |
+//! | `fulcrum/<arm>/setpoint_js` | slave side | its servos' setpoints ([`crate::SetpointJs`]), every cycle, sealed |
 //!
-//! The master takes only `measured_cp`; the three reports are for other tools (`fulcrum link
-//! echo` prints them).
+//! The master takes only `measured_cp`; the four reports are for other tools (`fulcrum link
+//! echo` prints them) and, in a setup of several arms, for the other arms' slaves: each takes the
+//! others' `measured_js` and `setpoint_js` for the guard between the arms
+//! ([`NetLink::subscribe`]).
 //!
 //! The frames are the same bytes as on the in-process link; the two streams, one frame a servo
 //! cycle each way, are each other's heartbeat.
@@ -100,6 +103,43 @@ pub struct NetLink {
     incoming: Receiver<Arrival>,
     /// What was dropped on arrival.
     pub dropped: Arc<Dropped>,
+    /// More key expressions received on ([`NetLink::subscribe`]), each on its own queue.
+    subscriptions: Vec<Subscription>,
+}
+
+/// A key expression an end receives on, and its queue.
+struct Subscription {
+    subscriber: zenoh::pubsub::Subscriber<()>,
+    incoming: Receiver<Arrival>,
+    dropped: Arc<Dropped>,
+}
+
+impl Subscription {
+    /// A callback subscriber on `key` that stamps each frame with its arrival and queues it.
+    fn declare(session: &zenoh::Session, key: &str) -> Result<Self, NetError> {
+        let (tx, incoming): (SyncSender<Arrival>, _) = sync_channel(QUEUE);
+        let dropped = Arc::new(Dropped::default());
+        let d = dropped.clone();
+        let subscriber = session
+            .declare_subscriber(key.to_string())
+            .callback(move |sample| {
+                let at = wall_clock();
+                let bytes = sample.payload().to_bytes();
+                match Frame::new(&bytes) {
+                    Some(frame) => {
+                        if let Err(TrySendError::Full(_)) = tx.try_send(Arrival { frame, at }) {
+                            d.overflow.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                    None => {
+                        d.oversize.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            })
+            .wait()
+            .map_err(|e| NetError::Declare { key: key.to_string(), reason: e.to_string() })?;
+        Ok(Self { subscriber, incoming, dropped })
+    }
 }
 
 /// The wall clock (Unix time, s): the link's clock in the two-process mode.
@@ -213,29 +253,34 @@ impl NetLink {
 
     /// An end on an open session that only receives, on `inn` (a tool that watches a link).
     pub fn listen(session: zenoh::Session, inn: &str) -> Result<Self, NetError> {
-        let declare = |key: &str, e: zenoh::Error| NetError::Declare { key: key.to_string(), reason: e.to_string() };
-        let (tx, incoming): (SyncSender<Arrival>, _) = sync_channel(QUEUE);
-        let dropped = Arc::new(Dropped::default());
-        let d = dropped.clone();
-        let subscriber = session
-            .declare_subscriber(inn.to_string())
-            .callback(move |sample| {
-                let at = wall_clock();
-                let bytes = sample.payload().to_bytes();
-                match Frame::new(&bytes) {
-                    Some(frame) => {
-                        if let Err(TrySendError::Full(_)) = tx.try_send(Arrival { frame, at }) {
-                            d.overflow.fetch_add(1, Ordering::Relaxed);
-                        }
-                    }
-                    None => {
-                        d.oversize.fetch_add(1, Ordering::Relaxed);
-                    }
-                }
-            })
-            .wait()
-            .map_err(|e| declare(inn, e))?;
-        Ok(Self { session, publisher: None, topics: Vec::new(), subscriber, incoming, dropped })
+        let Subscription { subscriber, incoming, dropped } = Subscription::declare(&session, inn)?;
+        Ok(Self {
+            session,
+            publisher: None,
+            topics: Vec::new(),
+            subscriber,
+            incoming,
+            dropped,
+            subscriptions: Vec::new(),
+        })
+    }
+
+    /// Receives on one more key expression, on a queue of its own (bounded as the first):
+    /// returns its number for [`NetLink::try_receive_from`] and [`NetLink::dropped_from`].
+    pub fn subscribe(&mut self, key: &str) -> Result<usize, NetError> {
+        self.subscriptions.push(Subscription::declare(&self.session, key)?);
+        Ok(self.subscriptions.len() - 1)
+    }
+
+    /// The next frame that arrived on the key expression `subscription` of
+    /// [`NetLink::subscribe`], if any, without waiting.
+    pub fn try_receive_from(&self, subscription: usize) -> Option<Arrival> {
+        self.subscriptions.get(subscription).and_then(|s| s.incoming.try_recv().ok())
+    }
+
+    /// What the queue of `subscription` dropped on arrival.
+    pub fn dropped_from(&self, subscription: usize) -> Option<&Dropped> {
+        self.subscriptions.get(subscription).map(|s| &*s.dropped)
     }
 
     /// Declares one more key expression this end publishes on, with the same settings; returns
@@ -276,6 +321,9 @@ impl NetLink {
     /// Zenoh's threads is still at work while the process tears down.
     pub fn close(self) {
         let _ = self.subscriber.undeclare().wait();
+        for s in self.subscriptions {
+            let _ = s.subscriber.undeclare().wait();
+        }
         if let Some(p) = self.publisher {
             let _ = p.undeclare().wait();
         }

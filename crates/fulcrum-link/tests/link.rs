@@ -57,7 +57,7 @@ fn messages_round_trip_bit_for_bit_in_their_documented_sizes() {
     let c = MasterCommand { clock_offset: -0.25, ..command(42, 0.123) };
     let b = c.encode();
     assert_eq!(b.len(), COMMAND_LEN);
-    assert_eq!(&b[..4], &[0xF1, 8, 1, 1]);
+    assert_eq!(&b[..4], &[0xF1, 9, 1, 1]);
     assert_eq!(f64::from_le_bytes(b[144..152].try_into().unwrap()), -0.25);
     assert_eq!(&b[152..176], &[0; 24], "no wave but under wave variables");
     assert_eq!(u64::from_le_bytes(b[4..12].try_into().unwrap()), 42);
@@ -110,8 +110,8 @@ fn messages_round_trip_bit_for_bit_in_their_documented_sizes() {
     assert_eq!(Message::decode(&b), Ok(Message::Feedback(f)));
 }
 
-/// The slave's three CRTK reports, a failed sensor's NaN among the joints.
-fn reports() -> [Message; 3] {
+/// The slave's four CRTK reports, a failed sensor's NaN among the joints.
+fn reports() -> [Message; 4] {
     let mut position = [0.1, 0.2, 0.3, -0.4, 0.5, 0.6, 0.007];
     position[4] = f64::NAN;
     [
@@ -130,14 +130,24 @@ fn reports() -> [Message; 3] {
             is_busy: false,
             teleop_engaged: true,
         }),
+        Message::SetpointJs(fulcrum_link::SetpointJs {
+            seq: 14,
+            time: 2.5,
+            position: [0.11, 0.21, 0.31, -0.41, f64::NAN, 0.61, 0.0],
+        }),
     ]
 }
 
 #[test]
 fn the_slave_s_reports_round_trip_in_their_documented_sizes_and_a_joint_may_read_nan() {
-    use fulcrum_link::message::{MEASURED_JS_LEN, OPERATING_STATE_LEN, SETPOINT_CP_LEN};
+    use fulcrum_link::message::{MEASURED_JS_LEN, OPERATING_STATE_LEN, SETPOINT_CP_LEN, SETPOINT_JS_LEN};
     let r = reports();
-    for (m, len, kind) in [(&r[0], MEASURED_JS_LEN, 3), (&r[1], SETPOINT_CP_LEN, 4), (&r[2], OPERATING_STATE_LEN, 5)] {
+    for (m, len, kind) in [
+        (&r[0], MEASURED_JS_LEN, 3),
+        (&r[1], SETPOINT_CP_LEN, 4),
+        (&r[2], OPERATING_STATE_LEN, 5),
+        (&r[3], SETPOINT_JS_LEN, 6),
+    ] {
         let b = m.encode();
         assert_eq!((b.len(), b[2]), (len, kind));
         let back = Message::decode(&b).unwrap();
@@ -147,6 +157,14 @@ fn the_slave_s_reports_round_trip_in_their_documented_sizes_and_a_joint_may_read
     }
     let Ok(Message::MeasuredJs(js)) = Message::decode(&r[0].encode()) else { panic!() };
     assert!(js.position[4].is_nan() && js.position[5] == 0.6);
+    let Ok(Message::SetpointJs(sp)) = Message::decode(&r[3].encode()) else { panic!() };
+    assert!(sp.position[4].is_nan() && sp.position[5] == 0.61);
+    let mut b = r[3].encode();
+    b[68..76].copy_from_slice(&f64::NEG_INFINITY.to_le_bytes());
+    assert_eq!(Message::decode(&b), Err(DecodeError::NonFinite(68)));
+    let mut b = r[3].encode();
+    b[3] = 1;
+    assert_eq!(Message::decode(&b), Err(DecodeError::Reserved(3)));
     assert_eq!(r[2].encode()[3], 0b101);
     // An infinite joint reading is not one; a state code beyond FAULT is refused.
     let mut b = r[0].encode();

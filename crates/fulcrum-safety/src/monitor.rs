@@ -153,6 +153,9 @@ pub enum Check {
     SetpointProximity,
     /// The measured bodies of two arms are within the pause distance.
     Proximity,
+    /// Another arm of the setup has not reported where it is and where it is going for
+    /// `link.pause_after` (an arm in its own process: its guard cannot judge the distance).
+    ArmSilent,
     /// The operator pressed the emergency stop (the console's button or key).
     EmergencyStop,
 }
@@ -179,7 +182,7 @@ impl Check {
             SetpointRange | SetpointSpike | SetpointWorkspace | SetpointForbidden | SetpointKinematics
             | SetpointProximity => Response::Clamp,
             Workspace | Forbidden | PassiveJoint | Kinematics | TrackingError | TrocarForce | ForceLimiter
-            | LinkSilent | Proximity => Response::Pause,
+            | LinkSilent | Proximity | ArmSilent => Response::Pause,
             _ => Response::Stop,
         }
     }

@@ -112,6 +112,9 @@ impl ArmStateRef for std::sync::MutexGuard<'_, ArmRun> {
 pub struct GuardState {
     /// Whether a clamp is holding the setpoint.
     pub clamping: bool,
+    /// Whether the arm is in a spell of another arm not known ([`ArmGuard`]) that has raised its
+    /// event: a spell raises one, however often the operator resumes into it.
+    pub silent: bool,
     /// Servo cycles whose setpoint the guard held.
     pub clamped_cycles: u64,
     /// The setpoint the servos held at the end of the previous cycle.
@@ -166,6 +169,9 @@ struct Guarded<'a> {
     /// Every arm's bodies at the start of the cycle (this arm's own is not used).
     snapshot: &'a [Snapshot],
     setup: &'a Setup,
+    /// Another arm whose bodies are not known (an arm in its own process that has not heard from
+    /// it, [`ArmGuard`]): its index and how long it has been silent (s).
+    silent: Option<(usize, f64)>,
 }
 
 impl Guarded<'_> {
@@ -207,8 +213,16 @@ impl Guarded<'_> {
     }
 
     /// The two parts of a clearance, named.
+    /// With how late the other arm is known, where that grew its bodies ([`ArmGuard`]).
     fn parts(&self, n: &Near) -> String {
-        n.c.parts(&self.setup.arms[self.me].name, &self.setup.arms[n.other].name)
+        let other = &self.setup.arms[n.other].name;
+        let parts = n.c.parts(&self.setup.arms[self.me].name, other);
+        match self.snapshot[n.other].late {
+            Some((age, grown)) => {
+                format!("{parts} ({other} known {:.1} ms late: grown {:.1} mm)", age * 1e3, grown * 1e3)
+            }
+            None => parts,
+        }
     }
 
     /// The least clearance to the other arms (and their ways) along this arm's way from its
@@ -232,10 +246,25 @@ impl Guarded<'_> {
         floor: f64,
     ) -> Option<(Vec<Near>, usize)> {
         let arm = &self.setup.arms[self.me];
-        let (way, straight) =
-            way_bodies(&self.sw.ws, arm, self.setup.safety.stage_radius, &safe.ws.slave, &g.way_ends, to)?;
+        let slave = &safe.ws.slave;
+        let from = (&slave.measured, &slave.theta_f);
+        let (way, straight) = way_bodies(&self.sw.ws, arm, self.setup.safety.stage_radius, from, &g.way_ends, to)?;
         let points = way.iter().enumerate().map(|(i, b)| self.clearance(b, true, i + 1 == straight, floor));
         Some((points.collect::<Option<Vec<_>>>()?, straight))
+    }
+
+    /// Pauses the arm and holds it where it is, if it is enabled (once: following the measured
+    /// joints every cycle would follow the analog roll sensor's noise); whether it did.
+    fn pause(&self, safe: &mut SafeState, t: f64, events: &mut Vec<TimedEvent>) -> bool {
+        if safe.ws.slave.machine.state != OperatingState::Enabled {
+            return false;
+        }
+        let slave = &mut safe.ws.slave;
+        let held = slave.measured;
+        slave.setpoint[..6].copy_from_slice(&held[..6]);
+        let _ = self.sw.ws.command(&mut safe.ws, Command::Pause, events);
+        safe.paused_at.get_or_insert(t);
+        true
     }
 
     fn guard(&self, safe: &mut SafeState, g: &mut GuardState, t: f64, events: &mut Vec<TimedEvent>) {
@@ -244,16 +273,28 @@ impl Guarded<'_> {
         let at = BodiesAt(safe.ws.slave.measured_cp, arm.port, self.setup.safety.stage_radius);
         let measured = ArmBodies::at(&arm.robot, &at.0, &at.1, at.2);
         g.measured = Some((at, measured));
+        if let Some((k, silence)) = self.silent {
+            // Where another arm is, or where it goes, is not known: the arm pauses as before a
+            // contact (fail closed), an event where the spell begins.
+            let limit = self.sw.ws.link_description.pause_after;
+            let what = self.setup.arms[k].name.clone();
+            if self.pause(safe, t, events) && !g.silent {
+                g.silent = true;
+                safe.events.push(SafetyEvent {
+                    time_s: t,
+                    check: Check::ArmSilent,
+                    what,
+                    value: silence,
+                    limit,
+                    response: Response::Pause,
+                });
+            }
+            return;
+        }
+        g.silent = false;
         let Some(now) = self.clearance(&measured, false, true, f64::INFINITY) else { return };
         if !(now.c.parts_distance >= pause_distance) {
-            // Too close, measured: pause and hold where it is (once: following the measured joints
-            // every cycle would follow the analog roll sensor's noise).
-            if safe.ws.slave.machine.state == OperatingState::Enabled {
-                let slave = &mut safe.ws.slave;
-                let held = slave.measured;
-                slave.setpoint[..6].copy_from_slice(&held[..6]);
-                let _ = self.sw.ws.command(&mut safe.ws, Command::Pause, events);
-                safe.paused_at.get_or_insert(t);
+            if self.pause(safe, t, events) {
                 safe.events.push(SafetyEvent {
                     time_s: t,
                     check: Check::Proximity,
@@ -338,25 +379,24 @@ fn way_bodies(
     ws: &crate::workstation::Workstation,
     arm: &crate::setup::Arm,
     stage_radius: f64,
-    slave: &crate::workstation::SlaveSideState,
+    (from, tf_from): (&[f64; 7], &[f64; 4]),
     memo: &std::cell::Cell<[Option<WayEnd>; 2]>,
     to: &[f64; 7],
 ) -> Option<(Vec<ArmBodies>, usize)> {
     use fulcrum_kinematics::SlaveModel;
     const ROLL: usize = 4;
-    let from = slave.measured;
+    let (from, tf_from) = (*from, *tf_from);
     let joints: [f64; 6] = std::array::from_fn(|k| to[k]);
     let known = memo.get();
     let tf_to = match known.iter().flatten().find(|e| e.joints == joints) {
         Some(e) => e.theta_f,
         None => {
             let end = SlaveJoints::from_array(joints);
-            let theta_f = ws.robot.slave.fk_retrying(&end, Some(&slave.theta_f), &ws.newton).ok()?.theta_f;
+            let theta_f = ws.robot.slave.fk_retrying(&end, Some(&tf_from), &ws.newton).ok()?.theta_f;
             memo.set([Some(WayEnd { joints, theta_f }), known[0]]);
             theta_f
         }
     };
-    let tf_from = slave.theta_f;
     let mut mid = *to;
     mid[ROLL] = from[ROLL];
     let mut out = Vec::new();
@@ -541,13 +581,14 @@ impl Bimanual {
                 // A way whose kinematics fail is taken as the setpoint alone: the measured bodies
                 // still stand.
                 let going = if is_near {
-                    way_bodies(&self.arms[k].ws, &self.setup.arms[k], r, slave, &state.guard.way_ends, &slave.setpoint)
+                    let from = (&slave.measured, &slave.theta_f);
+                    way_bodies(&self.arms[k].ws, &self.setup.arms[k], r, from, &state.guard.way_ends, &slave.setpoint)
                         .map(|(w, _)| w)
                         .unwrap_or_default()
                 } else {
                     Vec::new()
                 };
-                Snapshot { measured: measured[k], going, sweep: sweeps[k] }
+                Snapshot { measured: measured[k], going, sweep: sweeps[k], late: None }
             })
             .collect()
     }
@@ -577,8 +618,187 @@ impl Bimanual {
         events: &mut Vec<TimedEvent>,
     ) {
         let sw = &self.arms[k];
-        let stage = Guarded { sw, me: k, snapshot, setup: &self.setup };
+        let stage = Guarded { sw, me: k, snapshot, setup: &self.setup, silent: None };
         sw.ws.cycle_with(&stage, s, input, events);
+    }
+}
+
+/// The guard between the arms for one arm of a setup that runs in its own process (`fulcrum slave
+/// --setup FILE --arm NAME`): it knows the other arms by what their slaves report on the link every
+/// cycle, `measured_js` (where each is) and `setpoint_js` (where its servos take it), and judges
+/// this arm's setpoints against them as the guard in one loop does ([`Bimanual`]).
+///
+/// Each report is the state an arm's cycle ended with, so that an arm that hears the other's last
+/// cycle judges against the snapshot the loop would have taken. A report older than that (its send
+/// time more than a servo period before the cycle: the network's delay) grows the other arm's
+/// bodies by what its setpoints can have moved since, at the monitor's bound on a setpoint's step
+/// (`safety.setpoint_step_max`, through [`sweep`]). An arm whose last reports, both, were sent more
+/// than the link's `pause_after` ago is not known: this arm pauses (an `arm_silent` event) and
+/// holds where it is until it hears it again (fail closed).
+#[derive(Clone, Debug)]
+pub struct ArmGuard {
+    /// The setup's arms (their kinematics).
+    b: Bimanual,
+    /// This arm's index.
+    me: usize,
+    /// What each arm's slave last reported (this arm's own entry is not used).
+    heard: Vec<Heard>,
+    /// The cycle's snapshot ([`ArmGuard::prepare`]).
+    snapshot: Vec<Snapshot>,
+    /// The most silent arm not known, and its silence (s).
+    silent: Option<(usize, f64)>,
+    /// The least distance of this arm's measured bodies to another arm's over the cycles
+    /// prepared (m), and the two parts.
+    closest: (f64, String),
+    /// How far each arm's bodies can move in a servo period at its setpoints' bound (m).
+    step_reach: Vec<f64>,
+}
+
+/// What an arm's slave last reported to another arm's guard.
+#[derive(Clone, Debug, Default)]
+struct Heard {
+    /// `measured_js`'s position, and its send time (s, the link's clock).
+    measured: Option<([f64; 7], f64)>,
+    /// `setpoint_js`'s position, and its send time.
+    setpoint: Option<([f64; 7], f64)>,
+    /// The measured joints the tool's pose was last solved for, the pose and the gross stage's
+    /// angles (the next solve's warm start).
+    placed: Option<([f64; 7], fulcrum_kinematics::Se3, [f64; 4])>,
+    /// The ways' solved setpoints ([`GuardState::way_ends`]).
+    way_ends: std::cell::Cell<[Option<WayEnd>; 2]>,
+}
+
+impl ArmGuard {
+    /// The guard of arm `me` (its index in the setup) among the setup's arms.
+    pub fn new(setup: Setup, me: usize) -> Result<Self, BimanualError> {
+        let b = Bimanual::new(setup, &SessionOptions::default())?;
+        let n = b.arms.len();
+        assert!(me < n, "arm {me} of a setup of {n}");
+        let step_reach = b
+            .arms
+            .iter()
+            .zip(&b.setup.arms)
+            .map(|(sw, a)| sweep(&a.robot, &[0.0; 7], &sw.monitor.d.setpoint_step_max))
+            .collect();
+        Ok(Self {
+            b,
+            me,
+            heard: vec![Heard::default(); n],
+            snapshot: Vec::new(),
+            silent: None,
+            closest: (f64::INFINITY, String::new()),
+            step_reach,
+        })
+    }
+
+    /// A report of arm `k`'s slave that this slave accepted (authentic, in order, fresh): its
+    /// `measured_js` or its `setpoint_js`, known from its send time on; any other message is not
+    /// the guard's.
+    pub fn hear(&mut self, k: usize, m: &fulcrum_link::Message) {
+        use fulcrum_link::Message;
+        let Some(h) = self.heard.get_mut(k) else { return };
+        match m {
+            Message::MeasuredJs(j) => h.measured = Some((j.position, j.time)),
+            Message::SetpointJs(j) => h.setpoint = Some((j.position, j.time)),
+            _ => {}
+        }
+    }
+
+    /// The other arms' bodies for this arm's cycle at `now` (s, the link's clock, on which the
+    /// reports were sent), `own` this arm's state at the cycle's start: as [`Bimanual::snapshot`]
+    /// takes them, from what the other arms last reported, grown by what they can have moved
+    /// since.
+    pub fn prepare(&mut self, own: &ArmState, now: f64) {
+        let setup = &self.b.setup;
+        let r = setup.safety.stage_radius;
+        let pause_after = self.b.arms[self.me].ws.link_description.pause_after;
+        let dt = self.b.arms[self.me].ws.dt;
+        let me = &setup.arms[self.me];
+        let slave = &own.safe.ws.slave;
+        let at = BodiesAt(slave.measured_cp, me.port, r);
+        let mine = match &own.guard.measured {
+            Some((placed, bodies)) if *placed == at => *bodies,
+            _ => ArmBodies::at(&me.robot, &at.0, &at.1, at.2),
+        };
+        let my_sweep = sweep(&me.robot, &slave.measured, &slave.setpoint);
+        let near = setup.safety.warning_distance + GUARD_MARGIN;
+        self.silent = None;
+        self.snapshot.clear();
+        for (k, (arm, h)) in setup.arms.iter().zip(&mut self.heard).enumerate() {
+            if k == self.me {
+                self.snapshot.push(Snapshot { measured: mine, going: Vec::new(), sweep: my_sweep, late: None });
+                continue;
+            }
+            let ws = &self.b.arms[k].ws;
+            // Solved once for each measurement heard: the pose keeps the last one solved where
+            // a solve fails, as the arm's own workstation keeps it.
+            if let Some((q, _)) = h.measured
+                && h.placed.is_none_or(|(p, ..)| p != q)
+            {
+                let warm = h.placed.map(|(.., tf)| tf);
+                let end = SlaveJoints::from_array(std::array::from_fn(|i| q[i]));
+                if let Ok(fk) = ws.robot.slave.fk_retrying(&end, warm.as_ref(), &ws.newton) {
+                    h.placed = Some((q, fk.g_ft, fk.theta_f));
+                }
+            }
+            let heard = match (h.measured, h.setpoint, h.placed) {
+                (Some((q, tq)), Some((sp, ts)), Some((_, g, tf))) if !(now - tq.min(ts) > pause_after) => {
+                    Some((q, sp, g, tf, now - tq.min(ts)))
+                }
+                _ => None,
+            };
+            let Some((q, sp, g, tf, age)) = heard else {
+                let silence = h.measured.zip(h.setpoint).map_or(f64::INFINITY, |((_, a), (_, b))| now - a.min(b));
+                if self.silent.is_none_or(|(_, s)| !(s >= silence)) {
+                    self.silent = Some((k, silence));
+                }
+                self.snapshot.push(Snapshot { measured: mine, going: Vec::new(), sweep: f64::INFINITY, late: None });
+                continue;
+            };
+            let mut measured = ArmBodies::at(&arm.robot, &g, &arm.port, r);
+            let c = mine.clearance(&measured);
+            if c.parts_distance < self.closest.0 || c.parts_distance.is_nan() {
+                self.closest = (c.parts_distance, c.parts(&me.name, &arm.name));
+            }
+            // Older than the loop's snapshot by `age - dt`: every body grows by what the other
+            // arm's setpoints can have moved in that time, and so does its sweep.
+            let grow = ((age - dt) / dt).max(0.0) * self.step_reach[k];
+            let their_sweep = sweep(&arm.robot, &q, &sp) + grow;
+            let c = if grow > 0.0 {
+                measured.grow(grow);
+                mine.clearance(&measured)
+            } else {
+                c
+            };
+            let mut going = if !(c.parts_distance >= near + my_sweep + their_sweep + GUARD_MARGIN) {
+                way_bodies(ws, arm, r, (&q, &tf), &h.way_ends, &sp).map(|(w, _)| w).unwrap_or_default()
+            } else {
+                Vec::new()
+            };
+            if grow > 0.0 {
+                going.iter_mut().for_each(|b| b.grow(grow));
+            }
+            let late = (grow > 0.0).then_some((age - dt, grow));
+            self.snapshot.push(Snapshot { measured, going, sweep: their_sweep, late });
+        }
+    }
+
+    /// The arm's slave stage for the cycle [`ArmGuard::prepare`] prepared: `sw`, the arm's own
+    /// safety system, with the guard in it.
+    pub fn stage<'a>(&'a self, sw: &'a SafeWorkstation) -> impl SlaveStage<State = ArmState> + 'a {
+        Guarded { sw, me: self.me, snapshot: &self.snapshot, setup: &self.b.setup, silent: self.silent }
+    }
+
+    /// The arm not known at the last [`ArmGuard::prepare`], and how long it has been silent (s;
+    /// infinite before it was first heard).
+    pub fn silent(&self) -> Option<(&str, f64)> {
+        self.silent.map(|(k, s)| (self.b.setup.arms[k].name.as_str(), s))
+    }
+
+    /// The least distance of this arm's measured bodies to another arm's over the cycles prepared
+    /// (m; infinite before any other arm was known), and the two parts.
+    pub fn closest(&self) -> (f64, &str) {
+        (self.closest.0, &self.closest.1)
     }
 }
 
@@ -591,6 +811,9 @@ pub struct Snapshot {
     pub going: Vec<ArmBodies>,
     /// The [`sweep`] of that way (m).
     pub sweep: f64,
+    /// Known later than the loop would know it (an arm in another process, [`ArmGuard`]): by how
+    /// long (s), and how much its bodies and sweep were grown for it (m).
+    pub late: Option<(f64, f64)>,
 }
 
 /// The summary of a run of a setup (`fulcrum sim --setup`, `summary.json`).
@@ -873,8 +1096,8 @@ mod tests {
         let b = Bimanual::new(setup, &Default::default()).unwrap();
         let (sw, arm) = (&b.arms[0], &b.setup.arms[0]);
         let state = sw.initial_state(1, None);
-        let slave = &state.ws.slave;
-        let mut to = slave.setpoint;
+        let slave = (&state.ws.slave.measured, &state.ws.slave.theta_f);
+        let mut to = state.ws.slave.setpoint;
         to[0] += 0.004;
         to[4] += 0.3;
         let r = b.setup.safety.stage_radius;

@@ -15,7 +15,7 @@ use fulcrum_link::sim::SimTransport;
 use fulcrum_link::{Direction, Frame, StateCommand, Transport};
 
 use crate::safety::{SafeState, SafeWorkstation};
-use crate::workstation::{OperatorInput, TimedEvent, Workstation, WorkstationState};
+use crate::workstation::{OperatorInput, SlaveStage, TimedEvent, Workstation, WorkstationState};
 
 /// Frames the slave takes from the network in one cycle, at most: a flood costs the servo loop
 /// this many openings a cycle, and at worst crowds out the master's command (a safe pause).
@@ -45,22 +45,38 @@ pub fn slave_tick(
     send: &mut dyn FnMut(&Frame),
     events: &mut Vec<TimedEvent>,
 ) {
-    let ws = &sw.ws;
-    s.ws.link_epoch = now - ws.time(&s.ws);
-    let t = ws.link_time(&s.ws);
+    slave_tick_with(&sw.ws, sw, s, now, arrived, send, events);
+}
+
+/// [`slave_tick`] with the slave stage `stage` in the cycle: an arm's safety system with the guard
+/// between the arms of a setup ([`crate::bimanual::ArmGuard`]).
+pub fn slave_tick_with<G: SlaveStage>(
+    ws: &Workstation,
+    stage: &G,
+    s: &mut G::State,
+    now: f64,
+    arrived: &[Frame],
+    send: &mut dyn FnMut(&Frame),
+    events: &mut Vec<TimedEvent>,
+) {
+    let w = G::workstation(s);
+    w.link_epoch = now - ws.time(w);
+    let t = ws.link_time(w);
     for f in arrived {
-        s.ws.link.inject(Direction::Command, t, f);
+        w.link.inject(Direction::Command, t, f);
     }
-    sw.slave_cycle(s, events);
-    let mut out = SimTransport { link: &ws.link, state: &mut s.ws.link };
+    ws.slave_cycle_with(stage, s, events);
+    let w = G::workstation(s);
+    let mut out = SimTransport { link: &ws.link, state: &mut w.link };
     while let Some(f) = out.receive(Direction::Feedback, t) {
         send(&f);
     }
-    s.ws.cycle += 1;
+    w.cycle += 1;
 }
 
-/// The slave's CRTK reports for other tools, by their names under `fulcrum/<arm>/`.
-pub const REPORTS: [&str; 3] = ["measured_js", "setpoint_cp", "operating_state"];
+/// The slave's CRTK reports for other tools and for the other arms of a setup, by their names
+/// under `fulcrum/<arm>/`.
+pub const REPORTS: [&str; 4] = ["measured_js", "setpoint_cp", "operating_state", "setpoint_js"];
 
 /// How often the slave reports its `operating_state` when it does not change (s): its heartbeat
 /// for a tool that watches it.
@@ -74,9 +90,10 @@ pub struct Reporter {
 }
 
 impl Reporter {
-    /// The cycle's reports, after the slave's cycle: `measured_js` and `setpoint_cp` every cycle,
-    /// `operating_state` when it changed or [`STATE_REPORT_PERIOD`] after the last; each sealed
-    /// as the feedback and numbered in the slave's sequence. Each with its index in [`REPORTS`].
+    /// The cycle's reports, after the slave's cycle: `measured_js`, `setpoint_cp` and `setpoint_js`
+    /// every cycle, `operating_state` when it changed or [`STATE_REPORT_PERIOD`] after the last;
+    /// each sealed as the feedback and numbered in the slave's sequence. Each with its index in
+    /// [`REPORTS`].
     /// `now` is the wall clock the cycle ran at (s), the reports' send time as the feedback's.
     pub fn reports(
         &mut self,
@@ -85,7 +102,7 @@ impl Reporter {
         now: f64,
         out: &mut dyn FnMut(usize, &Frame),
     ) {
-        use fulcrum_link::{MeasuredJs, OperatingStateReport, SetpointCp};
+        use fulcrum_link::{MeasuredJs, OperatingStateReport, SetpointCp, SetpointJs};
         let t = now;
         let sl = &mut s.slave;
         let position = sl.measured;
@@ -97,7 +114,7 @@ impl Reporter {
             None => [0.0; 7],
         };
         self.previous = Some(position);
-        let mut frames: [Option<Frame>; 3] = [None; 3];
+        let mut frames: [Option<Frame>; 4] = [None; 4];
         sl.seq += 1;
         frames[0] = Frame::new(&MeasuredJs { seq: sl.seq, time: t, position, velocity }.encode());
         sl.seq += 1;
@@ -112,6 +129,8 @@ impl Reporter {
                 &OperatingStateReport { seq: sl.seq, time: t, state, is_homed, is_busy, teleop_engaged }.encode(),
             );
         }
+        sl.seq += 1;
+        frames[3] = Frame::new(&SetpointJs { seq: sl.seq, time: t, position: sl.setpoint }.encode());
         for (k, f) in frames.into_iter().enumerate() {
             if let Some(f) = f {
                 out(k, &ws.seal(f));

@@ -461,6 +461,14 @@ impl ArmBodies {
         ])
     }
 
+    /// Every body's radius grown by `by` (m): the bodies as far as they can be from where they
+    /// were placed.
+    pub fn grow(&mut self, by: f64) {
+        for c in &mut self.0 {
+            c.radius += by;
+        }
+    }
+
     /// The instrument's bodies alone ([`ArmBodies::at`]'s shaft and jaws): what
     /// [`ArmBodies::instruments_clearance`] reads, without the gross stage's geometry. The stage's
     /// parts are not placed: they are NaN, which a full [`ArmBodies::clearance`] takes as a pose

@@ -1348,8 +1348,9 @@ impl Workstation {
         self.link_key.as_ref().map_or(frame, |k| k.seal(&frame))
     }
 
-    /// A frame taken off the link by a receiving end: opened first when the link has a key.
-    fn take(&self, r: &mut Receiver, f: &Frame, d: Direction, t: f64) -> Result<Message, Rejection> {
+    /// A frame taken off the link by a receiving end at `t` (s): opened first when the link has a
+    /// key, then judged by `r` (authentic, in order, no older than `link.staleness`).
+    pub fn take(&self, r: &mut Receiver, f: &Frame, d: Direction, t: f64) -> Result<Message, Rejection> {
         let staleness = self.link_description.staleness;
         match &self.link_key {
             Some(k) => r.accept_sealed(k, f.as_bytes(), d, t, staleness),

@@ -351,3 +351,174 @@ fn a_setup_s_log_draws_both_arms_in_the_patient_s_frame_through_their_ports() {
         );
     }
 }
+
+/// Each arm as in its own process (`fulcrum slave --setup --arm`): its guard knows the other arm
+/// only by the reports of the other's slave, encoded and decoded as on the network, heard `late`
+/// cycles after the cycle that made them (a network's delay), the second arm's until cycle `cut`
+/// (its process killed there). Returns every arm's state and guard at the end.
+fn arms_apart(
+    b: &Bimanual,
+    scenarios: &[Scenario; 2],
+    seed: u64,
+    cycles: u64,
+    cut: u64,
+    late: u64,
+) -> (Vec<bimanual::ArmState>, Vec<bimanual::ArmGuard>) {
+    use fulcrum_link::Message;
+    use fulcrum_sim::remote::Reporter;
+    let mut guards: Vec<bimanual::ArmGuard> =
+        (0..2).map(|k| bimanual::ArmGuard::new(b.setup.clone(), k).unwrap()).collect();
+    let mut states: Vec<bimanual::ArmState> = b
+        .arms
+        .iter()
+        .enumerate()
+        .map(|(k, sw)| bimanual::ArmState {
+            safe: sw.initial_state(Bimanual::arm_seed(seed, k), None),
+            guard: Default::default(),
+        })
+        .collect();
+    for (sw, s) in b.arms.iter().zip(&mut states) {
+        fulcrum_sim::run::power_up(&sw.ws, &mut s.safe.ws);
+    }
+    let mut reporters = [Reporter::default(), Reporter::default()];
+    let mut events = [Vec::new(), Vec::new()];
+    // The reports on their way: the cycle before which each arrives, its arm, the report.
+    let mut on_the_way: std::collections::VecDeque<(u64, usize, Message)> = Default::default();
+    // Each slave reports from its start, before its first cycle: what the loop's first snapshot
+    // reads; then after every cycle, the state it ended with.
+    for cycle in 0..=cycles {
+        if cycle > 0 {
+            for k in 0..2 {
+                let sw = &b.arms[k];
+                let t = sw.ws.time(&states[k].safe.ws);
+                guards[k].prepare(&states[k], t);
+                let input = fulcrum_sim::run::operator_input(&sw.ws, &scenarios[k], t);
+                sw.ws.cycle_with(&guards[k].stage(sw), &mut states[k], &input, &mut events[k]);
+            }
+        }
+        if cycle == cycles {
+            break;
+        }
+        for k in 0..2 {
+            let ws = &b.arms[k].ws;
+            let t = ws.time(&states[k].safe.ws);
+            let mut made = Vec::new();
+            reporters[k].reports(ws, &mut states[k].safe.ws, t, &mut |_, f| {
+                made.push(Message::decode(f.as_bytes()).expect("a report decodes"));
+            });
+            // The first reports, of the arms at rest, were heard before the arms were enabled.
+            let at = if cycle == 0 { 0 } else { cycle + late };
+            if k == 0 || cycle < cut {
+                on_the_way.extend(made.into_iter().map(|m| (at, k, m)));
+            }
+        }
+        while on_the_way.front().is_some_and(|(at, ..)| *at <= cycle) {
+            let (_, k, m) = on_the_way.pop_front().unwrap();
+            guards[1 - k].hear(k, &m);
+        }
+    }
+    (states, guards)
+}
+
+/// An arm that knows the other only by its slave's reports (`measured_js`, `setpoint_js`) is
+/// guarded as in one loop: on motions that would collide, the same clamps at the same cycles,
+/// and the same joints to a part in a million of a millimetre.
+#[test]
+fn an_arm_in_its_own_process_is_guarded_by_the_other_s_reports_as_in_one_loop() {
+    let b = arms();
+    let scenarios = [sideways("left across", 80.0), sideways("right across", -80.0)];
+    let opts = RunOptions { duration: None, seed: 1 };
+    let one_loop = bimanual::run_on_threads(&b, &scenarios, &opts, &mut NoRecord, |_, _| {}, Some(1)).unwrap();
+    let cycles = one_loop.summary.cycles;
+    let (states, guards) = arms_apart(&b, &scenarios, opts.seed, cycles, u64::MAX, 0);
+    for k in 0..2 {
+        let (loop_s, apart) = (&one_loop.states[k], &states[k]);
+        let key = |e: &fulcrum_safety::SafetyEvent| (e.check, e.what.clone(), e.response, (e.time_s * 1e6).round());
+        let (a, c): (Vec<_>, Vec<_>) =
+            (loop_s.safe.events.iter().map(key).collect(), apart.safe.events.iter().map(key).collect());
+        assert!(a.iter().any(|e| e.0 == Check::SetpointProximity), "the motions collide: {a:?}");
+        assert_eq!(a, c, "arm {k}: the events");
+        assert_eq!(loop_s.guard.clamped_cycles, apart.guard.clamped_cycles, "arm {k}");
+        for j in 0..7 {
+            let (x, y) = (loop_s.safe.ws.slave.measured[j], apart.safe.ws.slave.measured[j]);
+            assert!((x - y).abs() < 1e-9, "arm {k} joint {j}: {x} in one loop, {y} apart");
+        }
+        assert!(guards[k].silent().is_none());
+        let (d, parts) = guards[k].closest();
+        assert!(
+            (d * 1e3 - one_loop.summary.min_instrument_distance_mm).abs() < 1e-6,
+            "arm {k}: {} mm ({parts}) against the loop's {} mm",
+            d * 1e3,
+            one_loop.summary.min_instrument_distance_mm
+        );
+    }
+}
+
+/// An arm whose neighbour falls silent (its slave's process killed) pauses within the link's
+/// `pause_after` of its last report: the neighbour's bodies grow with the report's age, so near
+/// arms are clamped and paused by that first (the event says how late the neighbour is known),
+/// and past `pause_after` it is not known at all (`arm_silent`). An arm that never heard its
+/// neighbour pauses as soon as it is enabled. The neighbour, which still hears, runs on.
+#[test]
+fn an_arm_whose_neighbour_falls_silent_pauses_within_the_link_s_bound() {
+    use fulcrum_control::OperatingState;
+    let b = arms();
+    let scenarios = [sideways("left still", 0.0), sideways("right still", 0.0)];
+    let dt = b.arms[0].ws.dt;
+    let pause_after = b.arms[0].ws.link_description.pause_after;
+    let cut = (2.0 / dt) as u64;
+    let (states, guards) = arms_apart(&b, &scenarios, 1, (2.5 / dt) as u64, cut, 0);
+    let arm1 = &states[0].safe;
+    assert_eq!(arm1.ws.slave.machine.state, OperatingState::Paused);
+    // Nothing before the cut; after it, a pause within the bound, every event saying why.
+    let last = cut as f64 * dt;
+    assert!(arm1.events.iter().all(|e| e.time_s > last), "{:?}", arm1.events);
+    let pause = arm1.events.iter().find(|e| e.response == Response::Pause).expect("a pause");
+    assert!(pause.time_s <= last + pause_after + 1.5 * dt, "{pause:?}");
+    // (The monitor's spike check may clamp the guard's stop, a step back to the measured joints.)
+    for e in arm1.events.iter().filter(|e| e.check != Check::SetpointSpike) {
+        assert!(e.check == Check::ArmSilent || (e.what.contains("arm2 known") && e.what.contains("ms late")), "{e:?}");
+    }
+    assert_eq!(guards[0].silent().map(|(a, _)| a), Some("arm2"));
+    let arm2 = &states[1].safe;
+    assert_eq!(arm2.ws.slave.machine.state, OperatingState::Enabled);
+    assert!(arm2.ws.slave.machine.teleop_engaged);
+    assert!(arm2.events.is_empty(), "{:?}", arm2.events);
+    // Never heard: paused at once, one event for the spell, the silence infinite.
+    let (states, _) = arms_apart(&b, &scenarios, 1, (0.5 / dt) as u64, 0, 0);
+    let arm1 = &states[0].safe;
+    assert_eq!(arm1.ws.slave.machine.state, OperatingState::Paused);
+    assert_eq!(arm1.events.len(), 1, "{:?}", arm1.events);
+    let e = &arm1.events[0];
+    assert_eq!(
+        (e.check, e.what.as_str(), e.response, e.limit),
+        (Check::ArmSilent, "arm2", Response::Pause, pause_after)
+    );
+    assert!(e.value.is_infinite() && e.time_s < 0.01, "{e:?}");
+}
+
+/// Reports that arrive late (a network's delay of a few servo periods) make the other arm's bodies
+/// grow by what its setpoints can move meanwhile: on motions that would collide, the arms are
+/// held apart farther than in one loop, and they still never pause.
+#[test]
+fn a_neighbour_heard_late_is_kept_farther_away() {
+    let b = arms();
+    let scenarios = [sideways("left across", 80.0), sideways("right across", -80.0)];
+    let opts = RunOptions { duration: None, seed: 1 };
+    let one_loop = bimanual::run_on_threads(&b, &scenarios, &opts, &mut NoRecord, |_, _| {}, Some(1)).unwrap();
+    let cycles = one_loop.summary.cycles;
+    let first_clamp = |events: &[fulcrum_safety::SafetyEvent]| {
+        events.iter().find(|e| e.check == Check::SetpointProximity).map(|e| e.time_s).expect("a clamp")
+    };
+    let mut previous = one_loop.summary.min_instrument_distance_mm;
+    for late in [2, 4] {
+        let (states, guards) = arms_apart(&b, &scenarios, opts.seed, cycles, u64::MAX, late);
+        let d = guards[0].closest().0 * 1e3;
+        assert!(d > previous + 0.5, "{late} cycles late: {d} mm, against {previous} mm");
+        previous = d;
+        for (k, s) in states.iter().enumerate() {
+            assert!(first_clamp(&s.safe.events) <= first_clamp(&one_loop.states[k].safe.events), "arm {k}");
+            assert!(s.safe.events.iter().all(|e| e.response != Response::Pause), "arm {k}: {:?}", s.safe.events);
+        }
+    }
+}
