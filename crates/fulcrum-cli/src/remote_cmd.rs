@@ -209,9 +209,9 @@ struct SlaveReport {
 /// What the guard between the arms of a setup did in one arm's slave.
 #[derive(Serialize)]
 struct GuardReport {
-    /// Each other arm's reports (`measured_js`, `setpoint_js`) this slave took: accepted, and
-    /// refused by reason (as the commands).
-    heard: BTreeMap<String, Commands>,
+    /// Each other arm's reports this slave took, by arm and report (`measured_js`,
+    /// `setpoint_js`): accepted, and refused by reason (as the commands).
+    heard: BTreeMap<String, BTreeMap<&'static str, Commands>>,
     /// The least distance of this arm's measured bodies to another arm's (mm; `null` if no other
     /// arm was ever known), and the two parts.
     min_distance_mm: Option<f64>,
@@ -304,12 +304,13 @@ pub fn slave(robot: &Robot, robot_given: bool, a: &SlaveArgs) -> Result<(), Stri
         }
         _ => None,
     };
-    let mut neighbours: Vec<(usize, usize, fulcrum_link::Receiver)> = Vec::new();
+    // Each: the arm's index, the report's name, its subscription, its receiver.
+    let mut neighbours: Vec<(usize, &str, usize, fulcrum_link::Receiver)> = Vec::new();
     if let (Some(st), Some(x)) = (&setup, arm) {
         for (k, other) in st.arms.iter().enumerate().filter(|(_, y)| y.name != x.name) {
             for name in ["measured_js", "setpoint_js"] {
                 let sub = link.subscribe(&fulcrum_link::net::key(&other.name, name)).map_err(|e| e.to_string())?;
-                neighbours.push((k, sub, fulcrum_link::Receiver::default()));
+                neighbours.push((k, name, sub, fulcrum_link::Receiver::default()));
             }
         }
     }
@@ -340,7 +341,7 @@ pub fn slave(robot: &Robot, robot_given: bool, a: &SlaveArgs) -> Result<(), Stri
         match &mut guard {
             Some(g) => {
                 // What the other arms reported since the last cycle, then the guard's snapshot.
-                for (k, sub, rx) in &mut neighbours {
+                for (k, _, sub, rx) in &mut neighbours {
                     take_arrived(&mut heard, &mut || link.try_receive_from(*sub).map(|a| a.frame));
                     for f in &heard {
                         if let Ok(m) = sw.ws.take(rx, f, Direction::Feedback, now) {
@@ -421,19 +422,10 @@ pub fn slave(robot: &Robot, robot_given: bool, a: &SlaveArgs) -> Result<(), Stri
     let r = &s.ws.slave.receiver;
     let guard = match (&guard, &setup) {
         (Some(g), Some(st)) => {
-            let mut heard: BTreeMap<String, Commands> = BTreeMap::new();
-            for (k, sub, rx) in &neighbours {
+            let mut heard: BTreeMap<String, BTreeMap<&str, Commands>> = BTreeMap::new();
+            for (k, name, sub, rx) in &neighbours {
                 let c = counts(rx, link.dropped_from(*sub).expect("a subscription of the link"));
-                let e = heard.entry(st.arms[*k].name.clone()).or_insert(Commands {
-                    received: 0,
-                    accepted: 0,
-                    rejected: c.rejected.keys().map(|k| (*k, 0)).collect(),
-                });
-                e.received += c.received;
-                e.accepted += c.accepted;
-                for (why, n) in c.rejected {
-                    *e.rejected.entry(why).or_default() += n;
-                }
+                heard.entry(st.arms[*k].name.clone()).or_default().insert(name, c);
             }
             let (d, parts) = g.closest();
             // By the checks' names in the log (`arm_silent`, ...), none left out.
@@ -772,8 +764,7 @@ pub struct EchoArgs {
     #[command(flatten)]
     net: NetArgs,
     /// What to print: a report of the slave (measured_js, setpoint_cp, operating_state,
-    /// setpoint_js), its
-    /// feedback (measured_cp) or the master's commands (servo_cp).
+    /// setpoint_js), its feedback (measured_cp) or the master's commands (servo_cp).
     #[arg(long, default_value = "measured_js", value_name = "NAME")]
     topic: String,
     /// Stop after this many messages.

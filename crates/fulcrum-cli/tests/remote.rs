@@ -692,7 +692,7 @@ fn an_arm_of_a_setup_that_does_not_hear_its_neighbour_pauses() {
     let (mr, _) = m.report();
     let (sr, _) = s.report();
     assert_eq!(n(&sr, "guard.events.arm_silent"), 1.0, "{sr}");
-    assert_eq!(n(&sr, "guard.heard.arm2.accepted"), 0.0, "{sr}");
+    assert_eq!(n(&sr, "guard.heard.arm2.measured_js.accepted"), 0.0, "{sr}");
     assert!(sr["guard"]["min_distance_mm"].is_null(), "{sr}");
     // The master saw it paused to its end (the slave, left alone, then lost the link).
     assert_eq!(mr["state"], "PAUSED", "{mr}");
@@ -749,10 +749,12 @@ fn one_master_process_drives_the_two_arms_of_a_setup() {
         // Each slave's guard heard the other arm's two reports a cycle, authentic, in order and
         // fresh, from before the master came until the other stopped: never silent while engaged.
         let other = if arm == "arm1" { "arm2" } else { "arm1" };
-        let h = &sr["guard"]["heard"][other];
-        assert!(n(h, "accepted") > 2.0 * 0.9 * cycles, "{arm}: {sr}");
-        for (why, k) in h["rejected"].as_object().unwrap() {
-            assert_eq!(k.as_f64(), Some(0.0), "{arm}: {why} in {sr}");
+        for report in ["measured_js", "setpoint_js"] {
+            let h = &sr["guard"]["heard"][other][report];
+            assert!(n(h, "accepted") > 0.9 * cycles, "{arm} {report}: {sr}");
+            for (why, k) in h["rejected"].as_object().unwrap() {
+                assert_eq!(k.as_f64(), Some(0.0), "{arm} {report}: {why} in {sr}");
+            }
         }
         assert_eq!(n(&sr, "guard.events.arm_silent"), 0.0, "{arm}: {sr}");
         // The knot tying keeps the instruments apart by more than the pause distance.
