@@ -259,9 +259,8 @@ impl Guarded<'_> {
         if safe.ws.slave.machine.state != OperatingState::Enabled {
             return false;
         }
-        let slave = &mut safe.ws.slave;
-        let held = slave.measured;
-        slave.setpoint[..6].copy_from_slice(&held[..6]);
+        let held = safe.ws.slave.measured;
+        safe.hold_at(&held, 6);
         let _ = self.sw.ws.command(&mut safe.ws, Command::Pause, events);
         safe.paused_at.get_or_insert(t);
         true

@@ -277,6 +277,22 @@ pub struct SafeState {
     pub captured: std::collections::VecDeque<fulcrum_link::Frame>,
 }
 
+impl SafeState {
+    /// Holds the arm's first `n` joints where `at` says they are (the measured joints): their
+    /// setpoints become `at`'s, and so does the monitor's last safe setpoint, from which it
+    /// rate-limits the next. A hold steps the setpoint back to where the arm is; judged as a spike,
+    /// it would be rate-limited back toward the setpoint the arm was trailing, and the trailing
+    /// joints (the hydraulic roll most, by a tenth of a second) would carry the arm on past the
+    /// hold.
+    pub fn hold_at(&mut self, at: &[f64; 7], n: usize) {
+        let setpoint = &mut self.ws.slave.setpoint;
+        setpoint[..n].copy_from_slice(&at[..n]);
+        let mut base = self.monitor.safe_setpoint.unwrap_or(*setpoint);
+        base[..n].copy_from_slice(&at[..n]);
+        self.monitor.safe_setpoint = Some(base);
+    }
+}
+
 /// The tool's kinematics at a cycle's first plant step: the true joints, the tip, and (where the
 /// gross stage is not singular) the spatial Jacobian and the tip point's Jacobian. At the cycle's
 /// other plant steps the tip is `tip + tip_jacobian (q - joints)` and the tissue's wrench maps to
@@ -823,8 +839,8 @@ impl SafeWorkstation {
                     let _ = ws.command(&mut s.ws, Command::Pause, events);
                     s.paused_at.get_or_insert(t);
                 }
-                // Hold where it is.
-                s.ws.slave.setpoint = u.primary;
+                // Hold where it is, from this cycle on.
+                s.hold_at(&u.primary, 7);
             }
             Response::Stop => {
                 if s.ws.slave.machine.state != OperatingState::Fault {

@@ -522,3 +522,65 @@ fn a_neighbour_heard_late_is_kept_farther_away() {
         }
     }
 }
+
+/// The guard's pause holds each arm where it is measured, the trailing hydraulic roll too: the
+/// monitor takes the hold as its safe setpoint instead of rate-limiting it, as a spike, back
+/// toward the setpoint the roll was trailing (which carried the recorded suturing's arms from the
+/// pause's 2.9 mm on to 2.2 mm).
+#[test]
+fn the_guard_s_pause_holds_a_trailing_roll_where_it_is() {
+    use fulcrum_control::OperatingState;
+    use fulcrum_sim::workstation::Workstation;
+    let b = arms();
+    let id = nalgebra::Matrix3::identity();
+    let hands = Scenario::hands("bimanual-knot-tying", &b.setup.arms[0].robot.master, [id; 2]).unwrap();
+    let mut states: Vec<bimanual::ArmState> = b
+        .arms
+        .iter()
+        .enumerate()
+        .map(|(k, sw)| bimanual::ArmState {
+            safe: sw.initial_state(Bimanual::arm_seed(1, k), None),
+            guard: Default::default(),
+        })
+        .collect();
+    for (sw, s) in b.arms.iter().zip(&mut states) {
+        fulcrum_sim::run::power_up(&sw.ws, &mut s.safe.ws);
+    }
+    let mut events = vec![Vec::new(), Vec::new()];
+    let step = |b: &Bimanual, states: &mut Vec<bimanual::ArmState>, events: &mut Vec<Vec<_>>| {
+        let inputs: Vec<_> = b
+            .arms
+            .iter()
+            .zip(&hands)
+            .zip(states.iter())
+            .map(|((sw, sc), s)| fulcrum_sim::run::operator_input(&sw.ws, sc, sw.ws.time(&s.safe.ws)))
+            .collect();
+        b.cycle(states, &inputs, events);
+    };
+    let lag = |s: &bimanual::ArmState| s.safe.ws.slave.setpoint[4] - s.safe.ws.slave.measured[4];
+    while !(states[0].safe.ws.slave.machine.teleop_engaged && lag(&states[0]).abs() > 0.04) {
+        assert!(b.arms[0].ws.time(&states[0].safe.ws) < 10.0, "the roll never trailed by 0.04 rad");
+        step(&b, &mut states, &mut events);
+    }
+    let trailing = lag(&states[0]);
+    // A pause distance beyond where the arms are: the guard pauses both at once.
+    let mut near = b.clone();
+    near.setup.safety.pause_distance = 0.2;
+    near.setup.safety.warning_distance = 0.25;
+    let at_pause = Workstation::actual(&states[0].safe.ws)[4];
+    step(&near, &mut states, &mut events);
+    let s = &states[0].safe;
+    let measured = s.ws.slave.measured;
+    assert_eq!(s.ws.slave.machine.state, OperatingState::Paused);
+    let e = s.events.last().unwrap();
+    assert_eq!((e.check, e.response), (Check::Proximity, Response::Pause), "{:?}", s.events);
+    // Held at the joints measured in the pause's cycle, and there it stays.
+    assert_eq!(s.ws.slave.setpoint[..6], measured[..6]);
+    for _ in 0..300 {
+        step(&near, &mut states, &mut events);
+    }
+    let s = &states[0].safe;
+    assert_eq!(s.ws.slave.setpoint[..6], measured[..6]);
+    let moved = Workstation::actual(&s.ws)[4] - at_pause;
+    assert!(moved.abs() < 0.5 * trailing.abs(), "the roll ran on {moved} rad after the pause, trailing {trailing}");
+}

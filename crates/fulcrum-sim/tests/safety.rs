@@ -428,3 +428,44 @@ fn the_campaign_places_each_scenario_s_own_contact_and_its_bound() {
         assert_eq!(w.limiter.map(|l| l.bound), Some(fl.tissue_bound), "{name}");
     }
 }
+
+/// A pause of the monitor's holds the arm where it is, the trailing hydraulic roll too: the hold
+/// at the measured joints is the monitor's new safe setpoint, not a spike that its rate limit
+/// walks back toward the setpoint the roll was trailing.
+#[test]
+fn a_pause_of_the_monitor_holds_a_trailing_roll_where_it_is() {
+    use fulcrum_control::OperatingState;
+    use fulcrum_sim::workstation::Workstation;
+    let mut sw = sw();
+    let sc = Scenario::built_in("suturing").unwrap();
+    let mut s = sw.initial_state(1, None);
+    let mut events = Vec::new();
+    fulcrum_sim::run::power_up(&sw.ws, &mut s.ws);
+    let input = |sw: &SafeWorkstation, s: &fulcrum_sim::safety::SafeState| {
+        fulcrum_sim::run::operator_input(&sw.ws, &sc, sw.ws.time(&s.ws))
+    };
+    // Into the task until the roll trails its setpoint by 0.05 rad (its 0.1 s lag, Sec. V).
+    let lag = |s: &fulcrum_sim::safety::SafeState| s.ws.slave.setpoint[4] - Workstation::actual(&s.ws)[4];
+    while !(s.ws.slave.machine.teleop_engaged && lag(&s).abs() > 0.05) {
+        assert!(sw.ws.time(&s.ws) < 15.0, "the roll never trailed by 0.05 rad");
+        let i = input(&sw, &s);
+        sw.cycle(&mut s, &i, &mut events);
+    }
+    let trailing = lag(&s);
+    // The tracking bound tightened under it: the monitor pauses on the roll's tracking error.
+    sw.monitor.d.tracking_error_max[4] = 0.01;
+    while s.ws.slave.machine.state != OperatingState::Paused {
+        let i = input(&sw, &s);
+        sw.cycle(&mut s, &i, &mut events);
+    }
+    assert!(s.events.iter().any(|e| e.check == Check::TrackingError && e.response == Response::Pause));
+    let held = s.ws.slave.setpoint;
+    let at_pause = Workstation::actual(&s.ws)[4];
+    for _ in 0..300 {
+        let i = input(&sw, &s);
+        sw.cycle(&mut s, &i, &mut events);
+    }
+    assert_eq!(s.ws.slave.setpoint[..6], held[..6], "the hold stays where the pause put it");
+    let moved = Workstation::actual(&s.ws)[4] - at_pause;
+    assert!(moved.abs() < 0.25 * trailing.abs(), "the roll ran on {moved} rad after the pause, trailing {trailing}");
+}
