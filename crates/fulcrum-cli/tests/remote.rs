@@ -289,8 +289,8 @@ fn another_tool_watches_the_slave_s_crtk_reports_with_the_secret_and_sees_nothin
     let _one = one_at_a_time();
     let dir = Dir::new("echo");
     let ep = format!("tcp/127.0.0.1:{}", port());
-    let s = slave(&ep, &dir, &["--duration", "9"]);
-    let mut m = master(&ep, &dir, &["--duration", "7"]);
+    let s = slave(&ep, &dir, &["--duration", "10"]);
+    let mut m = master(&ep, &dir, &["--duration", "8"]);
     m.wait_for("slave Enabled, homed, teleoperation engaged", Duration::from_secs(10));
     let secret = dir.secret();
     // measured_js every cycle: seven joints, numbered in order, the linear joints at their
@@ -321,6 +321,17 @@ fn another_tool_watches_the_slave_s_crtk_reports_with_the_secret_and_sees_nothin
                 assert!((dot - f64::from(u8::from(i == j))).abs() < 1e-6, "{l}");
             }
         }
+    }
+    // setpoint_js every cycle: the seven setpoints the servos hold, numbered in order.
+    let (sj, _) = echo(&ep, &secret, &["--topic", "setpoint_js", "--count", "20"]);
+    assert_eq!(sj.len(), 20);
+    for w in sj.windows(2) {
+        assert!(n(&w[1], "seq") > n(&w[0], "seq"), "{} then {}", w[0], w[1]);
+    }
+    for l in &sj {
+        let p: Vec<f64> = l["position"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        assert_eq!(p.len(), 7, "{l}");
+        assert!(p[..3].iter().all(|x| (0.2..0.8).contains(x)), "{l}");
     }
     // operating_state: the slave's heartbeat, every 100 ms while nothing changes.
     let (st, _) = echo(&ep, &secret, &["--topic", "operating_state", "--duration", "1.5"]);
