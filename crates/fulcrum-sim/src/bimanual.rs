@@ -661,8 +661,8 @@ struct Heard {
     /// `setpoint_js`'s position, and its send time.
     setpoint: Option<([f64; 7], f64)>,
     /// The measured joints the tool's pose was last solved for, the pose and the gross stage's
-    /// angles (the next solve's warm start).
-    placed: Option<([f64; 7], fulcrum_kinematics::Se3, [f64; 4])>,
+    /// angles (the next solve's warm start), and that measurement's send time.
+    placed: Option<([f64; 7], fulcrum_kinematics::Se3, [f64; 4], f64)>,
     /// The ways' solved setpoints ([`GuardState::way_ends`]).
     way_ends: std::cell::Cell<[Option<WayEnd>; 2]>,
 }
@@ -731,23 +731,27 @@ impl ArmGuard {
             let ws = &self.b.arms[k].ws;
             // Solved once for each measurement heard: the pose keeps the last one solved where
             // a solve fails, as the arm's own workstation keeps it.
-            if let Some((q, _)) = h.measured
+            if let Some((q, tq)) = h.measured
                 && h.placed.is_none_or(|(p, ..)| p != q)
             {
-                let warm = h.placed.map(|(.., tf)| tf);
+                let warm = h.placed.map(|(_, _, tf, _)| tf);
                 let end = SlaveJoints::from_array(std::array::from_fn(|i| q[i]));
                 if let Ok(fk) = ws.robot.slave.fk_retrying(&end, warm.as_ref(), &ws.newton) {
-                    h.placed = Some((q, fk.g_ft, fk.theta_f));
+                    h.placed = Some((q, fk.g_ft, fk.theta_f, tq));
                 }
             }
-            let heard = match (h.measured, h.setpoint, h.placed) {
-                (Some((q, tq)), Some((sp, ts)), Some((_, g, tf))) if !(now - tq.min(ts) > pause_after) => {
-                    Some((q, sp, g, tf, now - tq.min(ts)))
-                }
+            // Aged by the older of the pose solved and the setpoint: a pose that stopped solving
+            // is as old as the last measurement it was solved for (fail closed; a NaN age too).
+            let age = match (h.placed, h.setpoint) {
+                (Some((.., tp)), Some((_, ts))) => now - tp.min(ts),
+                _ => f64::INFINITY,
+            };
+            let heard = match (h.placed, h.setpoint) {
+                (Some((q, g, tf, _)), Some((sp, _))) if age <= pause_after => Some((q, sp, g, tf)),
                 _ => None,
             };
-            let Some((q, sp, g, tf, age)) = heard else {
-                let silence = h.measured.zip(h.setpoint).map_or(f64::INFINITY, |((_, a), (_, b))| now - a.min(b));
+            let Some((q, sp, g, tf)) = heard else {
+                let silence = if age.is_nan() { f64::INFINITY } else { age };
                 if self.silent.is_none_or(|(_, s)| !(s >= silence)) {
                     self.silent = Some((k, silence));
                 }
