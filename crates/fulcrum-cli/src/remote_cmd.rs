@@ -363,7 +363,7 @@ pub fn slave(robot: &Robot, robot_given: bool, a: &SlaveArgs) -> Result<(), Stri
         told = events.len();
         // The guard's events, as they happen: what stopped the arm, and why.
         for e in &s.events[told_safety..] {
-            if matches!(e.check, Check::SetpointProximity | Check::Proximity | Check::ArmSilent) {
+            if e.check.is_between_arms() {
                 eprintln!(
                     "slave {}: {:.3} s: {:?} {}: {:.4} against {:.4} ({:?})",
                     side.net.arm,
@@ -430,9 +430,9 @@ pub fn slave(robot: &Robot, robot_given: bool, a: &SlaveArgs) -> Result<(), Stri
             let (d, parts) = g.closest();
             // By the checks' names in the log (`arm_silent`, ...), none left out.
             let name = |c: Check| serde_json::to_value(c).ok().and_then(|v| v.as_str().map(str::to_string));
-            let guard_checks = [Check::SetpointProximity, Check::Proximity, Check::ArmSilent];
-            let mut events: BTreeMap<String, u64> = guard_checks.iter().filter_map(|c| Some((name(*c)?, 0))).collect();
-            for e in s.events.iter().filter(|e| guard_checks.contains(&e.check)) {
+            let mut events: BTreeMap<String, u64> =
+                Check::BETWEEN_ARMS.iter().filter_map(|c| Some((name(*c)?, 0))).collect();
+            for e in s.events.iter().filter(|e| e.check.is_between_arms()) {
                 *events.entry(name(e.check).unwrap_or_default()).or_default() += 1;
             }
             Some(GuardReport {

@@ -175,6 +175,14 @@ pub enum Response {
 }
 
 impl Check {
+    /// The checks of the guard between the arms of a setup, raised by it and by no other part.
+    pub const BETWEEN_ARMS: [Check; 3] = [Check::SetpointProximity, Check::Proximity, Check::ArmSilent];
+
+    /// Whether the guard between the arms raised this check ([`Check::BETWEEN_ARMS`]).
+    pub fn is_between_arms(self) -> bool {
+        Check::BETWEEN_ARMS.contains(&self)
+    }
+
     /// The response this check calls for.
     pub fn response(self) -> Response {
         use Check::*;

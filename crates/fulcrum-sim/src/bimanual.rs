@@ -765,7 +765,15 @@ impl ArmGuard {
             }
             // Older than the loop's snapshot by `age - dt`: every body grows by what the other
             // arm's setpoints can have moved in that time, and so does its sweep.
-            let grow = ((age - dt) / dt).max(0.0) * self.step_reach[k];
+            // Written to fail closed: an age that compares neither way grows without bound.
+            let late_by = if age <= dt {
+                0.0
+            } else if age > dt {
+                age - dt
+            } else {
+                f64::INFINITY
+            };
+            let grow = late_by / dt * self.step_reach[k];
             let their_sweep = sweep(&arm.robot, &q, &sp) + grow;
             let c = if grow > 0.0 {
                 measured.grow(grow);
@@ -1049,9 +1057,7 @@ pub fn run_on_threads<R: ArmsRecorder>(
         summary.safety = true;
         summary.safety_events = Some(s.safe.events.clone());
         summary.realtime_factor = summary.duration_s / wall.max(1e-9);
-        collision_events.extend(
-            s.safe.events.iter().filter(|e| matches!(e.check, Check::Proximity | Check::SetpointProximity)).cloned(),
-        );
+        collision_events.extend(s.safe.events.iter().filter(|e| e.check.is_between_arms()).cloned());
         clamped.insert(name.clone(), s.guard.clamped_cycles);
         arms.insert(name, summary);
     }
