@@ -1,6 +1,6 @@
 //! `fulcrum link bench`: one-way latency of the link's commands and feedback between two processes
 //! on loopback, through Zenoh as `fulcrum master` and `fulcrum slave` use it, beside a raw UDP
-//! socket measured in the same run the same way.
+//! socket measured in the same run the same way, at the same time.
 //!
 //! This process sends `--count` sealed commands at `--rate`, each stamped with the wall clock
 //! when sent; a second process (this program again, `--peer`) stamps each on arrival, on the
@@ -261,88 +261,122 @@ fn peer(a: &LinkBenchArgs, transport: &str) -> Result<(), String> {
     Ok(())
 }
 
-/// One transport measured: the second process started on it, the commands sent, both directions'
-/// latencies.
-fn measure(a: &LinkBenchArgs, key_file: &std::path::Path, transport: &str) -> Result<TransportReport, String> {
-    let key = Key::load(key_file)?;
-    let (end, endpoint) = match transport {
-        "zenoh" => {
-            let port = std::net::TcpListener::bind("127.0.0.1:0")
-                .and_then(|l| l.local_addr())
-                .map_err(|e| e.to_string())?
-                .port();
-            let ep = format!("tcp/127.0.0.1:{port}");
-            let opts = NetOptions { listen: vec![ep.clone()], ..NetOptions::default() };
-            (End::Zenoh(Box::new(NetLink::open(&opts, "bench", Direction::Command).map_err(|e| e.to_string())?)), ep)
-        }
-        _ => {
-            let end = udp(None)?;
-            let End::Udp { socket, .. } = &end else { unreachable!("a UDP end") };
-            let ep = socket.local_addr().map_err(|e| e.to_string())?.to_string();
-            (end, ep)
-        }
-    };
-    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-    let child = Command::new(exe)
-        .args(["link", "bench", "--peer", transport, "--endpoint", &endpoint, "--secret"])
-        .arg(key_file)
-        .args(["--count", &a.count.to_string()])
-        .stdout(Stdio::piped())
-        .spawn()
-        .map_err(|e| format!("could not start the bench's second process: {e}"))?;
-    let period = Duration::from_secs_f64(1.0 / a.rate);
-    // Warm-up: until the first answer (the session is up, the peer known).
-    let up = Instant::now();
-    loop {
-        end.send(&key.seal(&command(0)));
-        if end.receive(period).is_some() {
-            break;
-        }
-        if up.elapsed() > Duration::from_secs(20) {
-            return Err(format!("{transport}: the second process did not answer within 20 s"));
-        }
-    }
-    while end.try_receive().is_some() {}
-    let mut feedback = Vec::with_capacity(a.count as usize);
-    let take = |end: &End, feedback: &mut Vec<f64>| {
-        while let Some(arr) = end.try_receive() {
-            if let Some((Message::Feedback(f), us)) = latency(&key, &arr)
-                && f.acknowledged > 0
-            {
-                feedback.push(us);
+/// One transport under measurement: this process's end, the second process on it, and the
+/// feedback's latencies taken so far.
+struct Measured {
+    transport: &'static str,
+    end: End,
+    child: std::process::Child,
+    feedback: Vec<f64>,
+}
+
+impl Measured {
+    /// This process's end opened on `transport`, the second process started on it, and frames
+    /// sent until the first answer (the session is up, the peer known).
+    fn open(a: &LinkBenchArgs, key: &Key, key_file: &std::path::Path, transport: &'static str) -> Result<Self, String> {
+        let (end, endpoint) = match transport {
+            "zenoh" => {
+                let port = std::net::TcpListener::bind("127.0.0.1:0")
+                    .and_then(|l| l.local_addr())
+                    .map_err(|e| e.to_string())?
+                    .port();
+                let ep = format!("tcp/127.0.0.1:{port}");
+                let opts = NetOptions { listen: vec![ep.clone()], ..NetOptions::default() };
+                (
+                    End::Zenoh(Box::new(NetLink::open(&opts, "bench", Direction::Command).map_err(|e| e.to_string())?)),
+                    ep,
+                )
+            }
+            _ => {
+                let end = udp(None)?;
+                let End::Udp { socket, .. } = &end else { unreachable!("a UDP end") };
+                let ep = socket.local_addr().map_err(|e| e.to_string())?.to_string();
+                (end, ep)
+            }
+        };
+        let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+        let child = Command::new(exe)
+            .args(["link", "bench", "--peer", transport, "--endpoint", &endpoint, "--secret"])
+            .arg(key_file)
+            .args(["--count", &a.count.to_string()])
+            .stdout(Stdio::piped())
+            .spawn()
+            .map_err(|e| format!("could not start the bench's second process: {e}"))?;
+        let period = Duration::from_secs_f64(1.0 / a.rate);
+        let up = Instant::now();
+        loop {
+            end.send(&key.seal(&command(0)));
+            if end.receive(period).is_some() {
+                break;
+            }
+            if up.elapsed() > Duration::from_secs(20) {
+                return Err(format!("{transport}: the second process did not answer within 20 s"));
             }
         }
-    };
-    let mut runner = Runner::new(period);
+        while end.try_receive().is_some() {}
+        Ok(Self { transport, end, child, feedback: Vec::with_capacity(a.count as usize) })
+    }
+
+    /// The measured feedback that has arrived.
+    fn take(&mut self, key: &Key) {
+        while let Some(arr) = self.end.try_receive() {
+            if let Some((Message::Feedback(f), us)) = latency(key, &arr)
+                && f.acknowledged > 0
+            {
+                self.feedback.push(us);
+            }
+        }
+    }
+
+    /// The end closed, the second process's measurements read, both directions' latencies.
+    fn finish(self, a: &LinkBenchArgs) -> Result<TransportReport, String> {
+        let Self { transport, end, child, feedback } = self;
+        end.close();
+        let out = child.wait_with_output().map_err(|e| e.to_string())?;
+        if !out.status.success() {
+            return Err(format!("{transport}: the bench's second process failed ({})", out.status));
+        }
+        let peer: PeerOutput = serde_json::from_slice(&out.stdout).map_err(|e| format!("{transport}: {e}"))?;
+        let commands: Vec<f64> = peer.commands.iter().filter(|(s, _)| *s >= 1 && *s <= a.count).map(|c| c.1).collect();
+        let answered = commands.len() as u64;
+        let mut both = commands.clone();
+        both.extend_from_slice(&feedback);
+        let all = stats(both, 2 * a.count);
+        Ok(TransportReport {
+            p50_us: all.p50_us,
+            p99_us: all.p99_us,
+            p999_us: all.p999_us,
+            lost: all.lost,
+            commands: stats(commands, a.count),
+            feedback: stats(feedback, answered),
+        })
+    }
+}
+
+/// Both transports measured at once, interleaved: each sends its commands at `--rate`, Zenoh's
+/// on the period and UDP's half a period later, so that the two see the same host over the same
+/// seconds (measured one after the other, a host busy in one half and quiet in the other made
+/// the ratio anything from 0.8 to 6) and their frames, each answered in well under half a
+/// period, seldom overlap.
+fn measure(a: &LinkBenchArgs, key_file: &std::path::Path) -> Result<(TransportReport, TransportReport), String> {
+    let key = Key::load(key_file)?;
+    let mut zenoh = Measured::open(a, &key, key_file, "zenoh")?;
+    let mut udp = Measured::open(a, &key, key_file, "udp")?;
+    let mut runner = Runner::new(Duration::from_secs_f64(0.5 / a.rate));
     for seq in 1..=a.count {
-        end.send(&key.seal(&command(seq)));
-        take(&end, &mut feedback);
-        runner.wait();
+        for t in [&mut zenoh, &mut udp] {
+            t.end.send(&key.seal(&command(seq)));
+            t.take(&key);
+            runner.wait();
+        }
     }
     let tail = Instant::now();
     while tail.elapsed() < Duration::from_millis(500) {
-        take(&end, &mut feedback);
+        zenoh.take(&key);
+        udp.take(&key);
         std::thread::sleep(Duration::from_millis(1));
     }
-    end.close();
-    let out = child.wait_with_output().map_err(|e| e.to_string())?;
-    if !out.status.success() {
-        return Err(format!("{transport}: the bench's second process failed ({})", out.status));
-    }
-    let peer: PeerOutput = serde_json::from_slice(&out.stdout).map_err(|e| format!("{transport}: {e}"))?;
-    let commands: Vec<f64> = peer.commands.iter().filter(|(s, _)| *s >= 1 && *s <= a.count).map(|c| c.1).collect();
-    let answered = commands.len() as u64;
-    let mut both = commands.clone();
-    both.extend_from_slice(&feedback);
-    let all = stats(both, 2 * a.count);
-    Ok(TransportReport {
-        p50_us: all.p50_us,
-        p99_us: all.p99_us,
-        p999_us: all.p999_us,
-        lost: all.lost,
-        commands: stats(commands, a.count),
-        feedback: stats(feedback, answered),
-    })
+    Ok((zenoh.finish(a)?, udp.finish(a)?))
 }
 
 pub fn run(a: &LinkBenchArgs) -> Result<(), String> {
@@ -364,12 +398,11 @@ pub fn run(a: &LinkBenchArgs) -> Result<(), String> {
     let key_file = dir.join("secret");
     let _ = std::fs::remove_file(&key_file);
     fulcrum_link::auth::pair(&key_file)?;
-    let result = (|| {
-        eprintln!("link bench: {} commands at {} Hz each way, through Zenoh, then raw UDP", a.count, a.rate);
-        let zenoh = measure(a, &key_file, "zenoh")?;
-        let udp = measure(a, &key_file, "udp")?;
-        Ok::<_, String>((zenoh, udp))
-    })();
+    eprintln!(
+        "link bench: {} commands at {} Hz each way, through Zenoh and raw UDP at once, half a period apart",
+        a.count, a.rate
+    );
+    let result = measure(a, &key_file);
     let _ = std::fs::remove_dir_all(&dir);
     let (zenoh, udp) = result?;
     let period_us = 1e6 / a.rate;
