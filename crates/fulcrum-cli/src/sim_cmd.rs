@@ -410,16 +410,25 @@ fn run_setup(spec: &str, a: &SimArgs) -> Result<(), String> {
     r += if summary.collision_events.is_empty() {
         "\nThe guard neither held a setpoint nor paused an arm.\n"
     } else {
-        "\n| time (s) | check | parts | distance (mm) | bound (mm) | response |\n|---|---|---|---|---|---|\n"
+        "\n| time (s) | check | parts | value | bound | response |\n|---|---|---|---|---|---|\n"
     };
     for e in &summary.collision_events {
+        // A distance for a clamp or a pause by proximity; the silence of the other arm, in
+        // seconds, for a pause because it went silent.
+        let show = |x: f64| {
+            if e.check == fulcrum_safety::monitor::Check::ArmSilent {
+                format!("{x:.3} s")
+            } else {
+                format!("{:.2} mm", x * 1e3)
+            }
+        };
         r += &format!(
-            "| {:.4} | {:?} | {} | {:.2} | {:.2} | {:?} |\n",
+            "| {:.4} | {:?} | {} | {} | {} | {:?} |\n",
             e.time_s,
             e.check,
             e.what,
-            e.value * 1e3,
-            e.limit * 1e3,
+            show(e.value),
+            show(e.limit),
             e.response
         );
     }
