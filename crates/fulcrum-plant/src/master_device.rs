@@ -189,7 +189,10 @@ impl MasterDevice {
     /// One step. The mass matrix is factored again once it is [`MASS_REFRESH_S`] old; everything
     /// else (the pose, the Jacobian, the hand's wrench) is computed at this step's configuration.
     pub fn step(&self, s: &mut MasterState, motor: &[f64; 6], intent: &HandIntent) {
-        let (g, js, jp, _) = self.hand_jacobians(&s.q);
+        // The angular Jacobian is not needed here: the pose, the spatial Jacobian and the handle
+        // point's, without building (and copying) the rest.
+        let (g, js) = self.kin.fk_jacobian_space(&s.q);
+        let jp = fulcrum_kinematics::se3::point_jacobian(&js, &g.p);
         let qd = Vector6::from_column_slice(&s.qd);
         let twist = js * qd;
         let w = Vector3::new(twist[3], twist[4], twist[5]);
