@@ -261,12 +261,26 @@ fn peer(a: &LinkBenchArgs, transport: &str) -> Result<(), String> {
     Ok(())
 }
 
+/// The bench's second process on one transport, stopped if the bench ends before it has read its
+/// measurements (the other transport failed to open, or this one never answered), rather than left
+/// to wait out its own timeout.
+struct Peer(Option<std::process::Child>);
+
+impl Drop for Peer {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.0.take() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
 /// One transport under measurement: this process's end, the second process on it, and the
 /// feedback's latencies taken so far.
 struct Measured {
     transport: &'static str,
     end: End,
-    child: std::process::Child,
+    peer: Peer,
     feedback: Vec<f64>,
 }
 
@@ -295,13 +309,14 @@ impl Measured {
             }
         };
         let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-        let child = Command::new(exe)
+        let peer = Command::new(exe)
             .args(["link", "bench", "--peer", transport, "--endpoint", &endpoint, "--secret"])
             .arg(key_file)
             .args(["--count", &a.count.to_string()])
             .stdout(Stdio::piped())
             .spawn()
             .map_err(|e| format!("could not start the bench's second process: {e}"))?;
+        let peer = Peer(Some(peer));
         let period = Duration::from_secs_f64(1.0 / a.rate);
         let up = Instant::now();
         loop {
@@ -314,7 +329,7 @@ impl Measured {
             }
         }
         while end.try_receive().is_some() {}
-        Ok(Self { transport, end, child, feedback: Vec::with_capacity(a.count as usize) })
+        Ok(Self { transport, end, peer, feedback: Vec::with_capacity(a.count as usize) })
     }
 
     /// The measured feedback that has arrived.
@@ -330,8 +345,9 @@ impl Measured {
 
     /// The end closed, the second process's measurements read, both directions' latencies.
     fn finish(self, a: &LinkBenchArgs) -> Result<TransportReport, String> {
-        let Self { transport, end, child, feedback } = self;
+        let Self { transport, end, mut peer, feedback } = self;
         end.close();
+        let child = peer.0.take().ok_or_else(|| format!("{transport}: the second process is gone"))?;
         let out = child.wait_with_output().map_err(|e| e.to_string())?;
         if !out.status.success() {
             return Err(format!("{transport}: the bench's second process failed ({})", out.status));
