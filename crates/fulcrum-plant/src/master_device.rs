@@ -113,14 +113,13 @@ pub struct HandIntent {
 }
 
 impl MasterDevice {
-    /// The handle point's and the handle's angular Jacobians (`v_p = J_p qd`, `w = J_w qd`) and
-    /// the handle pose at `q`.
-    #[inline]
-    fn hand_jacobians(&self, q: &[f64; 6]) -> (Se3, Matrix6<f64>, Matrix3x6<f64>, Matrix3x6<f64>) {
+    /// The handle pose at `q`, the spatial Jacobian and the handle point's (`v_p = J_p qd`); the
+    /// handle's angular Jacobian (`w = J_w qd`) is the spatial Jacobian's last three rows.
+    #[inline(always)]
+    fn hand_jacobians(&self, q: &[f64; 6]) -> (Se3, Matrix6<f64>, Matrix3x6<f64>) {
         let (g, js) = self.kin.fk_jacobian_space(q);
         let jp = fulcrum_kinematics::se3::point_jacobian(&js, &g.p);
-        let jw: Matrix3x6<f64> = js.fixed_rows::<3>(3).into_owned();
-        (g, js, jp, jw)
+        (g, js, jp)
     }
 
     /// The fastest mode of the device with the hand on it, for the load-time stability check:
@@ -138,7 +137,8 @@ impl MasterDevice {
         );
         let h = &self.hand;
         for q in configs {
-            let (_, _, jp, jw) = self.hand_jacobians(&q);
+            let (_, js, jp) = self.hand_jacobians(&q);
+            let jw: Matrix3x6<f64> = js.fixed_rows::<3>(3).into_owned();
             let (pp, ww) = (jp.transpose() * jp, jw.transpose() * jw);
             let mass = Matrix6::from_diagonal(&Vector6::from_column_slice(&self.d.inertia)) + pp * h.mass;
             let Some(chol) = mass.cholesky() else { return ("plant.master.inertia", "the mass matrix", f64::INFINITY) };
@@ -189,10 +189,7 @@ impl MasterDevice {
     /// One step. The mass matrix is factored again once it is [`MASS_REFRESH_S`] old; everything
     /// else (the pose, the Jacobian, the hand's wrench) is computed at this step's configuration.
     pub fn step(&self, s: &mut MasterState, motor: &[f64; 6], intent: &HandIntent) {
-        // The angular Jacobian is not needed here: the pose, the spatial Jacobian and the handle
-        // point's, without building (and copying) the rest.
-        let (g, js) = self.kin.fk_jacobian_space(&s.q);
-        let jp = fulcrum_kinematics::se3::point_jacobian(&js, &g.p);
+        let (g, js, jp) = self.hand_jacobians(&s.q);
         let qd = Vector6::from_column_slice(&s.qd);
         let twist = js * qd;
         let w = Vector3::new(twist[3], twist[4], twist[5]);
@@ -249,7 +246,7 @@ impl MasterDevice {
     /// The kinetic energy of the device's joints and the hand on its handle (J): `qd^T M qd / 2`
     /// with the mass matrix of [`MasterDevice::step`].
     pub fn kinetic_energy(&self, s: &MasterState) -> f64 {
-        let (_, _, jp, _) = self.hand_jacobians(&s.q);
+        let (_, _, jp) = self.hand_jacobians(&s.q);
         let qd = Vector6::from_column_slice(&s.qd);
         let joints: f64 = (0..6).map(|i| self.d.inertia[i] * qd[i] * qd[i]).sum();
         0.5 * (joints + self.hand.mass * (jp * qd).norm_squared())

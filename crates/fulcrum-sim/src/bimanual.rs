@@ -764,16 +764,9 @@ impl ArmGuard {
                 self.closest = (c.parts_distance, c.parts(&me.name, &arm.name));
             }
             // Older than the loop's snapshot by `age - dt`: every body grows by what the other
-            // arm's setpoints can have moved in that time, and so does its sweep.
-            // Written to fail closed: an age that compares neither way grows without bound.
-            let late_by = if age <= dt {
-                0.0
-            } else if age > dt {
-                age - dt
-            } else {
-                f64::INFINITY
-            };
-            let grow = late_by / dt * self.step_reach[k];
+            // arm's setpoints can have moved in that time, and so does its sweep. The age is a
+            // number here: `heard` passes only an age within `pause_after` (a NaN is silent above).
+            let grow = ((age - dt) / dt).max(0.0) * self.step_reach[k];
             let their_sweep = sweep(&arm.robot, &q, &sp) + grow;
             let c = if grow > 0.0 {
                 measured.grow(grow);
