@@ -88,16 +88,24 @@ pub struct MasterState {
 /// `docs/plant.md` gives the error this makes (a test bounds it).
 pub const MASS_REFRESH_S: f64 = 1e-3;
 
-/// The master's mass matrix, factored: its inverse and its diagonal, and how long ago it was
-/// computed (s).
+/// The master's mass matrix, factored: its inverse and its diagonal, the configuration it was
+/// computed at, and how long ago (s).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MassFactor {
     /// `M(q)^-1`.
     pub inverse: Matrix6<f64>,
     /// `M(q)`'s diagonal (the Coulomb impulse's scale).
     pub diagonal: [f64; 6],
+    /// The joints `q` it was computed at: a refresh at the same joints (to the bit) would compute
+    /// it again to the bit, and keeps it instead.
+    pub at: [f64; 6],
     /// Time since it was computed (s).
     pub age: f64,
+}
+
+/// The same numbers to the bit (so `0.0` and `-0.0` differ, and a NaN is never the same).
+fn same_bits(a: &[f64; 6], b: &[f64; 6]) -> bool {
+    a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits() && !x.is_nan())
 }
 
 /// What the hand intends: a handle pose and its twist (linear velocity of the handle point,
@@ -177,13 +185,52 @@ impl MasterDevice {
         worst
     }
 
-    /// The mass matrix with the hand on it, at the configuration whose handle-point Jacobian is
-    /// `jp`, factored; `None` where it is not positive definite (a non-finite configuration).
-    fn factor(&self, jp: &Matrix3x6<f64>) -> Option<MassFactor> {
+    /// The mass matrix with the hand on it, at the configuration `q` whose handle-point Jacobian
+    /// is `jp`, factored; `None` where it is not positive definite (a non-finite configuration).
+    fn factor(&self, q: &[f64; 6], jp: &Matrix3x6<f64>) -> Option<MassFactor> {
         let mass = Matrix6::from_diagonal(&Vector6::from_column_slice(&self.d.inertia))
             + (jp.transpose() * jp) * self.hand.mass;
         let inverse = mass.cholesky()?.inverse();
-        Some(MassFactor { inverse, diagonal: std::array::from_fn(|i| mass[(i, i)]), age: 0.0 })
+        Some(MassFactor { inverse, diagonal: std::array::from_fn(|i| mass[(i, i)]), at: *q, age: 0.0 })
+    }
+
+    /// The factor's refresh where it is due without a Jacobian: `true` when the factor is not due,
+    /// or was computed at these very joints (it is then kept, as new); `false` when it must be
+    /// computed again.
+    #[inline]
+    fn refresh_kept(&self, s: &mut MasterState) -> bool {
+        match s.mass.as_mut() {
+            Some(m) if m.age < MASS_REFRESH_S - 0.5 * self.dt => true,
+            Some(m) if same_bits(&m.at, &s.q) => {
+                m.age = 0.0;
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// `n` steps under the same motor torques and hand, as `n` calls of [`MasterDevice::step`]
+    /// give them, to the bit. A step that leaves the joints and their rates as they were (every
+    /// joint held by its Coulomb friction: a device at rest under a hand at rest) is a fixed point
+    /// of the next under the same inputs, which gives the same state, the same hand wrench and
+    /// only an older mass factor; such steps are not computed again, only the factor aged (and
+    /// kept where its refresh falls, being at the same joints). The workstation steps its master
+    /// this way, a servo cycle's substeps at a time: at rest the device costs one step a cycle.
+    pub fn steps(&self, s: &mut MasterState, motor: &[f64; 6], intent: &HandIntent, n: usize) {
+        let mut k = 0;
+        while k < n {
+            let (q, qd) = (s.q, s.qd);
+            self.step(s, motor, intent);
+            k += 1;
+            if same_bits(&q, &s.q) && same_bits(&qd, &s.qd) {
+                while k < n && self.refresh_kept(s) {
+                    if let Some(m) = s.mass.as_mut() {
+                        m.age += self.dt;
+                    }
+                    k += 1;
+                }
+            }
+        }
     }
 
     /// One step. The mass matrix is factored again once it is [`MASS_REFRESH_S`] old; everything
@@ -225,8 +272,8 @@ impl MasterDevice {
         // The handle point's Jacobian carries the hand's mass. The mass matrix is positive
         // definite for any finite configuration (positive joint inertias); a non-finite state
         // makes the device's speeds NaN, for its sensors to show, rather than freezing it in place.
-        if !s.mass.as_ref().is_some_and(|m| m.age < MASS_REFRESH_S - 0.5 * self.dt) {
-            s.mass = self.factor(&jp);
+        if !self.refresh_kept(s) {
+            s.mass = self.factor(&s.q, &jp);
         }
         // Borrowed where it is kept: the factor is 43 numbers, not to be copied twice a step.
         let Some(mass) = s.mass.as_mut() else {

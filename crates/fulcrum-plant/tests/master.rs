@@ -130,3 +130,44 @@ fn kinetic_energy_is_half_the_mass_matrix_s_quadratic_form() {
     s.qd[2] = 0.2;
     assert!((p.master.kinetic_energy(&s) - 4.0 * expected).abs() < 1e-9 * expected);
 }
+
+#[test]
+fn steps_a_cycle_at_a_time_gives_each_step_to_the_bit_and_skips_only_a_device_at_rest() {
+    let p = plant();
+    let home = p.master.handle(&MasterState::default());
+    let (mut by_cycle, mut by_step) = (MasterState::default(), MasterState::default());
+    // A constant push of the insertion motor: about the handle's weight on the hand after 0.2 s
+    // at home (at most 1 N), which the hand then holds still.
+    let mut motor = [0.0; 6];
+    for _ in 0..2000 {
+        p.master.step(&mut by_step, &motor, &still(home));
+    }
+    let hold = by_step.hand_wrench;
+    motor[2] = -hold[2].clamp(-1.0, 1.0);
+    by_step = MasterState::default();
+    let mut at_rest = [0; 4];
+    // Phases of 10-step cycles: the hand moves, holds still, the motor pushes, holds still.
+    let phase = |cycle: usize| [300, 1300, 1800].iter().filter(|&&end| cycle >= end).count();
+    for cycle in 0..2300 {
+        let t = cycle as f64 * 10.0 * p.master.dt;
+        let intent = match phase(cycle) {
+            0 => HandIntent {
+                pose: Se3::new(home.r, home.p + Vector3::new(0.01 * (6.0 * t).sin(), 0.0, 0.005 * t)),
+                velocity: Vector3::new(0.06 * (6.0 * t).cos(), 0.0, 0.005),
+                angular_velocity: Vector3::zeros(),
+            },
+            _ => still(Se3::new(home.r, home.p + Vector3::new(0.0, 0.0, 0.0015))),
+        };
+        let m = if phase(cycle) == 2 { [0.0, 0.0, motor[2] + 0.3, 0.0, 0.0, 0.0] } else { motor };
+        let before = by_cycle;
+        p.master.steps(&mut by_cycle, &m, &intent, 10);
+        for _ in 0..10 {
+            p.master.step(&mut by_step, &m, &intent);
+        }
+        // Debug prints each number exactly (and -0.0 apart from 0.0).
+        assert_eq!(format!("{by_cycle:?}"), format!("{by_step:?}"), "cycle {cycle}");
+        at_rest[phase(cycle)] += usize::from(before.q == by_cycle.q && before.qd == by_cycle.qd);
+    }
+    // The still phases come to rest (the skipped path ran), the moving one does not.
+    assert!(at_rest[0] == 0 && at_rest[1] > 100 && at_rest[3] > 100, "cycles at rest by phase: {at_rest:?}");
+}

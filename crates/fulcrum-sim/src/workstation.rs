@@ -1304,9 +1304,7 @@ impl Workstation {
     /// The master device and the hand for the cycle's `substeps` steps, under the master side's
     /// torques.
     pub fn step_master_device(&self, s: &mut WorkstationState, input: &OperatorInput) {
-        for _ in 0..self.substeps {
-            self.plant.master.step(&mut s.master.device, &s.master.torques, &input.hand);
-        }
+        self.plant.master.steps(&mut s.master.device, &s.master.torques, &input.hand, self.substeps as usize);
     }
 
     /// The slave side's feedback: its state and poses, after the cycle's setpoint is final.
