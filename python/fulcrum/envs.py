@@ -59,16 +59,16 @@ class _One:
         return np.array([done]), [refusal]
 
     def measured_js(self):
-        return self.ws.measured_js()[None]
+        return self.ws._ws.measured_js()[None]
 
     def measured_tip(self):
-        return self.ws.measured_tip()[None]
+        return self.ws._ws.measured_tip()[None]
 
     def contact_force(self):
-        return np.array([self.ws.contact_force()])
+        return np.array([self.ws._ws.contact_force()])
 
     def safety_response(self):
-        return [self.ws.safety_response()]
+        return [self.ws._ws.safety_response()]
 
 
 class _Task:
@@ -87,6 +87,7 @@ class _Task:
         self.home_tip = fulcrum.slave_tip(fulcrum.slave_ik(self.home_pose, robot=robot)[0], robot=robot)
         self.q = np.zeros((n, 7))
         self.rate = np.zeros((n, 7))
+        self._step_s = self.ws.dt * self.frame_skip
         # The gripper tips by FK of the measurements, read once a step for the score and the
         # observation.
         self.tip = np.zeros((n, 3))
@@ -103,14 +104,17 @@ class _Task:
 
     def move(self, actions: np.ndarray, still: np.ndarray) -> np.ndarray:
         """One step's motion; ``still`` sub-environments hold. Whether each was refused."""
-        a = np.clip(np.asarray(actions, dtype=np.float64).reshape(self.n, 3), -1.0, 1.0)
-        if not np.all(np.isfinite(a)):
+        # The ufuncs themselves rather than np.clip and np.all, whose Python wrappers cost more
+        # than the arithmetic on a few numbers; a NaN passes the bounds and fails the check.
+        a = np.minimum(np.maximum(np.asarray(actions, dtype=np.float64).reshape(self.n, 3), -1.0), 1.0)
+        if not np.isfinite(a).all():
             raise ValueError("action: not finite")
         v = a * self.max_speed
-        v[still] = 0.0
+        if still.any():
+            v[still] = 0.0
         _, refusals = self.ws.servo_cv(v, self.frame_skip)
         q = self.ws.measured_js()
-        self.rate = (q - self.q) / (self.ws.dt * self.frame_skip)
+        self.rate = (q - self.q) / self._step_s
         self.q = q
         self.tip = self.ws.measured_tip()
         return np.array([r is not None for r in refusals])
@@ -146,10 +150,12 @@ class _Reach(_Task):
             self.targets[i] = self.home_tip + offset
 
     def distance(self) -> np.ndarray:
-        return np.linalg.norm(self.tip - self.targets, axis=1)
+        # np.linalg.norm's own sum and root, without its checks.
+        d = self.tip - self.targets
+        return np.sqrt((d * d).sum(axis=1))
 
     def observe(self):
-        return np.concatenate([self.q, self.rate, self.tip, self.targets], axis=1).astype(np.float32)
+        return np.concatenate([self.q, self.rate, self.tip, self.targets], axis=1, dtype=np.float32)
 
     def info(self):
         return {"distance": self.distance()}
@@ -180,8 +186,8 @@ class _Palpate(_Task):
     def observe(self):
         f = self.ws.contact_force()
         return np.concatenate(
-            [self.q, self.rate, self.tip, f[:, None], self.targets[:, None]], axis=1
-        ).astype(np.float32)
+            [self.q, self.rate, self.tip, f[:, None], self.targets[:, None]], axis=1, dtype=np.float32
+        )
 
     def info(self):
         return {"force": self.ws.contact_force(), "target_force": self.targets.copy()}
@@ -232,8 +238,10 @@ class _SingleEnv(gym.Env):
         self.task.reset(self.np_random, np.array([0]))
         return self.task.observe()[0], _single_info(self.task.info())
 
+    _moving = np.zeros(1, dtype=bool)
+
     def step(self, action: Any):
-        refused = self.task.move(np.asarray(action)[None], np.zeros(1, dtype=bool))
+        refused = self.task.move(np.asarray(action)[None], self._moving)
         reward, terminated, info = self.task.score(refused)
         info = _single_info(info)
         return self.task.observe()[0], float(reward[0]), bool(terminated[0]), False, info
