@@ -238,10 +238,11 @@ class _SingleEnv(gym.Env):
         self.task.reset(self.np_random, np.array([0]))
         return self.task.observe()[0], _single_info(self.task.info())
 
-    _moving = np.zeros(1, dtype=bool)
+    # No sub-environment held still: the single env always moves by its action.
+    _none_still = np.zeros(1, dtype=bool)
 
     def step(self, action: Any):
-        refused = self.task.move(np.asarray(action)[None], self._moving)
+        refused = self.task.move(np.asarray(action)[None], self._none_still)
         reward, terminated, info = self.task.score(refused)
         info = _single_info(info)
         return self.task.observe()[0], float(reward[0]), bool(terminated[0]), False, info

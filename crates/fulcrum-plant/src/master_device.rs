@@ -194,18 +194,19 @@ impl MasterDevice {
         Some(MassFactor { inverse, diagonal: std::array::from_fn(|i| mass[(i, i)]), at: *q, age: 0.0 })
     }
 
-    /// The factor's refresh where it is due without a Jacobian: `true` when the factor is not due,
-    /// or was computed at these very joints (it is then kept, as new); `false` when it must be
+    /// The factor this step may use without computing it: the one kept when it is not due, or
+    /// when it was computed at these very joints (then kept as new, age 0); `None` when it must be
     /// computed again.
     #[inline]
-    fn refresh_kept(&self, s: &mut MasterState) -> bool {
+    fn kept_factor<'s>(&self, s: &'s mut MasterState) -> Option<&'s mut MassFactor> {
+        let q = &s.q;
         match s.mass.as_mut() {
-            Some(m) if m.age < MASS_REFRESH_S - 0.5 * self.dt => true,
-            Some(m) if same_bits(&m.at, &s.q) => {
+            Some(m) if m.age < MASS_REFRESH_S - 0.5 * self.dt => Some(m),
+            Some(m) if same_bits(&m.at, q) => {
                 m.age = 0.0;
-                true
+                Some(m)
             }
-            _ => false,
+            _ => None,
         }
     }
 
@@ -223,10 +224,9 @@ impl MasterDevice {
             self.step(s, motor, intent);
             k += 1;
             if same_bits(&q, &s.q) && same_bits(&qd, &s.qd) {
-                while k < n && self.refresh_kept(s) {
-                    if let Some(m) = s.mass.as_mut() {
-                        m.age += self.dt;
-                    }
+                while k < n {
+                    let Some(m) = self.kept_factor(s) else { break };
+                    m.age += self.dt;
                     k += 1;
                 }
             }
@@ -272,7 +272,7 @@ impl MasterDevice {
         // The handle point's Jacobian carries the hand's mass. The mass matrix is positive
         // definite for any finite configuration (positive joint inertias); a non-finite state
         // makes the device's speeds NaN, for its sensors to show, rather than freezing it in place.
-        if !self.refresh_kept(s) {
+        if self.kept_factor(s).is_none() {
             s.mass = self.factor(&s.q, &jp);
         }
         // Borrowed where it is kept: the factor is 43 numbers, not to be copied twice a step.
