@@ -296,14 +296,24 @@ pub fn adjoint_apply(g: &Se3, xi: &Twist) -> Twist {
 /// Rotation about x by `a`.
 #[inline]
 pub fn rot_x(a: f64) -> Matrix3<f64> {
-    let (s, c) = a.sin_cos();
+    rot_x_sc(a.sin_cos())
+}
+
+/// Rotation about x by the angle whose `(sin, cos)` is given.
+#[inline]
+pub fn rot_x_sc((s, c): (f64, f64)) -> Matrix3<f64> {
     Matrix3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c)
 }
 
 /// Rotation about y by `a`.
 #[inline]
 pub fn rot_y(a: f64) -> Matrix3<f64> {
-    let (s, c) = a.sin_cos();
+    rot_y_sc(a.sin_cos())
+}
+
+/// Rotation about y by the angle whose `(sin, cos)` is given.
+#[inline]
+pub fn rot_y_sc((s, c): (f64, f64)) -> Matrix3<f64> {
     Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c)
 }
 
@@ -312,6 +322,39 @@ pub fn rot_y(a: f64) -> Matrix3<f64> {
 pub fn rot_z(a: f64) -> Matrix3<f64> {
     let (s, c) = a.sin_cos();
     Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+}
+
+/// `rot_x(a) rot_y(b) rot_z(c)` from the three angles' `(sin, cos)`, as `(s, c)` pairs: the
+/// products' numbers to the bit, without their multiplications by 0 and 1. Each entry sums its
+/// nonzero terms in the order the matrix product does (`(p0 + p1) + p2` over the inner index),
+/// and a term of a 0 or a 1 adds or scales nothing: only the sign of an entry that is exactly zero
+/// can differ. A test compares the two on random angles.
+#[inline]
+pub fn rot_xyz_sc((sa, ca): (f64, f64), (sb, cb): (f64, f64), (sc, cc): (f64, f64)) -> Matrix3<f64> {
+    // rot_x(a) rot_y(b), row by row: (cb, 0, sb), (sa sb, ca, -sa cb), (-ca sb, sa, ca cb).
+    let (m10, m12, m20, m22) = (sa * sb, -(sa * cb), -(ca * sb), ca * cb);
+    Matrix3::new(
+        cb * cc,
+        -(cb * sc),
+        sb,
+        m10 * cc + ca * sc,
+        m10 * -sc + ca * cc,
+        m12,
+        m20 * cc + sa * sc,
+        m20 * -sc + sa * cc,
+        m22,
+    )
+}
+
+/// `m rot_y(b) rot_z(c)` from the angles' `(sin, cos)`: the products' numbers to the bit, as
+/// [`rot_xyz_sc`] is.
+#[inline]
+pub fn mul_rot_yz_sc(m: &Matrix3<f64>, (sb, cb): (f64, f64), (sc, cc): (f64, f64)) -> Matrix3<f64> {
+    // m rot_y(b): column 0 = m0 cb - m2 sb, column 1 = m1, column 2 = m0 sb + m2 cb.
+    let c0 = m.column(0) * cb + m.column(2) * -sb;
+    let c2 = m.column(0) * sb + m.column(2) * cb;
+    let c1 = m.column(1);
+    Matrix3::from_columns(&[c0 * cc + c1 * sc, c0 * -sc + c1 * cc, c2])
 }
 
 /// The angles `(a, b, c)` with `R = rot_x(a) rot_y(b) rot_z(c)`, `b` in `[-pi/2, pi/2]`:
@@ -345,6 +388,32 @@ mod tests {
     mod approx_eq {
         pub fn close(a: f64, b: f64, tol: f64) -> bool {
             (a - b).abs() <= tol
+        }
+    }
+
+    /// The closed forms give the rotation products' own numbers, bit for bit (-0.0 told apart
+    /// from 0.0 by the bits), over angles of every quadrant and a general matrix in front.
+    #[test]
+    fn closed_form_rotations_are_the_products_to_the_bit() {
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 8.0
+        };
+        let bits = |m: &Matrix3<f64>| m.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for _ in 0..20_000 {
+            let (a, b, c) = (next(), next(), next());
+            let product = rot_x(a) * rot_y(b) * rot_z(c);
+            assert_eq!(bits(&rot_xyz_sc(a.sin_cos(), b.sin_cos(), c.sin_cos())), bits(&product), "{a} {b} {c}");
+            let m = Matrix3::from_fn(|_, _| next());
+            let product = m * rot_y(b) * rot_z(c);
+            assert_eq!(bits(&mul_rot_yz_sc(&m, b.sin_cos(), c.sin_cos())), bits(&product), "{m} {b} {c}");
+        }
+        // Zero angles make exact zeros; their values agree (the sign of a zero may not).
+        for (a, b, c) in [(0.0f64, 0.0f64, 0.0f64), (0.3, 0.0, -0.2), (0.0, -0.4, 0.0), (-0.0, 0.0, 0.7)] {
+            assert_eq!(rot_xyz_sc(a.sin_cos(), b.sin_cos(), c.sin_cos()), rot_x(a) * rot_y(b) * rot_z(c));
         }
     }
 

@@ -17,7 +17,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::description::SlaveDescription;
 use crate::error::KinematicsError;
-use crate::se3::{Se3, Twist, adjoint_apply, e, euler_xyz, exp6, rot_x, rot_y, rot_z, unwrap_near, wrap_pi};
+use crate::se3::{
+    Se3, Twist, adjoint_apply, e, euler_xyz, exp6, mul_rot_yz_sc, rot_x, rot_x_sc, rot_xyz_sc, rot_y, rot_y_sc, rot_z,
+    unwrap_near, wrap_pi,
+};
 
 /// The six actuated joints of the slave (m, m, m, rad, rad, rad).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -247,8 +250,16 @@ impl SlaveModel {
     /// `g_s = Rx(s1) Ry(s2) Rz(s3) Tz(s4) Ry(s5) Rz(s6)`.
     #[inline]
     pub fn serial_fk(theta_s: &[f64; 6]) -> Se3 {
-        let ra = rot_x(theta_s[0]) * rot_y(theta_s[1]) * rot_z(theta_s[2]);
-        Se3 { r: ra * rot_y(theta_s[4]) * rot_z(theta_s[5]), p: ra * Vector3::new(0.0, 0.0, theta_s[3]) }
+        Self::serial_fk_sc(theta_s[0].sin_cos(), theta_s[1].sin_cos(), theta_s)
+    }
+
+    /// [`SlaveModel::serial_fk`] with the first two angles' `(sin, cos)` given (the gross stage's
+    /// solve has them): `R = rot_x rot_y rot_z (theta_s1..3) rot_y(theta_s5) rot_z(theta_s6)`,
+    /// `p = rot_x rot_y rot_z (theta_s1..3) (0, 0, theta_s4)`, in closed form.
+    #[inline]
+    fn serial_fk_sc(s1: (f64, f64), s2: (f64, f64), theta_s: &[f64; 6]) -> Se3 {
+        let ra = rot_xyz_sc(s1, s2, theta_s[2].sin_cos());
+        Se3 { r: mul_rot_yz_sc(&ra, theta_s[4].sin_cos(), theta_s[5].sin_cos()), p: ra.column(2) * theta_s[3] }
     }
 
     /// The serial twists of eq. (1).
@@ -404,8 +415,10 @@ impl SlaveModel {
         if !(d >= dmin && d <= dmax) {
             return Err(KinematicsError::OutOfLimit { joint: "insertion", value: d, min: dmin, max: dmax });
         }
-        // Eq. (10): the tool-arm direction; theta_f3 turns about it.
-        let n_f = rot_x(theta_f[0]) * rot_y(theta_f[1]) * Vector3::z();
+        // Eq. (10): the tool-arm direction; theta_f3 turns about it. `rot_x rot_y z`, the third
+        // column of `rot_x rot_y`, in closed form (the same numbers: see `se3::rot_xyz_sc`).
+        let ((sa, ca), (sb, cb)) = (theta_f[0].sin_cos(), theta_f[1].sin_cos());
+        let n_f = Vector3::new(sb, -(sa * cb), ca * cb);
         let (_, passive) = self.parallel_geometry(&n_f, d);
         self.check_passive_state(&passive)
     }
@@ -437,9 +450,10 @@ impl SlaveModel {
         let p2 = a.atan2(b);
         let l0 = (a * a + b * b).sqrt();
         let p4 = phi - p2;
-        // g_mw of eq. (12).
-        let r_mw = rot_y(p1) * rot_x(phi) * rot_y(p5);
-        let o_w = rot_y(p1) * rot_x(p2) * Vector3::new(0.0, 0.0, l0);
+        // g_mw of eq. (12), with the sines and cosines of p1 and phi from above.
+        let ry1 = rot_y_sc((s1, c1));
+        let r_mw = ry1 * rot_x_sc((sphi, cphi)) * rot_y(p5);
+        let o_w = ry1 * rot_x(p2) * Vector3::new(0.0, 0.0, l0);
         let g_mw = Se3 { r: r_mw, p: o_w };
         // Eqs. (23)-(24).
         let leg1 = g_mw.transform_point(&self.s1_w) - self.p_o1_m;
@@ -476,41 +490,39 @@ impl SlaveModel {
     /// Residuals of eqs. (30)-(33) and their analytic Jacobian with respect to `theta_f`.
     #[inline]
     pub fn gross_residual(&self, tf: &[f64; 4], l: &[f64; 3]) -> (Vector4<f64>, Matrix4<f64>) {
-        let rx = rot_x(tf[0]);
-        let rxy = rx * rot_y(tf[1]);
-        let r = rxy * rot_z(tf[2]);
-        // Twist axes of theta_f1..3 in F (all through the fulcrum) and the insertion direction.
-        let w1 = Vector3::x();
-        let w2 = rx * Vector3::y();
-        let w3 = rxy * Vector3::z();
-        let n = r * Vector3::z();
+        let point = self.gross_point(tf, l);
+        (point.residual, point.jacobian(self))
+    }
+
+    /// The residuals at `tf` with what their Jacobian is made of, so that the Jacobian is computed
+    /// only where Newton takes a step from it: not at the solution, nor at a rejected candidate.
+    #[inline]
+    fn gross_point(&self, tf: &[f64; 4], l: &[f64; 3]) -> GrossPoint {
+        let sc = [tf[0].sin_cos(), tf[1].sin_cos(), tf[2].sin_cos()];
+        let r = rot_xyz_sc(sc[0], sc[1], sc[2]);
+        // Twist axes of theta_f1..3 in F (all through the fulcrum): x, rot_x y, and rot_x rot_y z,
+        // which is also the insertion direction `r z` (rot_z keeps z).
+        let n: Vector3<f64> = r.column(2).into_owned();
+        let w = [Vector3::x(), Vector3::new(0.0, sc[0].1, sc[0].0), n];
         // g_fw(theta_f) x_w = R (x_w + (0, -p_wy, f4 - L)), eqs. (28)-(29).
         let off = Vector3::new(0.0, -self.p_wy, tf[3] - self.l);
         let w_f = r * off;
         let s1 = r * (self.s1_w + off);
         let s2 = r * (self.s2_w + off);
-        let mut res = Vector4::zeros();
-        let mut jac = Matrix4::zeros();
-        for (row, (x, c)) in [(w_f, self.m_f), (s1, self.p_o1_f), (s2, self.p_o2_f)].into_iter().enumerate() {
+        let points = [w_f, s1, s2];
+        let mut residual = Vector4::zeros();
+        let mut units = [Vector3::zeros(); 3];
+        for (row, (x, c)) in points.iter().zip([self.m_f, self.p_o1_f, self.p_o2_f]).enumerate() {
             let dv = x - c;
             let len = dv.norm();
-            let u = dv / len;
-            res[row] = len - l[row];
-            jac[(row, 0)] = u.dot(&w1.cross(&x));
-            jac[(row, 1)] = u.dot(&w2.cross(&x));
-            jac[(row, 2)] = u.dot(&w3.cross(&x));
-            jac[(row, 3)] = u.dot(&n);
+            units[row] = dv / len;
+            residual[row] = len - l[row];
         }
         // Eq. (33): y_M, y_W and the five-DOF arm M -> W are coplanar: det[y_M, y_W, a] = 0.
-        let y_w = r * Vector3::y();
+        let y_w: Vector3<f64> = r.column(1).into_owned();
         let a = w_f - self.m_f;
-        let ym = self.y_m_f;
-        res[3] = ym.dot(&y_w.cross(&a));
-        for (col, w) in [w1, w2, w3].into_iter().enumerate() {
-            jac[(3, col)] = ym.dot(&w.cross(&y_w).cross(&a)) + ym.dot(&y_w.cross(&w.cross(&w_f)));
-        }
-        jac[(3, 3)] = ym.dot(&y_w.cross(&n));
-        (res, jac)
+        residual[3] = self.y_m_f.dot(&y_w.cross(&a));
+        GrossPoint { residual, sc, w, n, points, units, y_w, a }
     }
 
     /// Gross-stage forward kinematics, eqs. (27)-(33), by Newton's method with the analytic
@@ -522,6 +534,16 @@ impl SlaveModel {
         start: &[f64; 4],
         opts: &NewtonOptions,
     ) -> Result<([f64; 4], usize, f64), KinematicsError> {
+        self.gross_solve(l, start, opts).map(|(x, it, rn, _)| (x, it, rn))
+    }
+
+    /// [`SlaveModel::gross_fk`], with the residuals' point at the solution.
+    fn gross_solve(
+        &self,
+        l: &[f64; 3],
+        start: &[f64; 4],
+        opts: &NewtonOptions,
+    ) -> Result<([f64; 4], usize, f64, GrossPoint), KinematicsError> {
         if l.iter().any(|x| !x.is_finite()) {
             return Err(KinematicsError::NonFinite { what: "linear joint lengths" });
         }
@@ -529,13 +551,13 @@ impl SlaveModel {
             return Err(KinematicsError::NonFinite { what: "Newton start" });
         }
         let mut x = *start;
-        let (mut r, mut jac) = self.gross_residual(&x, l);
-        let mut rn = r.amax();
+        let mut point = self.gross_point(&x, l);
+        let mut rn = point.residual.amax();
         for it in 0..opts.max_iterations {
             if rn <= opts.tolerance {
-                return Ok((x, it, rn));
+                return Ok((x, it, rn, point));
             }
-            let Some(step) = jac.lu().solve(&(-r)) else {
+            let Some(step) = point.jacobian(self).lu().solve(&(-point.residual)) else {
                 return Err(KinematicsError::NotConverged {
                     solver: "gross-stage Newton (singular Jacobian)",
                     iterations: it,
@@ -548,12 +570,11 @@ impl SlaveModel {
             let mut accepted = false;
             for _ in 0..12 {
                 let cand = [x[0] + t * step[0], x[1] + t * step[1], x[2] + t * step[2], x[3] + t * step[3]];
-                let (rc, jc) = self.gross_residual(&cand, l);
-                let rcn = rc.amax();
+                let pc = self.gross_point(&cand, l);
+                let rcn = pc.residual.amax();
                 if rcn < rn || rcn <= opts.tolerance {
                     x = cand;
-                    r = rc;
-                    jac = jc;
+                    point = pc;
                     rn = rcn;
                     accepted = true;
                     break;
@@ -569,7 +590,7 @@ impl SlaveModel {
             }
         }
         if rn <= opts.tolerance {
-            return Ok((x, opts.max_iterations, rn));
+            return Ok((x, opts.max_iterations, rn, point));
         }
         Err(KinematicsError::NotConverged {
             solver: "gross-stage Newton",
@@ -590,8 +611,10 @@ impl SlaveModel {
             return Err(KinematicsError::NonFinite { what: "slave joints" });
         }
         let start = warm.copied().unwrap_or_else(|| self.cold_start());
-        let (tf, iterations, residual) = self.gross_fk(&[j.l0, j.l1, j.l2], &start, opts)?;
-        Ok(SlaveFk { g_ft: Self::serial_fk(&Self::theta_s(&tf, j)), theta_f: tf, iterations, residual })
+        let (tf, iterations, residual, point) = self.gross_solve(&[j.l0, j.l1, j.l2], &start, opts)?;
+        // theta_s1 and theta_s2 are theta_f1 and theta_f2: their sines and cosines are the solve's.
+        let g_ft = Self::serial_fk_sc(point.sc[0], point.sc[1], &Self::theta_s(&tf, j));
+        Ok(SlaveFk { g_ft, theta_f: tf, iterations, residual })
     }
 
     /// [`SlaveModel::fk`] warm-started from `warm`, and started cold when the warm start does not
@@ -687,4 +710,45 @@ pub struct ParallelIk {
     pub theta_f: [f64; 4],
     /// Rotation of W in F.
     pub r_fw: Matrix3<f64>,
+}
+
+/// The gross stage's residuals at one `theta_f` and the vectors their Jacobian is made of
+/// ([`SlaveModel::gross_residual`]).
+struct GrossPoint {
+    residual: Vector4<f64>,
+    /// `(sin, cos)` of theta_f1..3.
+    sc: [(f64, f64); 3],
+    /// The twist axes of theta_f1..3 in F.
+    w: [Vector3<f64>; 3],
+    /// The insertion direction.
+    n: Vector3<f64>,
+    /// The wrist's origin and the two leg sockets in F.
+    points: [Vector3<f64>; 3],
+    /// The unit vectors along the three distances.
+    units: [Vector3<f64>; 3],
+    y_w: Vector3<f64>,
+    /// The five-DOF arm, M to W.
+    a: Vector3<f64>,
+}
+
+impl GrossPoint {
+    /// The residuals' analytic Jacobian with respect to `theta_f`.
+    #[inline]
+    fn jacobian(&self, m: &SlaveModel) -> Matrix4<f64> {
+        let [w1, w2, w3] = self.w;
+        let mut jac = Matrix4::zeros();
+        for row in 0..3 {
+            let (x, u) = (&self.points[row], &self.units[row]);
+            jac[(row, 0)] = u.dot(&w1.cross(x));
+            jac[(row, 1)] = u.dot(&w2.cross(x));
+            jac[(row, 2)] = u.dot(&w3.cross(x));
+            jac[(row, 3)] = u.dot(&self.n);
+        }
+        let (ym, y_w, a, w_f) = (m.y_m_f, self.y_w, self.a, self.points[0]);
+        for (col, w) in self.w.into_iter().enumerate() {
+            jac[(3, col)] = ym.dot(&w.cross(&y_w).cross(&a)) + ym.dot(&y_w.cross(&w.cross(&w_f)));
+        }
+        jac[(3, 3)] = ym.dot(&y_w.cross(&self.n));
+        jac
+    }
 }
