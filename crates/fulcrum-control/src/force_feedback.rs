@@ -282,6 +282,16 @@ impl ForceFeedbackDescription {
                 return Err(ForceFeedbackError { key, value, reason });
             }
         }
+        // `pp`'s damper on the roll is `pp_damping k_roll / k_p`: a roll spring without a
+        // translation spring would get no damper, and its delayed spring could make energy.
+        if self.pp_damping > 0.0 && self.position_gain == 0.0 && self.roll_gain > 0.0 {
+            return Err(ForceFeedbackError {
+                key: "pp_damping",
+                value: self.pp_damping,
+                reason: "needs `position_gain` > 0 where `roll_gain` > 0: the roll's damper is \
+                         pp_damping * roll_gain / position_gain",
+            });
+        }
         Ok(())
     }
 
@@ -957,6 +967,13 @@ mod tests {
         assert!(e.to_string().contains("control.force_feedback.position_gain"));
         dd.position_gain = 0.0;
         assert!(dd.validate().is_ok());
+        // A damper on a roll spring without a translation spring has no ratio to take.
+        let roll_only = ForceFeedbackDescription { pp_damping: 35.0, roll_gain: 0.05, ..dd };
+        let e = roll_only.validate().unwrap_err();
+        assert_eq!((e.key, e.value), ("pp_damping", 35.0));
+        assert!(e.to_string().contains("position_gain") && e.to_string().contains("roll_gain"), "{e}");
+        assert!(ForceFeedbackDescription { roll_gain: 0.0, ..roll_only }.validate().is_ok());
+        assert!(ForceFeedbackDescription { position_gain: 300.0, ..roll_only }.validate().is_ok());
         // The supervisory mode's goal period and bounds must be positive: a zero speed would
         // never reach a goal.
         for key in ["supervisory_period", "supervisory_speed", "supervisory_turn_rate"] {
