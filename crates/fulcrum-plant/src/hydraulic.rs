@@ -616,21 +616,36 @@ impl Tlm {
         Ok(Self { elements, nodes, terms, waves: offset, per_section })
     }
 
-    /// The friction's history term at node `k`, from its states and last flow.
+    /// One node's friction: its terms and states, taken off the front of the model's and the
+    /// state's (the nodes' terms are contiguous, in the nodes' order), so that each node's slices
+    /// are cut once a step rather than indexed by range for the history and again for the settling.
     #[inline]
-    fn history(&self, k: usize, friction: &[f64], flow: &[f64]) -> f64 {
-        let node = &self.nodes[k];
-        let (a, b) = node.terms;
-        let h: f64 = self.terms[a..b].iter().zip(&friction[a..b]).map(|(t, y)| t.g * y).sum();
-        h - node.s * flow[k]
+    fn node_friction<'t, 'y>(
+        &self,
+        k: usize,
+        terms: &mut &'t [Term],
+        states: &mut &'y mut [f64],
+    ) -> (&'t [Term], &'y mut [f64]) {
+        let (a, b) = self.nodes[k].terms;
+        let (t, rest) = terms.split_at(b - a);
+        *terms = rest;
+        let (y, rest) = std::mem::take(states).split_at_mut(b - a);
+        *states = rest;
+        (t, y)
+    }
+
+    /// The friction's history term at node `k`, from its terms and states and its last flow.
+    #[inline]
+    fn history(&self, k: usize, terms: &[Term], states: &[f64], flow: &[f64]) -> f64 {
+        let h: f64 = terms.iter().zip(states).map(|(t, y)| t.g * y).sum();
+        h - self.nodes[k].s * flow[k]
     }
 
     /// The friction's states at node `k` after the node's new flow `q`.
     #[inline]
-    fn settle(&self, k: usize, friction: &mut [f64], flow: &mut [f64], q: f64) {
-        let (a, b) = self.nodes[k].terms;
+    fn settle(k: usize, terms: &[Term], states: &mut [f64], flow: &mut [f64], q: f64) {
         let dq = q - flow[k];
-        for (t, y) in self.terms[a..b].iter().zip(&mut friction[a..b]) {
+        for (t, y) in terms.iter().zip(states) {
             // A state that decays towards zero would become subnormal, and each operation on it
             // a hundred times slower; adding and taking away `SUBNORMAL_GUARD` leaves any state
             // above 1e-24 m^3/s exactly as it was, moves a smaller one by at most 1e-56 m^3/s, and
@@ -659,11 +674,13 @@ impl Tlm {
         leak: f64,
     ) -> f64 {
         let last = self.elements.len() - 1;
+        let (mut terms, mut states) = (&self.terms[..], friction);
         // The source end: p_source - (R_s + friction) q = c + Zc q.
         let e = self.elements[0];
         let back = waves[e.offset + e.delay + cursor[0]];
-        let q = (source - self.history(0, friction, flow) - back) * self.nodes[0].inverse;
-        self.settle(0, friction, flow, q);
+        let (t, y) = self.node_friction(0, &mut terms, &mut states);
+        let q = (source - self.history(0, t, y, flow) - back) * self.nodes[0].inverse;
+        Self::settle(0, t, y, flow, q);
         let slot = e.offset + cursor[0];
         // The wave arriving at this element's far end, read before this step's wave replaces it.
         let mut arriving = waves[slot];
@@ -671,8 +688,9 @@ impl Tlm {
         for k in 1..=last {
             let (a, b) = (self.elements[k - 1], self.elements[k]);
             let back = waves[b.offset + b.delay + cursor[k]];
-            let q = (arriving - self.history(k, friction, flow) - back) * self.nodes[k].inverse;
-            self.settle(k, friction, flow, q);
+            let (t, y) = self.node_friction(k, &mut terms, &mut states);
+            let q = (arriving - self.history(k, t, y, flow) - back) * self.nodes[k].inverse;
+            Self::settle(k, t, y, flow, q);
             waves[a.offset + a.delay + cursor[k - 1]] = arriving - 2.0 * a.z * q;
             let slot = b.offset + cursor[k];
             arriving = waves[slot];
@@ -682,11 +700,12 @@ impl Tlm {
         let e = self.elements[last];
         let k = last + 1;
         let zt = self.nodes[k].total;
-        let drive = arriving - self.history(k, friction, flow);
+        let (t, y) = self.node_friction(k, &mut terms, &mut states);
+        let drive = arriving - self.history(k, t, y, flow);
         let p = (*volume - swept + dt * drive / zt) / (d.bladder_compliance + dt / zt + dt * leak);
         let q = (drive - p) / zt;
         *volume += dt * (q - leak * p);
-        self.settle(k, friction, flow, q);
+        Self::settle(k, t, y, flow, q);
         waves[e.offset + e.delay + cursor[last]] = arriving - 2.0 * e.z * q;
         for (c, e) in cursor.iter_mut().zip(&self.elements) {
             *c += 1;
