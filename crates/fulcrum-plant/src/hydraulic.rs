@@ -675,29 +675,35 @@ impl Tlm {
     ) -> f64 {
         let last = self.elements.len() - 1;
         let (mut terms, mut states) = (&self.terms[..], friction);
-        // The source end: p_source - (R_s + friction) q = c + Zc q.
-        let e = self.elements[0];
-        let back = waves[e.offset + e.delay + cursor[0]];
-        let (t, y) = self.node_friction(0, &mut terms, &mut states);
-        let q = (source - self.history(0, t, y, flow) - back) * self.nodes[0].inverse;
-        Self::settle(0, t, y, flow, q);
-        let slot = e.offset + cursor[0];
-        // The wave arriving at this element's far end, read before this step's wave replaces it.
-        let mut arriving = waves[slot];
-        waves[slot] = back + 2.0 * e.z * q;
-        for k in 1..=last {
-            let (a, b) = (self.elements[k - 1], self.elements[k]);
-            let back = waves[b.offset + b.delay + cursor[k]];
+        // Each element's two delay lines, cut off the front of the buffer in the elements' order:
+        // node k reads element k's leftward wave and its rightward one at the element's cursor
+        // and writes the new rightward wave there; node k + 1 writes the new leftward wave into
+        // the slot node k read it from.
+        let mut rest: &mut [f64] = waves;
+        let mut pending: Option<&mut f64> = None;
+        let (mut arriving, mut z_prev) = (0.0, 0.0);
+        for (k, (e, c)) in self.elements.iter().zip(cursor.iter()).enumerate() {
+            let (line, tail) = std::mem::take(&mut rest).split_at_mut(2 * e.delay);
+            rest = tail;
+            let (right, left) = line.split_at_mut(e.delay);
+            let (right, left) = (&mut right[*c], &mut left[*c]);
+            let back = *left;
             let (t, y) = self.node_friction(k, &mut terms, &mut states);
-            let q = (arriving - self.history(k, t, y, flow) - back) * self.nodes[k].inverse;
+            // The source end: p_source - (R_s + friction) q = c + Zc q; a junction: the wave
+            // arriving from the element before in place of the source.
+            let drive = if k == 0 { source } else { arriving };
+            let q = (drive - self.history(k, t, y, flow) - back) * self.nodes[k].inverse;
             Self::settle(k, t, y, flow, q);
-            waves[a.offset + a.delay + cursor[k - 1]] = arriving - 2.0 * a.z * q;
-            let slot = b.offset + cursor[k];
-            arriving = waves[slot];
-            waves[slot] = back + 2.0 * b.z * q;
+            if let Some(slot) = pending {
+                *slot = arriving - 2.0 * z_prev * q;
+            }
+            // The wave arriving at this element's far end, read before this step's wave replaces it.
+            arriving = *right;
+            *right = back + 2.0 * e.z * q;
+            pending = Some(left);
+            z_prev = e.z;
         }
         // The bladder end: the bladder's volume and the line's last flow solved together.
-        let e = self.elements[last];
         let k = last + 1;
         let zt = self.nodes[k].total;
         let (t, y) = self.node_friction(k, &mut terms, &mut states);
@@ -706,7 +712,9 @@ impl Tlm {
         let q = (drive - p) / zt;
         *volume += dt * (q - leak * p);
         Self::settle(k, t, y, flow, q);
-        waves[e.offset + e.delay + cursor[last]] = arriving - 2.0 * e.z * q;
+        if let Some(slot) = pending {
+            *slot = arriving - 2.0 * z_prev * q;
+        }
         for (c, e) in cursor.iter_mut().zip(&self.elements) {
             *c += 1;
             if *c == e.delay {
