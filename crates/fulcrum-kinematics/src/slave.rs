@@ -502,8 +502,7 @@ impl SlaveModel {
         let r = rot_xyz_sc(sc[0], sc[1], sc[2]);
         // Twist axes of theta_f1..3 in F (all through the fulcrum): x, rot_x y, and rot_x rot_y z,
         // which is also the insertion direction `r z` (rot_z keeps z).
-        let n: Vector3<f64> = r.column(2).into_owned();
-        let w = [Vector3::x(), Vector3::new(0.0, sc[0].1, sc[0].0), n];
+        let w = [Vector3::x(), Vector3::new(0.0, sc[0].1, sc[0].0), r.column(2).into_owned()];
         // g_fw(theta_f) x_w = R (x_w + (0, -p_wy, f4 - L)), eqs. (28)-(29).
         let off = Vector3::new(0.0, -self.p_wy, tf[3] - self.l);
         let w_f = r * off;
@@ -522,7 +521,7 @@ impl SlaveModel {
         let y_w: Vector3<f64> = r.column(1).into_owned();
         let a = w_f - self.m_f;
         residual[3] = self.y_m_f.dot(&y_w.cross(&a));
-        GrossPoint { residual, sc, w, n, points, units, y_w, a }
+        GrossPoint { residual, sc: [sc[0], sc[1]], w, points, units, y_w, a }
     }
 
     /// Gross-stage forward kinematics, eqs. (27)-(33), by Newton's method with the analytic
@@ -716,12 +715,10 @@ pub struct ParallelIk {
 /// ([`SlaveModel::gross_residual`]).
 struct GrossPoint {
     residual: Vector4<f64>,
-    /// `(sin, cos)` of theta_f1..3.
-    sc: [(f64, f64); 3],
-    /// The twist axes of theta_f1..3 in F.
+    /// `(sin, cos)` of theta_f1 and theta_f2, for the serial part (theta_s1 and theta_s2).
+    sc: [(f64, f64); 2],
+    /// The twist axes of theta_f1..3 in F; the third is also the insertion direction.
     w: [Vector3<f64>; 3],
-    /// The insertion direction.
-    n: Vector3<f64>,
     /// The wrist's origin and the two leg sockets in F.
     points: [Vector3<f64>; 3],
     /// The unit vectors along the three distances.
@@ -736,19 +733,21 @@ impl GrossPoint {
     #[inline]
     fn jacobian(&self, m: &SlaveModel) -> Matrix4<f64> {
         let [w1, w2, w3] = self.w;
+        // The insertion direction is the third twist axis.
+        let n = w3;
         let mut jac = Matrix4::zeros();
         for row in 0..3 {
             let (x, u) = (&self.points[row], &self.units[row]);
             jac[(row, 0)] = u.dot(&w1.cross(x));
             jac[(row, 1)] = u.dot(&w2.cross(x));
             jac[(row, 2)] = u.dot(&w3.cross(x));
-            jac[(row, 3)] = u.dot(&self.n);
+            jac[(row, 3)] = u.dot(&n);
         }
         let (ym, y_w, a, w_f) = (m.y_m_f, self.y_w, self.a, self.points[0]);
         for (col, w) in self.w.into_iter().enumerate() {
             jac[(3, col)] = ym.dot(&w.cross(&y_w).cross(&a)) + ym.dot(&y_w.cross(&w.cross(&w_f)));
         }
-        jac[(3, 3)] = ym.dot(&y_w.cross(&self.n));
+        jac[(3, 3)] = ym.dot(&y_w.cross(&n));
         jac
     }
 }

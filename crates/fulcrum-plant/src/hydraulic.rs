@@ -129,8 +129,9 @@ struct FrictionNode {
     inverse: f64,
     /// The unsteady terms' instantaneous share `sum kappa m_i b_i`, applied to the last flow.
     s: f64,
-    /// The node's exponential terms in the state's `friction` and the model's `terms`.
-    terms: (usize, usize),
+    /// How many exponential terms the node has: the nodes' terms follow one another in the
+    /// model's `terms` and the state's `friction`, in the nodes' order.
+    terms: usize,
 }
 
 /// One exponential term of the unsteady friction: `y <- a y + b (q - q_old)`, `dp += g y`.
@@ -611,7 +612,7 @@ impl Tlm {
             if k < elements.len() {
                 total += elements[k].z;
             }
-            nodes.push(FrictionNode { total, inverse: 1.0 / total, s: s_sum, terms: (first, terms.len()) });
+            nodes.push(FrictionNode { total, inverse: 1.0 / total, s: s_sum, terms: terms.len() - first });
         }
         Ok(Self { elements, nodes, terms, waves: offset, per_section })
     }
@@ -626,10 +627,10 @@ impl Tlm {
         terms: &mut &'t [Term],
         states: &mut &'y mut [f64],
     ) -> (&'t [Term], &'y mut [f64]) {
-        let (a, b) = self.nodes[k].terms;
-        let (t, rest) = terms.split_at(b - a);
+        let n = self.nodes[k].terms;
+        let (t, rest) = terms.split_at(n);
         *terms = rest;
-        let (y, rest) = std::mem::take(states).split_at_mut(b - a);
+        let (y, rest) = std::mem::take(states).split_at_mut(n);
         *states = rest;
         (t, y)
     }
